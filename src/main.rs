@@ -1,0 +1,2 @@
+//! The `sarex` command line.
+fn main() {}

@@ -1,0 +1,1 @@
+//! Integration tests of the `sarex` command line: one binary, one module per topic.
