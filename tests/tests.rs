@@ -1,1 +1,8 @@
-//! Integration tests of the `sarex` command line: one binary, one module per topic.
+//! Integration tests of the `sarex` command line: one binary, one module per topic. Each test
+//! runs the real binary on files in its own temporary directory.
+
+mod common;
+mod input_errors;
+mod reward_cli;
+mod semantics_cli;
+mod solve_cli;

@@ -1,0 +1,341 @@
+//! Command-line arguments.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// SAREx: semantic, affordance-based robot exploration.
+#[derive(Debug, Parser)]
+#[command(name = "sarex", version, about, propagate_version = true)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Generate data with ground truth: labelled scenes or expert demonstrations.
+    #[command(subcommand)]
+    Gen(Gen),
+    /// Learn a semantic model from scenes, or reward weights from demonstrations.
+    #[command(subcommand)]
+    Learn(Learn),
+    /// Concept probabilities, correlated objects, neediness and search order for detections.
+    Query(QueryArgs),
+    /// The value map of one target class over a grid of cell centres.
+    Valuemap(ValuemapArgs),
+    /// Solve a grid MDP by value iteration.
+    Solve(SolveArgs),
+    /// Evaluations.
+    #[command(subcommand)]
+    Eval(Eval),
+    /// Benchmarks whose figures go into BENCHMARKS.md.
+    Bench(BenchArgs),
+    /// The offline demo: scenes, semantic model, a query in a generated house, a value map,
+    /// a solved MDP and the three reward learners, in a temporary directory.
+    Demo(DemoArgs),
+}
+
+/// `sarex gen ...`
+#[derive(Debug, Subcommand)]
+pub enum Gen {
+    /// Labelled scenes (JSON lines) sampled from a vocabulary with ground truth.
+    Scenes(GenScenesArgs),
+    /// A ground-truth IRL problem (basis file) and expert demonstrations (JSON lines).
+    Demos(GenDemosArgs),
+}
+
+/// `sarex gen scenes`
+#[derive(Debug, Args)]
+pub struct GenScenesArgs {
+    /// Number of scenes.
+    #[arg(long)]
+    pub count: usize,
+    /// Random seed: the same seed gives the same scenes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output file (JSON lines).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Use a synthetic vocabulary of this many classes instead of the household one.
+    #[arg(long)]
+    pub classes: Option<usize>,
+    /// Concepts of the synthetic vocabulary (with --classes).
+    #[arg(long, default_value_t = 8, requires = "classes")]
+    pub concepts: usize,
+    /// Most concepts going on in one scene.
+    #[arg(long, default_value_t = 3)]
+    pub max_concepts: usize,
+}
+
+/// `sarex gen demos`
+#[derive(Debug, Args)]
+pub struct GenDemosArgs {
+    /// Random seed for the world, the true weights and the demonstrations.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Number of demonstrations.
+    #[arg(long, default_value_t = 16)]
+    pub count: usize,
+    /// Transitions per demonstration.
+    #[arg(long, default_value_t = 40)]
+    pub length: usize,
+    /// Probability that the expert takes a random action (epsilon noise).
+    #[arg(long, default_value_t = 0.1)]
+    pub noise: f64,
+    /// Map width in cells.
+    #[arg(long, default_value_t = 32)]
+    pub width: usize,
+    /// Map height in cells.
+    #[arg(long, default_value_t = 32)]
+    pub height: usize,
+    /// Cell side (m).
+    #[arg(long, default_value_t = 0.25)]
+    pub resolution: f64,
+    /// Number of search targets (value-map basis functions).
+    #[arg(long, default_value_t = 3)]
+    pub targets: usize,
+    /// Discount factor.
+    #[arg(long, default_value_t = 0.95)]
+    pub gamma: f64,
+    /// Slip probability of the motion model.
+    #[arg(long, default_value_t = 0.1)]
+    pub slip: f64,
+    /// Output: the demonstrations (JSON lines).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Output: the basis and MDP the demonstrations live in.
+    #[arg(long)]
+    pub basis_out: PathBuf,
+    /// Output: the ground truth (true weights), for evaluating a learner.
+    #[arg(long)]
+    pub truth_out: Option<PathBuf>,
+}
+
+/// `sarex learn ...`
+#[derive(Debug, Subcommand)]
+pub enum Learn {
+    /// Learn the spatial and affordance models from labelled scenes.
+    Semantics(LearnSemanticsArgs),
+    /// Learn reward weights from demonstrations.
+    Reward(LearnRewardArgs),
+}
+
+/// `sarex learn semantics`
+#[derive(Debug, Args)]
+pub struct LearnSemanticsArgs {
+    /// Labelled scenes (JSON lines).
+    #[arg(long)]
+    pub scenes: PathBuf,
+    /// Output model file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The object vocabulary and its order, comma-separated (default: order of first
+    /// appearance).
+    #[arg(long, value_delimiter = ',')]
+    pub objects: Option<Vec<String>>,
+    /// The concept vocabulary and its order, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub concepts: Option<Vec<String>>,
+}
+
+/// The reward learners.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// LfD-IRL, the seed's algorithm 1.
+    Lfd,
+    /// Abbeel & Ng 2004, projection method.
+    Projection,
+    /// Ziebart et al. 2008, maximum-entropy IRL.
+    Maxent,
+}
+
+/// `sarex learn reward`
+#[derive(Debug, Args)]
+pub struct LearnRewardArgs {
+    /// The learner.
+    #[arg(long, value_enum)]
+    pub method: Method,
+    /// Demonstrations (JSON lines).
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// The basis file.
+    #[arg(long)]
+    pub basis: PathBuf,
+    /// Output weights file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// LfD-IRL: initial step size.
+    #[arg(long, default_value_t = 0.05)]
+    pub alpha0: f64,
+    /// LfD-IRL: gradient steps per demonstration.
+    #[arg(long, default_value_t = 5)]
+    pub steps: usize,
+    /// Projection and max-ent: most iterations (one MDP solve each).
+    #[arg(long, default_value_t = 30)]
+    pub iterations: usize,
+}
+
+/// `sarex query`
+#[derive(Debug, Args)]
+pub struct QueryArgs {
+    /// The model file.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The detections file.
+    #[arg(long)]
+    pub detections: PathBuf,
+    /// Classes detected with at least this confidence are left out of the search order.
+    #[arg(long, default_value_t = sarex_core::semantics::DEFAULT_TAU)]
+    pub tau: f64,
+}
+
+/// Distance metric of a value map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MetricArg {
+    /// x and y only (a ground robot's grid map).
+    Planar,
+    /// Full 3-D distance.
+    #[value(name = "3d")]
+    ThreeD,
+}
+
+/// `sarex valuemap`
+#[derive(Debug, Args)]
+pub struct ValuemapArgs {
+    /// The model file.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The detections file.
+    #[arg(long)]
+    pub detections: PathBuf,
+    /// Target class.
+    #[arg(long)]
+    pub target: String,
+    /// Grid width in cells.
+    #[arg(long)]
+    pub width: usize,
+    /// Grid height in cells.
+    #[arg(long)]
+    pub height: usize,
+    /// Cell side (m).
+    #[arg(long)]
+    pub resolution: f64,
+    /// Map-frame position (m) of the grid's corner, as X,Y.
+    #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
+    pub origin: [f64; 2],
+    /// Distance metric.
+    #[arg(long, value_enum, default_value_t = MetricArg::Planar)]
+    pub metric: MetricArg,
+    /// Height (m) of the cell centres for the 3d metric.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub z: f64,
+    /// Floor (m) on the standard deviation of every relation.
+    #[arg(long, default_value_t = sarex_core::semantics::DEFAULT_SIGMA_MIN)]
+    pub sigma_min: f64,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn parse_origin(text: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = text.split(',').collect();
+    let [x, y] = parts.as_slice() else {
+        return Err(format!("expected X,Y, got `{text}`"));
+    };
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|f| f.is_finite())
+            .ok_or_else(|| format!("`{v}` is not a finite number"))
+    };
+    Ok([parse(x)?, parse(y)?])
+}
+
+/// `sarex solve`
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// The MDP file.
+    #[arg(long)]
+    pub mdp: PathBuf,
+    /// Output solution file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores; 1 for single-threaded).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Most sweeps before giving up.
+    #[arg(long, default_value_t = 100_000)]
+    pub max_iterations: usize,
+}
+
+/// `sarex eval ...`
+#[derive(Debug, Subcommand)]
+pub enum Eval {
+    /// The three reward learners on generated maps and demonstrations, for 1..32 demonstrations.
+    Irl(EvalIrlArgs),
+}
+
+/// `sarex eval irl`
+#[derive(Debug, Args)]
+pub struct EvalIrlArgs {
+    /// Random seed of the first problem.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Problems (worlds and true weights) averaged over.
+    #[arg(long, default_value_t = 3)]
+    pub problems: usize,
+    /// Demonstration counts to evaluate, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+    pub demos: Vec<usize>,
+    /// Transitions per demonstration.
+    #[arg(long, default_value_t = 40)]
+    pub length: usize,
+    /// Expert noise (probability of a random action).
+    #[arg(long, default_value_t = 0.1)]
+    pub noise: f64,
+    /// Map side in cells.
+    #[arg(long, default_value_t = 32)]
+    pub size: usize,
+    /// CSV output.
+    #[arg(long, default_value = "irl-eval.csv")]
+    pub csv: PathBuf,
+}
+
+/// What to benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BenchTarget {
+    /// Value-iteration backups per second, 64² to 1024² states, one and two threads.
+    Vi,
+    /// `learn semantics` on 10,000 scenes of 50 classes.
+    Semantics,
+    /// LfD-IRL learning time against the projection method and max-ent.
+    Irl,
+    /// All of the above.
+    All,
+}
+
+/// `sarex bench`
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to measure.
+    #[arg(value_enum, default_value_t = BenchTarget::All)]
+    pub target: BenchTarget,
+    /// Repetitions per measurement (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+}
+
+/// `sarex demo`
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Keep the generated files in this directory instead of a temporary one.
+    #[arg(long)]
+    pub keep: Option<PathBuf>,
+}

@@ -1,0 +1,144 @@
+//! `sarex eval irl`.
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use sarex_core::costmap::Basis;
+use sarex_core::generate::demos::{self, DemoSpec, IrlProblem, ProblemSpec};
+use sarex_core::generate::world::WorldSpec;
+use sarex_core::irl::{self, Demonstration, Learned, LfdIrl, MaxEnt, Projection};
+use sarex_core::mdp::{GridMdp, ValueIteration};
+
+use crate::cli::EvalIrlArgs;
+use crate::files;
+
+/// The learners compared, in table order.
+pub const METHODS: [&str; 3] = ["lfd", "projection", "maxent"];
+
+/// Runs learner `method` and times it.
+pub fn run_learner(
+    method: &str,
+    mdp: &GridMdp,
+    basis: &Basis,
+    demos: &[Demonstration],
+) -> anyhow::Result<(Learned, f64)> {
+    let started = Instant::now();
+    let learned = match method {
+        "lfd" => LfdIrl {
+            gamma: mdp.gamma(),
+            ..LfdIrl::default()
+        }
+        .learn(mdp, basis, demos)?,
+        "projection" => Projection::default().learn(mdp, basis, demos)?,
+        "maxent" => MaxEnt::default().learn(mdp, basis, demos)?,
+        other => anyhow::bail!("unknown learner `{other}`"),
+    };
+    Ok((learned, started.elapsed().as_secs_f64()))
+}
+
+#[derive(Default, Clone)]
+struct Mean {
+    evd: f64,
+    agreement: f64,
+    cosine: f64,
+    seconds: f64,
+    solves: f64,
+    n: usize,
+}
+
+/// Evaluates the three learners for each demonstration count, averaged over problems.
+pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.problems > 0, "--problems must be at least 1");
+    anyhow::ensure!(
+        !args.demos.is_empty() && !args.demos.contains(&0),
+        "--demos counts must be at least 1"
+    );
+    let most = *args.demos.iter().max().unwrap_or(&1);
+    let spec = ProblemSpec {
+        world: WorldSpec {
+            width: args.size,
+            height: args.size,
+            resolution_m: 8.0 / args.size as f64,
+        },
+        ..ProblemSpec::default()
+    };
+    let solver = ValueIteration::default();
+    let bar = ProgressBar::new((args.problems * args.demos.len() * METHODS.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut table = vec![vec![Mean::default(); args.demos.len()]; METHODS.len()];
+    for p in 0..args.problems {
+        let seed = args.seed + p as u64;
+        let problem = IrlProblem::generate(&spec, seed)?;
+        let policy = problem.expert_policy(&solver)?;
+        let all = demos::demonstrate(
+            &problem.mdp,
+            &policy,
+            &DemoSpec {
+                count: most,
+                length: args.length,
+                epsilon: args.noise,
+            },
+            seed,
+        );
+        for (c, &count) in args.demos.iter().enumerate() {
+            for (m, method) in METHODS.iter().enumerate() {
+                bar.set_message(format!("problem {} · {method} · {count} demos", p + 1));
+                let (learned, seconds) = run_learner(method, &problem.mdp, &problem.basis, &all[..count])?;
+                let score = irl::evaluate(
+                    &problem.mdp,
+                    &problem.basis,
+                    &problem.true_weights,
+                    &learned.weights,
+                    &solver,
+                )?;
+                let cell = &mut table[m][c];
+                cell.evd += score.evd;
+                cell.agreement += score.agreement;
+                cell.cosine += score.cosine;
+                cell.seconds += seconds;
+                cell.solves += learned.mdp_solves as f64;
+                cell.n += 1;
+                bar.inc(1);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let mut csv = String::from("method,demos,problems,evd,agreement,cosine,learn_seconds,mdp_solves\n");
+    println!(
+        "IRL on {}x{} maps, {} problem(s), demonstrations of {} steps, noise {}",
+        args.size, args.size, args.problems, args.length, args.noise
+    );
+    println!(
+        "{:<11} {:>6} {:>10} {:>10} {:>8} {:>12} {:>7}",
+        "method", "demos", "EVD", "agreement", "cosine", "wall ms", "solves"
+    );
+    for (m, method) in METHODS.iter().enumerate() {
+        for (c, &count) in args.demos.iter().enumerate() {
+            let cell = &table[m][c];
+            let n = cell.n.max(1) as f64;
+            let (evd, agreement, cosine, seconds, solves) = (
+                cell.evd / n,
+                cell.agreement / n,
+                cell.cosine / n,
+                cell.seconds / n,
+                cell.solves / n,
+            );
+            println!(
+                "{method:<11} {count:>6} {evd:>10.4} {agreement:>10.3} {cosine:>8.3} {:>12.3} {solves:>7.1}",
+                seconds * 1e3
+            );
+            let _ = writeln!(
+                csv,
+                "{method},{count},{},{evd},{agreement},{cosine},{seconds},{solves}",
+                cell.n
+            );
+        }
+    }
+    files::write_atomic(&args.csv, csv.as_bytes())?;
+    eprintln!("wrote {}", args.csv.display());
+    Ok(())
+}

@@ -1,0 +1,38 @@
+//! One module per subcommand; each turns arguments into calls on `sarex-core`.
+
+mod bench;
+mod demo;
+mod eval;
+mod generate;
+mod learn;
+mod query;
+mod reward;
+mod solve;
+
+use crate::cli::{Command, Eval, Gen, Learn};
+
+/// Runs one subcommand.
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Gen(Gen::Scenes(args)) => generate::scenes(&args),
+        Command::Gen(Gen::Demos(args)) => reward::gen_demos(&args),
+        Command::Learn(Learn::Semantics(args)) => learn::semantics(&args),
+        Command::Learn(Learn::Reward(args)) => reward::learn(&args),
+        Command::Query(args) => query::query(&args),
+        Command::Valuemap(args) => query::valuemap(&args),
+        Command::Solve(args) => solve::solve(&args),
+        Command::Eval(Eval::Irl(args)) => eval::irl(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::Demo(args) => demo::run(&args),
+    }
+}
+
+/// A thread pool of `threads` workers (None: rayon's default, all cores).
+pub fn thread_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = threads {
+        anyhow::ensure!(n > 0, "--threads must be at least 1");
+        builder = builder.num_threads(n);
+    }
+    Ok(builder.build()?)
+}
