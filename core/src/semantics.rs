@@ -618,3 +618,132 @@ impl SemanticModel {
 /// Re-exported defaults, so callers need not reach into the submodules.
 pub use affordance::DEFAULT_TAU;
 pub use spatial::DEFAULT_SIGMA_MIN;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::scenes::SceneSampler;
+    use crate::generate::vocabulary::Vocabulary;
+
+    fn household_model(count: usize, max_concepts: usize) -> SemanticModel {
+        let v = Vocabulary::household();
+        let sampler = SceneSampler {
+            max_concepts,
+            distractor_probability: 0.0,
+            ..SceneSampler::default()
+        };
+        let scenes = sampler.sample(&v, count, 17);
+        SemanticModel::learn(&scenes, Some(&v.class_names()), Some(&v.concept_names()))
+            .unwrap()
+            .0
+    }
+
+    #[test]
+    fn learned_relations_recover_the_generators_ground_truth() {
+        // One concept per scene, no distractors: the fork's nearest plate is the plate it was
+        // placed from, 0.15 m away in the plane (std 0.03); the keyboard's monitor 0.3 m.
+        let model = household_model(4000, 1);
+        let planar = model.spatial.stats(Metric::Planar);
+        let id = |name: &str| model.class_id(name).unwrap();
+        let (mean, std) = planar.get(id("fork"), id("plate")).unwrap();
+        assert!(
+            (mean - 0.15).abs() < 0.01 && (std - 0.03).abs() < 0.01,
+            "fork-plate {mean} {std}"
+        );
+        let (mean, _) = planar.get(id("keyboard"), id("monitor")).unwrap();
+        assert!((mean - 0.30).abs() < 0.01, "keyboard-monitor {mean}");
+    }
+
+    #[test]
+    fn concepts_are_inferred_from_their_objects() {
+        let model = household_model(4000, 2);
+        let detect = |names: &[&str]| -> Vec<NamedDetection> {
+            names
+                .iter()
+                .map(|&class| NamedDetection {
+                    class: class.to_owned(),
+                    position: [0.0; 3],
+                    confidence: 0.9,
+                })
+                .collect()
+        };
+        for (objects, concept) in [
+            (&["plate", "fork"][..], "eating"),
+            (&["monitor", "keyboard"][..], "working"),
+            // The anchor predicts its concept almost alone (it is in every such scene), so
+            // least squares leaves little weight to the members: include it.
+            (&["sink", "sponge"][..], "cleaning"),
+            (&["stove", "pan"][..], "cooking"),
+        ] {
+            let answer = model.query(&detect(objects), DEFAULT_TAU).unwrap();
+            let best = answer.concepts.iter().max_by(|a, b| a.p.total_cmp(&b.p)).unwrap();
+            assert_eq!(best.name, concept, "{objects:?}: {:?}", answer.concepts);
+            for seen in objects {
+                assert!(
+                    !answer.search_order.iter().any(|s| s == seen),
+                    "{seen} was detected"
+                );
+            }
+        }
+        // A plate and a fork are seen: the chair (eating 0.8) and the knife (eating 0.7) lead
+        // the search order.
+        let answer = model.query(&detect(&["plate", "fork"]), DEFAULT_TAU).unwrap();
+        let mut top: Vec<&str> = answer.search_order[..2].iter().map(String::as_str).collect();
+        top.sort_unstable();
+        assert_eq!(top, ["chair", "knife"], "{:?}", answer.search_order);
+    }
+
+    #[test]
+    fn model_json_round_trips_every_number() {
+        let model = household_model(300, 3);
+        let text = serde_json::to_string(&model.to_json()).unwrap();
+        let back = SemanticModel::from_json_str(&text).unwrap();
+        assert_eq!(back.objects, model.objects);
+        assert_eq!(back.concepts, model.concepts);
+        assert_eq!(back.affordance.matrix, model.affordance.matrix);
+        assert_eq!(back.spatial, model.spatial);
+    }
+
+    #[test]
+    fn malformed_models_name_the_key() {
+        let model = household_model(50, 1);
+        let mut doc = model.to_json();
+        doc["spatial"]["planar"]["count"][0] = serde_json::json!([1]);
+        match SemanticModel::from_json_str(&doc.to_string()) {
+            Err(ModelFileError::Invalid { key, .. }) => assert_eq!(key, "spatial.planar.count"),
+            other => panic!("{other:?}"),
+        }
+        match SemanticModel::from_json_str("{\"objects\": [\"a\"],\n \"concepts\": 3}") {
+            Err(ModelFileError::Syntax { line, .. }) => assert_eq!(line, 2),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn unlabelled_scenes_are_counted_and_bad_input_is_an_error() {
+        let scene = |concepts: &[&str]| LabelledScene {
+            objects: vec![SceneObject {
+                class: "cup".into(),
+                position: [0.0, 0.0, 0.0],
+            }],
+            concepts: concepts.iter().map(|c| c.to_string()).collect(),
+        };
+        let (_, report) = SemanticModel::learn(&[scene(&["drinking"]), scene(&[])], None, None).unwrap();
+        assert_eq!(report.scenes_without_concepts, 1);
+        assert!(matches!(
+            SemanticModel::learn(&[scene(&[])], None, None),
+            Err(LearnError::NoLabelledScene)
+        ));
+        let mut bad = scene(&["drinking"]);
+        bad.objects[0].position[1] = f64::NAN;
+        assert!(matches!(
+            SemanticModel::learn(&[bad], None, None),
+            Err(LearnError::NonFinitePosition { scene: 0, object: 0 })
+        ));
+        let names = ["cup".to_owned(), "cup".to_owned()];
+        assert!(matches!(
+            SemanticModel::learn(&[scene(&["x"])], Some(&names), None),
+            Err(LearnError::DuplicateName(_))
+        ));
+    }
+}

@@ -180,52 +180,57 @@ fn value_iteration(repeats: usize) -> anyhow::Result<()> {
 
 fn semantics(repeats: usize) -> anyhow::Result<()> {
     println!("\n## `sarex learn semantics`: 10,000 scenes of 50 classes (median of {repeats})\n");
-    println!("| scenes | objects per scene | file | whole command (read, learn, write) | of which reading and parsing |");
+    println!(
+        "| scenes | objects per scene | file | whole command (read, learn, write) | of which reading and parsing |"
+    );
     println!("|---|---|---|---|---|");
     let dir = std::env::temp_dir().join(format!("sarex-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     // A typical and a dense synthetic vocabulary: (concepts, most concepts per scene).
-    let result = [(8usize, 3usize), (24, 10)].iter().try_for_each(|&(concepts, max_concepts)| {
-        let scenes = dir.join(format!("scenes-{concepts}.jsonl"));
-        super::generate::scenes(&crate::cli::GenScenesArgs {
-            count: 10_000,
-            seed: 1,
-            out: scenes.clone(),
-            classes: Some(50),
-            concepts,
-            max_concepts,
-        })?;
-        let bytes = std::fs::metadata(&scenes)?.len();
-        let args = LearnSemanticsArgs {
-            scenes: scenes.clone(),
-            out: dir.join("model.json"),
-            objects: None,
-            concepts: None,
-        };
-        let mut times = Vec::new();
-        for _ in 0..repeats {
-            let started = Instant::now();
-            super::learn::semantics(&args)?;
-            times.push(started.elapsed().as_secs_f64());
-        }
-        // The same file read and parsed alone: the share of the run that is JSON.
-        let mut parse = Vec::new();
-        let mut objects = 0;
-        for _ in 0..repeats {
-            let started = Instant::now();
-            let records: Vec<(usize, sarex_core::semantics::LabelledScene)> = crate::files::read_jsonl(&scenes)?;
-            parse.push(started.elapsed().as_secs_f64());
-            objects = records.iter().map(|(_, s)| s.objects.len()).sum::<usize>();
-        }
-        println!(
-            "| 10,000 | {:.1} | {:.1} MB | {:.3} s | {:.3} s |",
-            objects as f64 / 10_000.0,
-            bytes as f64 / 1e6,
-            median(times),
-            median(parse)
-        );
-        anyhow::Ok(())
-    });
+    let result = [(8usize, 3usize), (24, 10)]
+        .iter()
+        .try_for_each(|&(concepts, max_concepts)| {
+            let scenes = dir.join(format!("scenes-{concepts}.jsonl"));
+            super::generate::scenes(&crate::cli::GenScenesArgs {
+                count: 10_000,
+                seed: 1,
+                out: scenes.clone(),
+                classes: Some(50),
+                concepts,
+                max_concepts,
+            })?;
+            let bytes = std::fs::metadata(&scenes)?.len();
+            let args = LearnSemanticsArgs {
+                scenes: scenes.clone(),
+                out: dir.join("model.json"),
+                objects: None,
+                concepts: None,
+            };
+            let mut times = Vec::new();
+            for _ in 0..repeats {
+                let started = Instant::now();
+                super::learn::semantics(&args)?;
+                times.push(started.elapsed().as_secs_f64());
+            }
+            // The same file read and parsed alone: the share of the run that is JSON.
+            let mut parse = Vec::new();
+            let mut objects = 0;
+            for _ in 0..repeats {
+                let started = Instant::now();
+                let records: Vec<(usize, sarex_core::semantics::LabelledScene)> =
+                    crate::files::read_jsonl(&scenes)?;
+                parse.push(started.elapsed().as_secs_f64());
+                objects = records.iter().map(|(_, s)| s.objects.len()).sum::<usize>();
+            }
+            println!(
+                "| 10,000 | {:.1} | {:.1} MB | {:.3} s | {:.3} s |",
+                objects as f64 / 10_000.0,
+                bytes as f64 / 1e6,
+                median(times),
+                median(parse)
+            );
+            anyhow::Ok(())
+        });
     let _ = std::fs::remove_dir_all(&dir);
     result
 }
