@@ -1,25 +1,63 @@
 //! # sarex-ipc-types
 //!
-//! Payloads exchanged between pipeline stages over iceoryx2. Each is `#[repr(C)]`,
-//! [`ZeroCopySend`] and carries an explicit, versioned type name so that two crates that
-//! use it agree on the service type. The stage payloads arrive with the pipeline issue; this
-//! crate holds the common sample header they all carry.
+//! Every payload the pipeline stages exchange over iceoryx2, written once and used from both
+//! ends. Each is `#[repr(C)]`, [`ZeroCopySend`] and carries an explicit, versioned type name,
+//! so two crates that use it agree on the service type; each has fixed capacities (the
+//! constants below) and is built in place inside the loaned sample ([`PlacementDefault`]),
+//! never on the stack.
+//!
+//! Every sample carries the same user header, [`SampleHeader`]: a sequence number, the frame
+//! it derives from and that frame's origin time, and a per-stage trace of receive, start and
+//! publish times (what the profiler reads).
+//!
+//! Units are in field names: `_m` metres, `_mm` millimetres, `_rad` radians, `_ns`
+//! nanoseconds of the monotonic clock.
 
-#![allow(unsafe_code)] // `derive(ZeroCopySend)` emits an `unsafe impl` the compiler checks for us.
+#![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan` holds the one unsafe block.
 
-use iceoryx2::prelude::ZeroCopySend;
+mod payloads;
+mod validate;
 
-/// Maximum number of stages whose timestamps one sample header can carry.
+pub use payloads::*;
+pub use validate::{CapacityError, PayloadError, Validate};
+
+use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+
+/// Widest depth or segmentation image (pixels).
+pub const MAX_IMAGE_WIDTH: usize = 640;
+/// Tallest depth or segmentation image (pixels).
+pub const MAX_IMAGE_HEIGHT: usize = 480;
+/// Pixels of the largest image.
+pub const MAX_PIXELS: usize = MAX_IMAGE_WIDTH * MAX_IMAGE_HEIGHT;
+/// Longest side of the occupancy map (cells).
+pub const MAX_MAP_SIDE: usize = 512;
+/// Cells of the largest occupancy map (and of every basis function).
+pub const MAX_MAP_CELLS: usize = MAX_MAP_SIDE * MAX_MAP_SIDE;
+/// Object detections in one sample.
+pub const MAX_DETECTIONS: usize = 64;
+/// Object classes a semantic model may have.
+pub const MAX_CLASSES: usize = 64;
+/// Concepts a semantic model may have.
+pub const MAX_CONCEPTS: usize = 16;
+/// Search targets K (value-map basis functions) at once.
+pub const MAX_TARGETS: usize = 4;
+/// Costmaps H in the basis.
+pub const MAX_COSTMAPS: usize = 3;
+/// Basis functions K + H.
+pub const MAX_BASIS: usize = MAX_TARGETS + MAX_COSTMAPS;
+/// Stages whose times one header can carry.
 pub const MAX_TRACE_HOPS: usize = 8;
+/// Class id meaning "no class" (a background pixel).
+pub const NO_CLASS: u16 = u16::MAX;
 
 /// Times one stage recorded for a sample, monotonic clock, nanoseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault)]
 #[repr(C)]
 #[type_name("sarex/TraceHop/v1")]
 pub struct TraceHop {
-    /// Index of the stage in the pipeline file (`u32::MAX` marks an unused slot).
+    /// Index of the stage in its pipeline file.
     pub stage: u32,
-    /// Padding kept explicit so the layout is the same on every target.
+    /// Explicit padding, so the layout is the same on every target.
     pub _reserved: u32,
     /// When the stage took the input sample off its queue.
     pub receive_ns: u64,
@@ -30,20 +68,58 @@ pub struct TraceHop {
 }
 
 /// The user header every SAREx sample carries.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault)]
 #[repr(C)]
 #[type_name("sarex/SampleHeader/v1")]
 pub struct SampleHeader {
-    /// Sequence number of this sample on its topic, starting at 0.
+    /// Sequence number of this sample on its topic, from 0: a gap means a lost sample.
     pub sequence: u64,
-    /// Monotonic time (ns) at which the sensor frame this sample derives from was taken.
+    /// Index of the sensor frame this sample derives from.
+    pub frame: u64,
+    /// Monotonic time (ns) at which that sensor frame was taken.
     pub origin_ns: u64,
     /// Number of used entries in `trace`.
     pub hops: u32,
-    /// Padding kept explicit so the layout is the same on every target.
+    /// Explicit padding.
     pub _reserved: u32,
     /// Per-stage receive, start and publish times, in the order the stages ran.
     pub trace: [TraceHop; MAX_TRACE_HOPS],
+}
+
+impl SampleHeader {
+    /// The used part of the trace.
+    pub fn trace(&self) -> &[TraceHop] {
+        &self.trace[..(self.hops as usize).min(MAX_TRACE_HOPS)]
+    }
+
+    /// Appends a hop; a full trace keeps its first [`MAX_TRACE_HOPS`] hops and drops the rest.
+    pub fn push_hop(&mut self, hop: TraceHop) {
+        let used = self.hops as usize;
+        if used < MAX_TRACE_HOPS {
+            self.trace[used] = hop;
+            self.hops += 1;
+        }
+    }
+}
+
+/// Loans a sample of `publisher` and initialises its payload in place with
+/// [`PlacementDefault`] (all zeros / defaults), without building the payload on the stack —
+/// the payloads here are up to several MiB.
+pub fn loan_default<S, P>(
+    publisher: &iceoryx2::port::publisher::Publisher<S, P, SampleHeader>,
+) -> Result<iceoryx2::sample_mut::SampleMut<S, P, SampleHeader>, iceoryx2::port::LoanError>
+where
+    S: iceoryx2::service::Service,
+    P: core::fmt::Debug + ZeroCopySend + PlacementDefault,
+{
+    let mut sample = publisher.loan_uninit()?;
+    // SAFETY: `payload_mut` points to this sample's own, properly aligned and sized, not yet
+    // initialised payload memory, which is exactly what `placement_default` requires; after
+    // it returns every field has been written, so `assume_init` is sound.
+    unsafe {
+        P::placement_default(sample.payload_mut().as_mut_ptr());
+        Ok(sample.assume_init())
+    }
 }
 
 #[cfg(test)]
@@ -53,6 +129,22 @@ mod tests {
     #[test]
     fn header_layout_is_stable() {
         assert_eq!(core::mem::size_of::<TraceHop>(), 32);
-        assert_eq!(core::mem::size_of::<SampleHeader>(), 24 + 32 * MAX_TRACE_HOPS);
+        assert_eq!(core::mem::size_of::<SampleHeader>(), 32 + 32 * MAX_TRACE_HOPS);
+    }
+
+    #[test]
+    fn a_full_trace_keeps_its_first_hops() {
+        let mut header = SampleHeader::default();
+        for stage in 0..(MAX_TRACE_HOPS as u32 + 3) {
+            header.push_hop(TraceHop {
+                stage,
+                ..TraceHop::default()
+            });
+        }
+        assert_eq!(header.trace().len(), MAX_TRACE_HOPS);
+        assert_eq!(
+            header.trace()[MAX_TRACE_HOPS - 1].stage,
+            MAX_TRACE_HOPS as u32 - 1
+        );
     }
 }

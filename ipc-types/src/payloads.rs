@@ -1,0 +1,273 @@
+//! The stage payloads, in pipeline order.
+
+use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+
+use crate::{MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_DETECTIONS, MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS};
+
+/// Pinhole intrinsics of the depth camera (pixels), and the image size.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/CameraIntrinsics/v1")]
+pub struct CameraIntrinsics {
+    /// Image width (pixels), at most [`crate::MAX_IMAGE_WIDTH`].
+    pub width: u32,
+    /// Image height (pixels), at most [`crate::MAX_IMAGE_HEIGHT`].
+    pub height: u32,
+    /// Focal length along x (pixels).
+    pub fx: f32,
+    /// Focal length along y (pixels).
+    pub fy: f32,
+    /// Principal point x (pixels).
+    pub cx: f32,
+    /// Principal point y (pixels).
+    pub cy: f32,
+}
+
+/// The robot's planar pose in the map frame, and the grid cell it stands in.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/RobotPose/v1")]
+pub struct RobotPose {
+    /// x (m), map frame.
+    pub x_m: f64,
+    /// y (m), map frame.
+    pub y_m: f64,
+    /// Heading (rad), counter-clockwise from +x.
+    pub yaw_rad: f64,
+    /// Height of the camera above the floor (m).
+    pub camera_height_m: f64,
+    /// Cell index (row · width + col) of the occupancy map.
+    pub cell: u32,
+    /// Steps (actions applied) since the episode started.
+    pub step: u32,
+}
+
+/// A depth image, row-major, millimetres; 0 means no return.
+#[derive(Debug, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/DepthFrame/v1")]
+pub struct DepthFrame {
+    /// Image size and intrinsics.
+    pub intrinsics: CameraIntrinsics,
+    /// The camera pose when the frame was taken.
+    pub pose: RobotPose,
+    /// Depth along the optical axis (mm), `width · height` used entries.
+    pub depth_mm: [u16; MAX_PIXELS],
+}
+
+/// A per-pixel segmentation result, as an external 3-D semantic labeller outputs it:
+/// class id and confidence per pixel, aligned with the depth image of the same frame.
+#[derive(Debug, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/SegmentationFrame/v1")]
+pub struct SegmentationFrame {
+    /// Image width (pixels).
+    pub width: u32,
+    /// Image height (pixels).
+    pub height: u32,
+    /// Number of classes of the labeller; valid ids are `0..num_classes`.
+    pub num_classes: u32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// Class id per pixel; [`crate::NO_CLASS`] for background.
+    pub class_id: [u16; MAX_PIXELS],
+    /// Confidence per pixel, 0–255 for 0–1.
+    pub confidence: [u8; MAX_PIXELS],
+}
+
+/// Occupancy-map cell value: free.
+pub const CELL_FREE: u8 = 0;
+/// Occupancy-map cell value: occupied.
+pub const CELL_OCCUPIED: u8 = 1;
+/// Occupancy-map cell value: not yet observed.
+pub const CELL_UNKNOWN: u8 = 255;
+
+/// An occupancy grid, row-major (index = row · width + col).
+#[derive(Debug, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/OccupancyMap/v1")]
+pub struct OccupancyMap {
+    /// Width (cells), at most [`crate::MAX_MAP_SIDE`].
+    pub width: u32,
+    /// Height (cells), at most [`crate::MAX_MAP_SIDE`].
+    pub height: u32,
+    /// Cell side (m).
+    pub resolution_m: f32,
+    /// Map-frame x (m) of the grid's corner.
+    pub origin_x_m: f32,
+    /// Map-frame y (m) of the grid's corner.
+    pub origin_y_m: f32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// [`CELL_FREE`], [`CELL_OCCUPIED`] or [`CELL_UNKNOWN`] per cell.
+    pub cells: [u8; MAX_MAP_CELLS],
+}
+
+/// One detected object.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/Detection/v1")]
+pub struct Detection {
+    /// Class id (index into the semantic model's objects).
+    pub class_id: u16,
+    /// Explicit padding.
+    pub _reserved: u16,
+    /// Detector confidence, 0–1.
+    pub confidence: f32,
+    /// Centroid (m) in the map frame.
+    pub position_m: [f32; 3],
+    /// Pixels that voted for it.
+    pub pixels: u32,
+}
+
+/// The objects detected in one frame.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/Detections/v1")]
+pub struct Detections {
+    /// Used entries of `items`.
+    pub count: u32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// The detections.
+    pub items: [Detection; MAX_DETECTIONS],
+}
+
+/// The semantic stage's fused view: per class the best detection so far, the concepts
+/// inferred from it, the neediness and the search order (method.md §2, eq. 3.16–3.23).
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/SemanticState/v1")]
+pub struct SemanticState {
+    /// Classes of the model (m).
+    pub num_classes: u16,
+    /// Concepts of the model (n).
+    pub num_concepts: u16,
+    /// Used entries of `search_order`.
+    pub order_len: u16,
+    /// Used entries of `targets`.
+    pub targets_len: u16,
+    /// Concept probabilities y (eq. 3.16).
+    pub concept_p: [f32; MAX_CONCEPTS],
+    /// Fused detection confidence x per class (0 if never seen).
+    pub confidence: [f32; MAX_CLASSES],
+    /// Position (m, map frame) of each class's most confident detection.
+    pub position_m: [[f32; 3]; MAX_CLASSES],
+    /// Neediness z per class (eq. 3.19–3.22).
+    pub neediness: [f32; MAX_CLASSES],
+    /// Class ids to search for, most needed first (eq. 3.23).
+    pub search_order: [u16; MAX_CLASSES],
+    /// The episode's search targets: the first classes the semantic stage asked for.
+    pub targets: [u16; MAX_TARGETS],
+    /// Frame at which each target was found (confidence ≥ tau), or `u64::MAX`.
+    pub found_frame: [u64; MAX_TARGETS],
+}
+
+/// Basis functions over the map grid (method.md §3): K value maps then H clearances, each
+/// on [−R_min, 1].
+#[derive(Debug, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/BasisMaps/v1")]
+pub struct BasisMaps {
+    /// Width (cells).
+    pub width: u32,
+    /// Height (cells).
+    pub height: u32,
+    /// Value maps K.
+    pub num_values: u16,
+    /// Clearances H.
+    pub num_costmaps: u16,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// Class id of each value map's target.
+    pub targets: [u16; MAX_TARGETS],
+    /// Occupancy (1 = blocked) per cell, so the policy needs no second input for it.
+    pub blocked: [u8; MAX_MAP_CELLS],
+    /// `num_values + num_costmaps` used rows of `width · height` used cells.
+    pub features: [[f32; MAX_MAP_CELLS]; MAX_BASIS],
+}
+
+/// The best estimate of where one target is (eq. 3.6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/TargetEstimate/v1")]
+pub struct TargetEstimate {
+    /// Class id of the target.
+    pub class_id: u16,
+    /// Explicit padding.
+    pub _reserved: u16,
+    /// V_i at the estimate.
+    pub value: f32,
+    /// Estimated position (m, map frame).
+    pub position_m: [f32; 3],
+}
+
+/// Target estimates over the sensor's field of view (eq. 3.6, "3d" metric).
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/TargetEstimates/v1")]
+pub struct TargetEstimates {
+    /// Used entries of `items`.
+    pub count: u32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// The estimates, in search order.
+    pub items: [TargetEstimate; MAX_TARGETS],
+}
+
+/// Action status: the robot should move.
+pub const STATUS_MOVING: u8 = 0;
+/// Action status: every target was found; the episode is over.
+pub const STATUS_DONE: u8 = 1;
+/// Action status: the policy has nothing to search for yet (no basis); the robot waits.
+pub const STATUS_IDLE: u8 = 2;
+
+/// The policy's command (method.md §4).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/ActionCommand/v1")]
+pub struct ActionCommand {
+    /// 0 forward (row − 1), 1 backward (row + 1), 2 left (col − 1), 3 right (col + 1).
+    pub action: u8,
+    /// [`STATUS_MOVING`], [`STATUS_DONE`] or [`STATUS_IDLE`].
+    pub status: u8,
+    /// Used entries of `targets`.
+    pub num_targets: u8,
+    /// Explicit padding.
+    pub _reserved: u8,
+    /// V(s) of the robot's cell under the current reward.
+    pub expected_value: f32,
+    /// The targets the reward was built for.
+    pub targets: [u16; MAX_TARGETS],
+    /// Value-iteration sweeps this decision took.
+    pub sweeps: u32,
+}
+
+/// A stage's counters, published twice a second for `sarex run`'s status line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/StageStats/v1")]
+pub struct StageStats {
+    /// Index of the stage in its pipeline file.
+    pub stage: u32,
+    /// 0 starting, 1 running, 2 stopping.
+    pub state: u32,
+    /// Samples received on all inputs.
+    pub received: u64,
+    /// Samples published on all outputs.
+    pub published: u64,
+    /// Samples lost before this stage took them (sequence gaps, overflow).
+    pub dropped: u64,
+    /// Samples rejected as malformed.
+    pub malformed: u64,
+    /// Median processing time (ns) over the last report period.
+    pub process_p50_ns: u64,
+    /// 99th-percentile processing time (ns) over the last report period.
+    pub process_p99_ns: u64,
+    /// Median origin-to-publish latency (ns) over the last period.
+    pub latency_p50_ns: u64,
+    /// 99th-percentile origin-to-publish latency (ns) over the last period.
+    pub latency_p99_ns: u64,
+    /// Publish rate (Hz) over the last period.
+    pub rate_hz: f64,
+}

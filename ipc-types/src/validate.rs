@@ -1,0 +1,356 @@
+//! Checks a receiving stage runs before it trusts a sample, and the capacity checks of the
+//! sending side.
+
+use crate::payloads::*;
+use crate::{
+    MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_COSTMAPS, MAX_DETECTIONS, MAX_IMAGE_HEIGHT, MAX_IMAGE_WIDTH,
+    MAX_MAP_SIDE, MAX_TARGETS, NO_CLASS,
+};
+
+/// Why a received sample is malformed. The stage counts it and drops it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PayloadError {
+    /// A size or count field exceeds its fixed capacity.
+    #[error("`{field}` = {value} exceeds the capacity {capacity}")]
+    OverCapacity {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: usize,
+        /// The capacity.
+        capacity: usize,
+    },
+    /// A number that must be finite is NaN or infinite.
+    #[error("`{field}` is not finite")]
+    NonFinite {
+        /// The field.
+        field: &'static str,
+    },
+    /// A class id is outside the model's or labeller's range.
+    #[error("`{field}`: class id {id} is out of range (< {limit})")]
+    ClassOutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The id.
+        id: u16,
+        /// The exclusive limit.
+        limit: usize,
+    },
+    /// A value is outside its documented domain.
+    #[error("`{field}`: {what}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        what: &'static str,
+    },
+}
+
+/// A send-side capacity overflow: the data does not fit the payload's fixed capacity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {requested} entries requested, capacity is {capacity}")]
+pub struct CapacityError {
+    /// What overflowed.
+    pub what: &'static str,
+    /// Entries asked for.
+    pub requested: usize,
+    /// The fixed capacity.
+    pub capacity: usize,
+}
+
+/// Checks `requested ≤ capacity` for the sending side.
+pub fn check_capacity(what: &'static str, requested: usize, capacity: usize) -> Result<(), CapacityError> {
+    if requested > capacity {
+        return Err(CapacityError {
+            what,
+            requested,
+            capacity,
+        });
+    }
+    Ok(())
+}
+
+/// A payload that can check itself on receipt.
+pub trait Validate {
+    /// `Ok` when every field is within its capacity and domain.
+    fn validate(&self) -> Result<(), PayloadError>;
+}
+
+fn capacity(field: &'static str, value: usize, capacity: usize) -> Result<(), PayloadError> {
+    if value > capacity {
+        return Err(PayloadError::OverCapacity {
+            field,
+            value,
+            capacity,
+        });
+    }
+    Ok(())
+}
+
+fn finite(field: &'static str, values: impl IntoIterator<Item = f64>) -> Result<(), PayloadError> {
+    if values.into_iter().all(f64::is_finite) {
+        Ok(())
+    } else {
+        Err(PayloadError::NonFinite { field })
+    }
+}
+
+impl Validate for RobotPose {
+    fn validate(&self) -> Result<(), PayloadError> {
+        finite("pose", [self.x_m, self.y_m, self.yaw_rad, self.camera_height_m])
+    }
+}
+
+impl Validate for CameraIntrinsics {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("intrinsics.width", self.width as usize, MAX_IMAGE_WIDTH)?;
+        capacity("intrinsics.height", self.height as usize, MAX_IMAGE_HEIGHT)?;
+        finite("intrinsics", [self.fx, self.fy, self.cx, self.cy].map(f64::from))?;
+        if !(self.fx > 0.0 && self.fy > 0.0) {
+            return Err(PayloadError::Invalid {
+                field: "intrinsics",
+                what: "focal lengths must be positive",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for DepthFrame {
+    fn validate(&self) -> Result<(), PayloadError> {
+        self.intrinsics.validate()?;
+        self.pose.validate()
+    }
+}
+
+impl Validate for SegmentationFrame {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("width", self.width as usize, MAX_IMAGE_WIDTH)?;
+        capacity("height", self.height as usize, MAX_IMAGE_HEIGHT)?;
+        capacity("num_classes", self.num_classes as usize, MAX_CLASSES)?;
+        let used = (self.width * self.height) as usize;
+        if let Some(&id) = self.class_id[..used]
+            .iter()
+            .find(|&&id| id != NO_CLASS && usize::from(id) >= self.num_classes as usize)
+        {
+            return Err(PayloadError::ClassOutOfRange {
+                field: "class_id",
+                id,
+                limit: self.num_classes as usize,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for OccupancyMap {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("width", self.width as usize, MAX_MAP_SIDE)?;
+        capacity("height", self.height as usize, MAX_MAP_SIDE)?;
+        finite(
+            "map",
+            [self.resolution_m, self.origin_x_m, self.origin_y_m].map(f64::from),
+        )?;
+        if !(self.resolution_m > 0.0) || self.width == 0 || self.height == 0 {
+            return Err(PayloadError::Invalid {
+                field: "map",
+                what: "empty grid or non-positive resolution",
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Detections {
+    /// The used detections.
+    pub fn as_slice(&self) -> &[Detection] {
+        &self.items[..(self.count as usize).min(MAX_DETECTIONS)]
+    }
+
+    /// Replaces the contents with `detections`, checking the capacity.
+    pub fn set(&mut self, detections: &[Detection]) -> Result<(), CapacityError> {
+        check_capacity("detections", detections.len(), MAX_DETECTIONS)?;
+        self.items[..detections.len()].copy_from_slice(detections);
+        self.count = detections.len() as u32;
+        Ok(())
+    }
+
+    /// Checks against a model of `num_classes` classes.
+    pub fn validate_classes(&self, num_classes: usize) -> Result<(), PayloadError> {
+        self.validate()?;
+        if let Some(d) = self
+            .as_slice()
+            .iter()
+            .find(|d| usize::from(d.class_id) >= num_classes)
+        {
+            return Err(PayloadError::ClassOutOfRange {
+                field: "detections",
+                id: d.class_id,
+                limit: num_classes,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Validate for Detections {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("count", self.count as usize, MAX_DETECTIONS)?;
+        for d in self.as_slice() {
+            finite("detections.position_m", d.position_m.map(f64::from))?;
+            if !(0.0..=1.0).contains(&d.confidence) {
+                return Err(PayloadError::Invalid {
+                    field: "detections.confidence",
+                    what: "outside [0, 1]",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl SemanticState {
+    /// The used search order.
+    pub fn order(&self) -> &[u16] {
+        &self.search_order[..usize::from(self.order_len).min(MAX_CLASSES)]
+    }
+
+    /// The used targets.
+    pub fn target_ids(&self) -> &[u16] {
+        &self.targets[..usize::from(self.targets_len).min(MAX_TARGETS)]
+    }
+}
+
+impl Validate for SemanticState {
+    fn validate(&self) -> Result<(), PayloadError> {
+        let m = usize::from(self.num_classes);
+        capacity("num_classes", m, MAX_CLASSES)?;
+        capacity("num_concepts", usize::from(self.num_concepts), MAX_CONCEPTS)?;
+        capacity("order_len", usize::from(self.order_len), m)?;
+        capacity("targets_len", usize::from(self.targets_len), MAX_TARGETS)?;
+        finite("confidence", self.confidence[..m].iter().map(|&v| f64::from(v)))?;
+        finite(
+            "position_m",
+            self.position_m[..m].iter().flatten().map(|&v| f64::from(v)),
+        )?;
+        for (field, ids) in [("search_order", self.order()), ("targets", self.target_ids())] {
+            if let Some(&id) = ids.iter().find(|&&id| usize::from(id) >= m) {
+                return Err(PayloadError::ClassOutOfRange { field, id, limit: m });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl BasisMaps {
+    /// Number of used basis functions.
+    pub fn len(&self) -> usize {
+        usize::from(self.num_values) + usize::from(self.num_costmaps)
+    }
+
+    /// True when there is no basis function.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Used cells per basis function.
+    pub fn cells(&self) -> usize {
+        (self.width * self.height) as usize
+    }
+}
+
+impl Validate for BasisMaps {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("width", self.width as usize, MAX_MAP_SIDE)?;
+        capacity("height", self.height as usize, MAX_MAP_SIDE)?;
+        capacity("num_values", usize::from(self.num_values), MAX_TARGETS)?;
+        capacity("num_costmaps", usize::from(self.num_costmaps), MAX_COSTMAPS)?;
+        capacity("basis", self.len(), MAX_BASIS)?;
+        let cells = self.cells();
+        finite(
+            "features",
+            self.features[..self.len()]
+                .iter()
+                .flat_map(|f| f[..cells].iter().map(|&v| f64::from(v))),
+        )
+    }
+}
+
+impl Validate for TargetEstimates {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("count", self.count as usize, MAX_TARGETS)
+    }
+}
+
+impl Validate for ActionCommand {
+    fn validate(&self) -> Result<(), PayloadError> {
+        if self.action > 3 {
+            return Err(PayloadError::Invalid {
+                field: "action",
+                what: "not one of 0..=3",
+            });
+        }
+        if self.status > STATUS_IDLE {
+            return Err(PayloadError::Invalid {
+                field: "status",
+                what: "unknown status",
+            });
+        }
+        capacity("num_targets", usize::from(self.num_targets), MAX_TARGETS)?;
+        finite("expected_value", [f64::from(self.expected_value)])
+    }
+}
+
+impl Validate for StageStats {
+    fn validate(&self) -> Result<(), PayloadError> {
+        finite("rate_hz", [self.rate_hz])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_pose_and_an_out_of_range_class_are_malformed() {
+        let pose = RobotPose {
+            x_m: f64::NAN,
+            ..RobotPose::default()
+        };
+        assert!(matches!(pose.validate(), Err(PayloadError::NonFinite { .. })));
+        let mut d = Detections {
+            count: 0,
+            _reserved: 0,
+            items: [Detection::default(); MAX_DETECTIONS],
+        };
+        d.set(&[Detection {
+            class_id: 40,
+            confidence: 0.5,
+            ..Detection::default()
+        }])
+        .unwrap();
+        assert!(d.validate().is_ok());
+        assert!(matches!(
+            d.validate_classes(29),
+            Err(PayloadError::ClassOutOfRange { id: 40, .. })
+        ));
+        d.count = 1000;
+        assert!(matches!(d.validate(), Err(PayloadError::OverCapacity { .. })));
+    }
+
+    #[test]
+    fn the_sending_side_reports_an_overflow() {
+        let mut d = Detections {
+            count: 0,
+            _reserved: 0,
+            items: [Detection::default(); MAX_DETECTIONS],
+        };
+        let many = vec![Detection::default(); MAX_DETECTIONS + 1];
+        let err = d.set(&many).unwrap_err();
+        assert_eq!(
+            (err.requested, err.capacity),
+            (MAX_DETECTIONS + 1, MAX_DETECTIONS)
+        );
+        assert_eq!(d.count, 0, "nothing written on overflow");
+    }
+}
