@@ -151,7 +151,7 @@ impl Validate for OccupancyMap {
             "map",
             [self.resolution_m, self.origin_x_m, self.origin_y_m].map(f64::from),
         )?;
-        if !(self.resolution_m > 0.0) || self.width == 0 || self.height == 0 {
+        if self.resolution_m.is_nan() || self.resolution_m <= 0.0 || self.width == 0 || self.height == 0 {
             return Err(PayloadError::Invalid {
                 field: "map",
                 what: "empty grid or non-positive resolution",
