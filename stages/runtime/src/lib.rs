@@ -1,0 +1,30 @@
+//! # sarex-stage-runtime: the stage harness
+//!
+//! Every pipeline stage is its own process built on this crate:
+//!
+//! - [`StageConfig`]: who the stage is (name, index in the pipeline file), its parameters, where
+//!   its inputs come from, the run's iceoryx2 prefix and run directory;
+//! - [`Runtime`]: the iceoryx2 node under the run's prefix, the stage's counters, its `stats`
+//!   topic, and the event loop ([`Runtime::run`]): a WaitSet over one listener per input
+//!   (each topic is paired with an event service its publisher notifies after every send) and
+//!   an interval tick, or busy polling for the lowest latency;
+//! - [`Input`] and [`Output`]: typed ports. An input validates every sample
+//!   ([`sarex_ipc_types::Validate`]), counts and drops malformed ones, and counts sequence gaps
+//!   as dropped; an output loans its payload in place, stamps the common header (sequence,
+//!   frame, origin time, this stage's receive/start/publish times) and notifies.
+//!
+//! Service names: output `o` of stage `s` is the publish-subscribe service `"s.o"`, paired
+//! with the event service `"s.o.event"`; the stage's counters go to `"s.stats"`.
+//!
+//! SIGTERM and SIGINT end the loop after the current step; the stage then writes
+//! `<run-dir>/<stage>.summary.json` and exits 0.
+
+mod config;
+mod ports;
+mod runtime;
+mod stats;
+
+pub use config::{ConfigError, InputSpec, StageConfig};
+pub use ports::{Input, Output, Received, Stamp};
+pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, remove_run_resources};
+pub use stats::Counters;

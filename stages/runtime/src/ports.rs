@@ -1,0 +1,286 @@
+//! Typed input and output ports.
+
+use std::fmt::Debug;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use sarex_ipc_types::{CapacityError, MAX_TRACE_HOPS, SampleHeader, TraceHop, Validate, loan_default};
+
+use crate::config::ConfigError;
+use crate::runtime::{
+    MAX_BORROWED, MAX_BUFFER, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Runtime, RuntimeError, ipc,
+    monotonic_ns,
+};
+
+fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
+    ServiceName::new(name).map_err(ipc("service name"))
+}
+
+/// The publish-subscribe service `name` with the settings every side uses.
+fn pubsub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, SampleHeader>,
+    RuntimeError,
+> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .user_header::<SampleHeader>()
+        .history_size(1)
+        .subscriber_max_buffer_size(MAX_BUFFER)
+        .subscriber_max_borrowed_samples(MAX_BORROWED)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_publishers(MAX_PUBLISHERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(ipc(name))
+}
+
+fn event(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
+    let name = format!("{name}.event");
+    node.service_builder(&service_name(&name)?)
+        .event()
+        .max_nodes(MAX_NODES)
+        .max_listeners(MAX_SUBSCRIBERS)
+        .max_notifiers(MAX_PUBLISHERS)
+        .open_or_create()
+        .map_err(ipc(&name))
+}
+
+/// Where a derived sample comes from: the frame, its origin time and the trace so far, plus
+/// this stage's receive and start times.
+#[derive(Debug, Clone, Copy)]
+pub struct Stamp {
+    /// The header of the input sample (or a fresh one for a source).
+    pub header: SampleHeader,
+    /// When this stage took the input.
+    pub receive_ns: u64,
+    /// When this stage started processing it.
+    pub start_ns: u64,
+}
+
+impl Stamp {
+    /// A source's stamp for sensor frame `frame` taken at `origin_ns`.
+    pub fn origin(frame: u64, origin_ns: u64) -> Stamp {
+        let header = SampleHeader {
+            frame,
+            origin_ns,
+            ..SampleHeader::default()
+        };
+        Stamp {
+            header,
+            receive_ns: origin_ns,
+            start_ns: origin_ns,
+        }
+    }
+
+    /// Marks the start of processing now.
+    pub fn started(mut self) -> Stamp {
+        self.start_ns = monotonic_ns();
+        self
+    }
+}
+
+/// A received, validated sample.
+pub struct Received<T: Debug + ZeroCopySend + 'static> {
+    sample: Sample<ipc::Service, T, SampleHeader>,
+    /// When it was taken off the queue (monotonic ns).
+    pub receive_ns: u64,
+}
+
+impl<T: Debug + ZeroCopySend + 'static> Received<T> {
+    /// The payload (in shared memory: no copy).
+    pub fn payload(&self) -> &T {
+        self.sample.payload()
+    }
+
+    /// The common header.
+    pub fn header(&self) -> &SampleHeader {
+        self.sample.user_header()
+    }
+
+    /// The stamp for a sample derived from this one, processing starting now.
+    pub fn stamp(&self) -> Stamp {
+        Stamp {
+            header: *self.header(),
+            receive_ns: self.receive_ns,
+            start_ns: self.receive_ns,
+        }
+        .started()
+    }
+}
+
+/// An input port: a subscriber and its paired listener (attached to the stage's WaitSet).
+pub struct Input<T: Debug + ZeroCopySend + 'static> {
+    name: String,
+    subscriber: Subscriber<ipc::Service, T, SampleHeader>,
+    next_sequence: Option<u64>,
+}
+
+impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
+    /// Opens the input `name` of the stage as configured (error if it is not connected).
+    pub fn open(rt: &mut Runtime, name: &str) -> Result<Input<T>, RuntimeError> {
+        let spec = rt
+            .config
+            .inputs
+            .get(name)
+            .cloned()
+            .ok_or_else(|| ConfigError::MissingInput {
+                stage: rt.config.name.clone(),
+                input: name.to_owned(),
+            })?;
+        Self::open_service(rt, name, &spec.service, spec.queue)
+    }
+
+    /// Opens input `name` if the pipeline connects it.
+    pub fn open_optional(rt: &mut Runtime, name: &str) -> Result<Option<Input<T>>, RuntimeError> {
+        match rt.config.inputs.get(name).cloned() {
+            Some(spec) => Ok(Some(Self::open_service(rt, name, &spec.service, spec.queue)?)),
+            None => Ok(None),
+        }
+    }
+
+    fn open_service(
+        rt: &mut Runtime,
+        name: &str,
+        service: &str,
+        queue: usize,
+    ) -> Result<Input<T>, RuntimeError> {
+        let factory = pubsub::<T>(&rt.node, service)?;
+        let subscriber = factory
+            .subscriber_builder()
+            .buffer_size(queue.clamp(1, MAX_BUFFER))
+            .create()
+            .map_err(ipc(service))?;
+        let listener = event(&rt.node, service)?
+            .listener_builder()
+            .create()
+            .map_err(ipc(service))?;
+        rt.listeners.push(listener);
+        Ok(Input {
+            name: name.to_owned(),
+            subscriber,
+            next_sequence: None,
+        })
+    }
+
+    /// The port's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The next valid sample, if any. Malformed samples are counted and dropped (the stage
+    /// keeps running); gaps in the sequence numbers are counted as dropped.
+    pub fn receive(&mut self, rt: &mut Runtime) -> Result<Option<Received<T>>, RuntimeError> {
+        loop {
+            let Some(sample) = self.subscriber.receive().map_err(ipc("receive"))? else {
+                return Ok(None);
+            };
+            let receive_ns = monotonic_ns();
+            let sequence = sample.user_header().sequence;
+            if let Some(expected) = self.next_sequence
+                && sequence > expected
+            {
+                rt.counters.dropped += sequence - expected;
+            }
+            self.next_sequence = Some(sequence + 1);
+            let hops = sample.user_header().hops as usize;
+            match sample.payload().validate() {
+                Ok(()) if hops <= MAX_TRACE_HOPS => {
+                    rt.counters.received += 1;
+                    return Ok(Some(Received { sample, receive_ns }));
+                }
+                Ok(()) => {
+                    rt.counters.malformed += 1;
+                    eprintln!("{}: dropped a malformed sample: trace of {hops} hops", self.name);
+                }
+                Err(e) => {
+                    rt.counters.malformed += 1;
+                    eprintln!("{}: dropped a malformed sample: {e}", self.name);
+                }
+            }
+        }
+    }
+
+    /// The newest valid sample, skipping (but not counting as dropped) older queued ones.
+    pub fn latest(&mut self, rt: &mut Runtime) -> Result<Option<Received<T>>, RuntimeError> {
+        let mut newest = None;
+        while let Some(sample) = self.receive(rt)? {
+            newest = Some(sample);
+        }
+        Ok(newest)
+    }
+}
+
+/// An output port: a publisher and its paired notifier.
+pub struct Output<T: Debug + ZeroCopySend + 'static> {
+    name: String,
+    publisher: Publisher<ipc::Service, T, SampleHeader>,
+    notifier: Notifier<ipc::Service>,
+    sequence: u64,
+}
+
+impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
+    /// Creates output `name` of the stage: service `"<stage>.<name>"`.
+    pub fn create(rt: &mut Runtime, name: &str) -> Result<Output<T>, RuntimeError> {
+        let service = format!("{}.{name}", rt.config.name);
+        let publisher = pubsub::<T>(&rt.node, &service)?
+            .publisher_builder()
+            .create()
+            .map_err(ipc(&service))?;
+        let notifier = event(&rt.node, &service)?
+            .notifier_builder()
+            .create()
+            .map_err(ipc(&service))?;
+        Ok(Output {
+            name: name.to_owned(),
+            publisher,
+            notifier,
+            sequence: 0,
+        })
+    }
+
+    /// The port's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Loans a sample, lets `fill` build the payload in place (from zeroed defaults), stamps
+    /// the header — sequence, frame and origin from `stamp`, the trace so far plus this
+    /// stage's hop — sends it and notifies the subscribers' listeners.
+    pub fn publish(
+        &mut self,
+        rt: &mut Runtime,
+        stamp: &Stamp,
+        fill: impl FnOnce(&mut T) -> Result<(), CapacityError>,
+    ) -> Result<(), RuntimeError> {
+        let mut sample = loan_default(&self.publisher).map_err(ipc("loan"))?;
+        fill(sample.payload_mut())?;
+        let header = sample.user_header_mut();
+        *header = stamp.header;
+        header.sequence = self.sequence;
+        let publish_ns = monotonic_ns();
+        header.push_hop(TraceHop {
+            stage: rt.config.index,
+            _reserved: 0,
+            receive_ns: stamp.receive_ns,
+            start_ns: stamp.start_ns,
+            publish_ns,
+        });
+        sample.send().map_err(ipc("send"))?;
+        self.sequence += 1;
+        let _ = self.notifier.notify();
+        rt.counters.record_publish(
+            publish_ns.saturating_sub(stamp.start_ns),
+            publish_ns.saturating_sub(stamp.header.origin_ns),
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,282 @@
+//! The node, the event loop, the stats topic and the summary file.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use sarex_ipc_types::{CapacityError, SampleHeader, StageStats, loan_default};
+
+use crate::config::{ConfigError, StageConfig};
+use crate::stats::Counters;
+
+/// Monotonic clock (CLOCK_MONOTONIC), nanoseconds: comparable across the processes of one
+/// machine, which is what the trace hops need.
+pub fn monotonic_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// What a step asks the loop to do next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep waiting for samples.
+    Continue,
+    /// Stop the stage (e.g. the episode is over); the stage exits 0.
+    Stop,
+}
+
+/// Why the runtime failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// The stage's configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// iceoryx2 refused an operation (node, service, port or wait).
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// A payload to send does not fit its fixed capacity.
+    #[error("send-side capacity exceeded: {0}")]
+    Capacity(#[from] CapacityError),
+    /// The summary file could not be written.
+    #[error("writing {path}: {source}")]
+    Summary {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The stage's own processing failed.
+    #[error("{0}")]
+    Stage(String),
+}
+
+pub(crate) fn ipc<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> RuntimeError + '_ {
+    move |e| RuntimeError::Ipc(format!("{what}: {e:?}"))
+}
+
+/// Publish-subscribe services are created with these settings by whichever side comes
+/// first, so every opener asks for the same (settings are minimum requirements on open).
+pub(crate) const MAX_SUBSCRIBERS: usize = 8;
+pub(crate) const MAX_PUBLISHERS: usize = 2;
+pub(crate) const MAX_BUFFER: usize = 8;
+pub(crate) const MAX_BORROWED: usize = 4;
+pub(crate) const MAX_NODES: usize = 16;
+
+/// A stage's connection to the run: node, counters, stats topic, loop.
+pub struct Runtime {
+    /// Who the stage is and how it is configured.
+    pub config: StageConfig,
+    pub(crate) node: Node<ipc::Service>,
+    pub(crate) listeners: Vec<Listener<ipc::Service>>,
+    /// The stage's counters and histograms.
+    pub counters: Counters,
+    stats: Publisher<ipc::Service, StageStats, SampleHeader>,
+    stats_sequence: u64,
+    summary: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Runtime {
+    /// Creates the stage's node under the run's prefix and its stats topic.
+    pub fn new(config: StageConfig) -> Result<Runtime, RuntimeError> {
+        let mut ice = Config::default();
+        ice.global.prefix = FileName::new(config.prefix.as_bytes()).map_err(ipc("run prefix"))?;
+        let node_name = NodeName::new(&config.name).map_err(ipc("node name"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&ice)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(ipc("create node"))?;
+        let name = ServiceName::new(&format!("{}.stats", config.name)).map_err(ipc("stats service name"))?;
+        let service = node
+            .service_builder(&name)
+            .publish_subscribe::<StageStats>()
+            .user_header::<SampleHeader>()
+            .history_size(1)
+            .subscriber_max_buffer_size(MAX_BUFFER)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(ipc("stats service"))?;
+        let stats = service
+            .publisher_builder()
+            .create()
+            .map_err(ipc("stats publisher"))?;
+        Ok(Runtime {
+            config,
+            node,
+            listeners: Vec::new(),
+            counters: Counters::default(),
+            stats,
+            stats_sequence: 0,
+            summary: serde_json::Map::new(),
+        })
+    }
+
+    /// The node (for stages that need more than ports).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// Adds (or replaces) a key of the stage's summary file.
+    pub fn set_summary(&mut self, key: &str, value: serde_json::Value) {
+        self.summary.insert(key.to_owned(), value);
+    }
+
+    fn publish_stats(&mut self, state: u32, period_s: f64) {
+        let report = self.counters.report(self.config.index, state, period_s);
+        // Stats are best effort: a full or missing subscriber never stops the stage.
+        if let Ok(mut sample) = loan_default(&self.stats) {
+            *sample.payload_mut() = report;
+            sample.user_header_mut().sequence = self.stats_sequence;
+            sample.user_header_mut().origin_ns = monotonic_ns();
+            self.stats_sequence += 1;
+            let _ = sample.send();
+        }
+    }
+
+    /// Runs the loop: calls `step` whenever an input's event arrives, and at least every
+    /// `tick` (so a sample whose event was missed, e.g. one delivered as history to a
+    /// restarted stage, is still taken), until `step` returns [`Flow::Stop`] or SIGTERM/SIGINT
+    /// arrives. Publishes stats every 500 ms. In busy-poll mode it spins on `step` instead of
+    /// waiting. Writes the summary file at the end, also after an error.
+    pub fn run(
+        &mut self,
+        tick: Duration,
+        mut step: impl FnMut(&mut Runtime) -> Result<Flow, RuntimeError>,
+    ) -> Result<(), RuntimeError> {
+        let listeners = std::mem::take(&mut self.listeners);
+        let result = self.run_with(&listeners, tick, &mut step);
+        self.listeners = listeners;
+        self.publish_stats(2, 0.0);
+        let written = self.write_summary();
+        result.and(written)
+    }
+
+    fn run_with(
+        &mut self,
+        listeners: &[Listener<ipc::Service>],
+        tick: Duration,
+        step: &mut dyn FnMut(&mut Runtime) -> Result<Flow, RuntimeError>,
+    ) -> Result<(), RuntimeError> {
+        let period = Duration::from_millis(500);
+        let mut last_report = Instant::now();
+        self.publish_stats(1, 0.0);
+        if self.config.busy_poll {
+            loop {
+                if step(self)? == Flow::Stop {
+                    return Ok(());
+                }
+                for l in listeners {
+                    let _ = l.try_wait(|_| {});
+                }
+                if last_report.elapsed() >= period {
+                    if self.node.wait(Duration::ZERO).is_err() {
+                        return Ok(()); // termination requested
+                    }
+                    self.publish_stats(1, last_report.elapsed().as_secs_f64());
+                    last_report = Instant::now();
+                }
+                std::hint::spin_loop();
+            }
+        }
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(ipc("create waitset"))?;
+        let mut guards = Vec::with_capacity(listeners.len());
+        for l in listeners {
+            guards.push(waitset.attach_notification(l).map_err(ipc("attach listener"))?);
+        }
+        let _tick = waitset
+            .attach_interval(tick.min(period))
+            .map_err(ipc("attach interval"))?;
+        // Anything already queued (history, or samples sent before we attached).
+        if step(self)? == Flow::Stop {
+            return Ok(());
+        }
+        loop {
+            let outcome = waitset
+                .wait_and_process_once(|_| {
+                    // Drain every listener: an undrained one would wake us again at once.
+                    for l in listeners {
+                        let _ = l.try_wait(|_| {});
+                    }
+                    CallbackProgression::Continue
+                })
+                .map_err(ipc("wait"))?;
+            if matches!(
+                outcome,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
+                return Ok(());
+            }
+            if step(self)? == Flow::Stop {
+                return Ok(());
+            }
+            if last_report.elapsed() >= period {
+                self.publish_stats(1, last_report.elapsed().as_secs_f64());
+                last_report = Instant::now();
+            }
+        }
+    }
+
+    fn write_summary(&mut self) -> Result<(), RuntimeError> {
+        let mut doc = self.summary.clone();
+        doc.insert("stage".into(), self.config.name.clone().into());
+        doc.insert("counters".into(), self.counters.to_json());
+        let path = self
+            .config
+            .run_dir
+            .join(format!("{}.summary.json", self.config.name));
+        let text = serde_json::to_string_pretty(&serde_json::Value::Object(doc)).unwrap_or_default();
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .map_err(|source| RuntimeError::Summary {
+                path: path.display().to_string(),
+                source,
+            })
+    }
+}
+
+/// Removes every shared-memory and iceoryx2 file whose name contains the run's `prefix`
+/// (under /dev/shm and /tmp/iceoryx2) and returns what it removed. Call it once every process
+/// of the run has ended: iceoryx2 removes a node's own resources when the node drops, but the
+/// prefix's global management segment outlives the last node.
+pub fn remove_run_resources(prefix: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
+    fn visit(
+        dir: &std::path::Path,
+        prefix: &str,
+        removed: &mut Vec<std::path::PathBuf>,
+    ) -> std::io::Result<()> {
+        let entries = match std::fs::read_dir(dir) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(e),
+        };
+        for entry in entries {
+            let entry = entry?;
+            let path = entry.path();
+            let matches = entry.file_name().to_string_lossy().contains(prefix);
+            if entry.file_type()?.is_dir() {
+                visit(&path, prefix, removed)?;
+                if matches {
+                    let _ = std::fs::remove_dir(&path);
+                }
+            } else if matches {
+                std::fs::remove_file(&path)?;
+                removed.push(path);
+            }
+        }
+        Ok(())
+    }
+    let mut removed = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        visit(std::path::Path::new(dir), prefix, &mut removed)?;
+    }
+    Ok(removed)
+}

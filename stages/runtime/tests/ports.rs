@@ -1,0 +1,139 @@
+//! Two runtimes in one process talking over real iceoryx2 shared memory, each test under its
+//! own prefix, checked for leftovers in /dev/shm afterwards.
+
+use std::time::Duration;
+
+use sarex_ipc_types::{Detection, Detections};
+use sarex_stage_runtime::{
+    Flow, Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_run_resources,
+};
+
+fn prefix(test: &str) -> String {
+    format!("sxt{}{}_", std::process::id(), test)
+}
+
+/// After every node of the test is gone only the prefix's global management segment may be
+/// left (iceoryx2 keeps it past the last node); remove it and return anything else.
+fn leftovers(prefix: &str) -> Vec<String> {
+    remove_run_resources(prefix)
+        .unwrap()
+        .into_iter()
+        .map(|p| p.display().to_string())
+        .filter(|p| !p.ends_with(".global_mgmt"))
+        .collect()
+}
+
+/// Removes the prefix's resources even when the test panics.
+struct Cleanup(String);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = remove_run_resources(&self.0);
+    }
+}
+
+fn detection(class_id: u16, x: f32) -> Detection {
+    Detection {
+        class_id,
+        confidence: 0.8,
+        position_m: [x, 1.0, 0.5],
+        ..Detection::default()
+    }
+}
+
+#[test]
+fn samples_carry_the_trace_and_malformed_ones_are_counted_and_dropped() {
+    let prefix = prefix("a");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut source = Runtime::new(StageConfig::new("src", 0, &prefix, dir.path().into())).unwrap();
+        let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+        let config =
+            StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<Detections>::open(&mut sink, "in").unwrap();
+
+        let origin = monotonic_ns();
+        let stamp = Stamp::origin(7, origin);
+        out.publish(&mut source, &stamp, |d| d.set(&[detection(3, 1.0)]))
+            .unwrap();
+        out.publish(&mut source, &stamp, |d| d.set(&[detection(3, f32::NAN)]))
+            .unwrap();
+        out.publish(&mut source, &stamp, |d| {
+            d.set(&[detection(4, 2.0), detection(5, 3.0)])
+        })
+        .unwrap();
+
+        let first = input.receive(&mut sink).unwrap().expect("first sample");
+        assert_eq!(first.payload().as_slice(), &[detection(3, 1.0)]);
+        assert_eq!(first.header().frame, 7);
+        assert_eq!(first.header().origin_ns, origin);
+        assert_eq!(first.header().trace().len(), 1);
+        let hop = first.header().trace()[0];
+        assert_eq!(hop.stage, 0);
+        assert!(hop.publish_ns >= origin);
+        drop(first);
+        // The NaN sample is dropped and counted; the stage goes on with the next.
+        let third = input.receive(&mut sink).unwrap().expect("third sample");
+        assert_eq!(third.payload().as_slice().len(), 2);
+        assert_eq!(third.header().sequence, 2);
+        assert_eq!(sink.counters.malformed, 1);
+        assert_eq!(sink.counters.received, 2);
+        assert_eq!(
+            sink.counters.dropped, 0,
+            "a malformed sample is not a sequence gap"
+        );
+        assert_eq!(source.counters.published, 3);
+        assert!(input.receive(&mut sink).unwrap().is_none());
+    }
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
+#[test]
+fn the_loop_wakes_on_events_and_writes_a_summary() {
+    let prefix = prefix("b");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let config =
+            StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 2);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<Detections>::open(&mut sink, "in").unwrap();
+        let (p, run_dir) = (prefix.clone(), dir.path().to_path_buf());
+        let publisher = std::thread::spawn(move || {
+            // iceoryx2's ipc ports are not Send: the source lives on its own thread.
+            let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
+            let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+            for k in 0..5 {
+                std::thread::sleep(Duration::from_millis(20));
+                out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
+                    d.set(&[detection(1, k as f32)])
+                })
+                .unwrap();
+            }
+            source.counters.published
+        });
+        let mut seen = Vec::new();
+        sink.run(Duration::from_secs(5), |rt| {
+            while let Some(s) = input.receive(rt)? {
+                seen.push(s.header().frame);
+            }
+            Ok(if seen.len() == 5 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            })
+        })
+        .unwrap();
+        assert_eq!(seen, vec![0, 1, 2, 3, 4]);
+        assert_eq!(publisher.join().unwrap(), 5);
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("sink.summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["counters"]["received"], 5);
+    }
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
