@@ -19,7 +19,7 @@ mod payloads;
 mod validate;
 
 pub use payloads::*;
-pub use validate::{CapacityError, PayloadError, Validate};
+pub use validate::{CapacityError, PayloadError, Validate, validate_capacity};
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 

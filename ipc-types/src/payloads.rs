@@ -177,8 +177,8 @@ pub struct BasisMaps {
     pub num_values: u16,
     /// Clearances H.
     pub num_costmaps: u16,
-    /// Explicit padding.
-    pub _reserved: u32,
+    /// 1 when every target the semantic stage asked for has been found (the episode is over).
+    pub episode_done: u32,
     /// Class id of each value map's target.
     pub targets: [u16; MAX_TARGETS],
     /// Occupancy (1 = blocked) per cell, so the policy needs no second input for it.

@@ -59,7 +59,7 @@ pub struct CapacityError {
 }
 
 /// Checks `requested ≤ capacity` for the sending side.
-pub fn check_capacity(what: &'static str, requested: usize, capacity: usize) -> Result<(), CapacityError> {
+pub fn validate_capacity(what: &'static str, requested: usize, capacity: usize) -> Result<(), CapacityError> {
     if requested > capacity {
         return Err(CapacityError {
             what,
@@ -169,7 +169,7 @@ impl Detections {
 
     /// Replaces the contents with `detections`, checking the capacity.
     pub fn set(&mut self, detections: &[Detection]) -> Result<(), CapacityError> {
-        check_capacity("detections", detections.len(), MAX_DETECTIONS)?;
+        validate_capacity("detections", detections.len(), MAX_DETECTIONS)?;
         self.items[..detections.len()].copy_from_slice(detections);
         self.count = detections.len() as u32;
         Ok(())

@@ -1,0 +1,237 @@
+//! # The value-map stage
+//!
+//! For the search targets that are not found yet (at most K), builds the value maps V_i over
+//! the occupancy map's cell centres from the fused detections (planar metric, eq. 3.5), the
+//! costmaps from the exact distance transform of the map, and the basis φ = [V_1..V_K,
+//! 1 − C_1..1 − C_H] normalised onto [−R_min, 1] (method.md §3). With a depth input it also
+//! estimates each target's position over the sensor's field of view (a fixed grid of depth
+//! pixels back-projected to 3-D, "3d" metric, the arg-max of eq. 3.6).
+
+use std::time::Duration;
+
+use sarex_core::costmap::{self, Basis};
+use sarex_core::semantics::SemanticModel;
+use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
+use sarex_ipc_types::{
+    BasisMaps, CELL_FREE, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_TARGETS, OccupancyMap, SemanticState,
+    TargetEstimate, TargetEstimates, validate_capacity,
+};
+use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
+use serde::Deserialize;
+
+/// The stage's parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// The semantic model file (its spatial relations), relative to the pipeline file.
+    pub model: String,
+    /// Floor (m) on every relation's standard deviation.
+    pub sigma_min: f64,
+    /// Lower end of the basis range [−R_min, 1].
+    pub r_min: f64,
+    /// Costmap radii (m), one clearance basis function each (at most 3).
+    pub radii_m: Vec<f64>,
+    /// Most value maps K (at most 4).
+    pub targets: usize,
+    /// Field-of-view sampling: every `fov_stride`-th depth pixel in both directions.
+    pub fov_stride: u32,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            model: "models/household.json".into(),
+            sigma_min: spatial::DEFAULT_SIGMA_MIN,
+            r_min: costmap::DEFAULT_R_MIN,
+            radii_m: costmap::DEFAULT_RADII_M.to_vec(),
+            targets: 2,
+            fov_stride: 8,
+        }
+    }
+}
+
+/// The fused detections of a semantic state, as the spatial model's detections.
+pub fn detections(state: &SemanticState) -> Vec<SpatialDetection> {
+    (0..usize::from(state.num_classes))
+        .filter(|&i| state.confidence[i] > 0.0)
+        .map(|i| SpatialDetection {
+            class: i,
+            position: state.position_m[i].map(f64::from),
+            confidence: f64::from(state.confidence[i]).min(1.0),
+        })
+        .collect()
+}
+
+/// The targets still to be found, in the state's order, at most `k`.
+pub fn open_targets(state: &SemanticState, k: usize) -> Vec<usize> {
+    state
+        .target_ids()
+        .iter()
+        .zip(&state.found_frame)
+        .filter(|(_, f)| **f == u64::MAX)
+        .map(|(&t, _)| usize::from(t))
+        .take(k)
+        .collect()
+}
+
+/// Builds the basis over `map` for the open targets of `state` (the stage's algorithm).
+pub fn build_basis(
+    model: &SemanticModel,
+    params: &Params,
+    state: &SemanticState,
+    map: &OccupancyMap,
+) -> Result<(Basis, Vec<usize>), RuntimeError> {
+    let (w, h) = (map.width as usize, map.height as usize);
+    let grid = GridSpec {
+        width: w,
+        height: h,
+        resolution: f64::from(map.resolution_m),
+        origin: [f64::from(map.origin_x_m), f64::from(map.origin_y_m)],
+        z: 0.0,
+    };
+    let found = detections(state);
+    let targets = open_targets(state, params.targets);
+    let mut value_maps = Vec::with_capacity(targets.len());
+    for &t in &targets {
+        let values = model
+            .spatial
+            .value_grid(t, &grid, &found, Metric::Planar, params.sigma_min)
+            .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+        value_maps.push((model.objects[t].clone(), values));
+    }
+    let occupied: Vec<bool> = map.cells[..w * h].iter().map(|&c| c != CELL_FREE).collect();
+    let free: Vec<bool> = occupied.iter().map(|o| !o).collect();
+    let distance = costmap::distance_transform(w, h, &occupied, grid.resolution)
+        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    let basis = Basis::build(w, h, value_maps, &distance, &params.radii_m, &free, params.r_min)
+        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    Ok((basis, targets))
+}
+
+/// Writes `basis` into the payload.
+pub fn fill_basis(
+    out: &mut BasisMaps,
+    basis: &Basis,
+    targets: &[usize],
+    map: &OccupancyMap,
+    done: bool,
+) -> Result<(), CapacityError> {
+    validate_capacity("value maps", targets.len(), MAX_TARGETS)?;
+    validate_capacity("costmaps", basis.len() - targets.len(), MAX_COSTMAPS)?;
+    let cells = basis.width * basis.height;
+    out.width = basis.width as u32;
+    out.height = basis.height as u32;
+    out.num_values = targets.len() as u16;
+    out.num_costmaps = (basis.len() - targets.len()) as u16;
+    out.episode_done = u32::from(done);
+    for (k, &t) in targets.iter().enumerate() {
+        out.targets[k] = t as u16;
+    }
+    for s in 0..cells {
+        out.blocked[s] = u8::from(map.cells[s] != CELL_FREE);
+    }
+    for (row, feature) in out.features.iter_mut().zip(&basis.features) {
+        for (o, &v) in row[..cells].iter_mut().zip(feature) {
+            *o = v as f32;
+        }
+    }
+    Ok(())
+}
+
+/// Field-of-view target estimates: each open target's arg-max of V_i over the back-projected
+/// depth pixels (every `stride`-th), "3d" metric.
+pub fn fov_estimates(
+    model: &SemanticModel,
+    params: &Params,
+    state: &SemanticState,
+    depth: &DepthFrame,
+    targets: &[usize],
+) -> Vec<TargetEstimate> {
+    let k = depth.intrinsics;
+    let pose = depth.pose;
+    let (sin, cos) = pose.yaw_rad.sin_cos();
+    let stride = params.fov_stride.max(1) as usize;
+    let mut points = Vec::new();
+    for v in (0..k.height as usize).step_by(stride) {
+        for u in (0..k.width as usize).step_by(stride) {
+            let mm = depth.depth_mm[v * k.width as usize + u];
+            if mm == 0 {
+                continue;
+            }
+            let d = f64::from(mm) / 1000.0;
+            let right = (u as f64 + 0.5 - f64::from(k.cx)) / f64::from(k.fx) * d;
+            let down = (v as f64 + 0.5 - f64::from(k.cy)) / f64::from(k.fy) * d;
+            points.push([
+                pose.x_m + d * cos + right * sin,
+                pose.y_m + d * sin - right * cos,
+                pose.camera_height_m - down,
+            ]);
+        }
+    }
+    let found = detections(state);
+    targets
+        .iter()
+        .filter_map(|&t| {
+            let values = model
+                .spatial
+                .value_map(t, &points, &found, Metric::ThreeD, params.sigma_min)
+                .ok()?;
+            let best = spatial::argmax(&values)?;
+            Some(TargetEstimate {
+                class_id: t as u16,
+                _reserved: 0,
+                value: values[best] as f32,
+                position_m: points[best].map(|v| v as f32),
+            })
+        })
+        .collect()
+}
+
+/// Runs the stage: one basis per semantic state (with the latest map).
+pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
+    let params: Params = config.params()?;
+    let model = sarex_semantic_stage::load_model(&config.resolve(&params.model))?;
+    let mut rt = Runtime::new(config)?;
+    let mut state_in = Input::<SemanticState>::open(&mut rt, "state")?;
+    let mut map_in = Input::<OccupancyMap>::open(&mut rt, "map")?;
+    let mut depth_in = Input::<DepthFrame>::open_optional(&mut rt, "depth")?;
+    let mut basis_out = Output::<BasisMaps>::create(&mut rt, "basis")?;
+    let mut targets_out = Output::<TargetEstimates>::create(&mut rt, "targets")?;
+    let mut map = None;
+    let mut depth = None;
+    let mut pending = None;
+    rt.run(Duration::from_millis(100), |rt| {
+        if let Some(m) = map_in.latest(rt)? {
+            map = Some(m);
+        }
+        if let Some(input) = depth_in.as_mut()
+            && let Some(d) = input.latest(rt)?
+        {
+            depth = Some(d);
+        }
+        if let Some(s) = state_in.latest(rt)? {
+            pending = Some(s);
+        }
+        let (Some(state), Some(map)) = (pending.as_ref(), map.as_ref()) else {
+            return Ok(Flow::Continue);
+        };
+        let stamp = state.stamp();
+        let s = state.payload();
+        let done = s.targets_len > 0 && open_targets(s, MAX_TARGETS).is_empty();
+        let (basis, targets) = build_basis(&model, &params, s, map.payload())?;
+        basis_out.publish(rt, &stamp, |out| {
+            fill_basis(out, &basis, &targets, map.payload(), done)
+        })?;
+        if let Some(d) = depth.as_ref() {
+            let estimates = fov_estimates(&model, &params, s, d.payload(), &targets);
+            targets_out.publish(rt, &stamp, |out| {
+                validate_capacity("target estimates", estimates.len(), MAX_TARGETS)?;
+                out.count = estimates.len() as u32;
+                out.items[..estimates.len()].copy_from_slice(&estimates);
+                Ok(())
+            })?;
+        }
+        pending = None;
+        Ok(Flow::Continue)
+    })
+}
