@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Regenerates the models the bundled pipelines use, with the foundation's own tools.
+# Deterministic: the same seeds give the same models (the weights files also record how long
+# learning took, which varies).
+set -euo pipefail
+cd "$(dirname "$0")"
+sarex() { cargo run --quiet --release -- "$@"; }
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+
+# Semantic model over the household vocabulary, in the simulator's class order.
+objects=table,chair,plate,fork,knife,spoon,bowl,glass,cup,mug,bottle,stove,pan,pot,cutting_board,desk,monitor,keyboard,mouse,laptop,notebook,pen,lamp,sofa,book,sink,sponge,detergent,broom
+concepts=eating,drinking,cooking,working,reading,cleaning
+sarex gen scenes --count 5000 --seed 1 --out "$tmp/scenes.jsonl"
+sarex learn semantics --scenes "$tmp/scenes.jsonl" --objects "$objects" --concepts "$concepts" --out household.json
+
+# Reward weights, one file per learner, from 32 expert demonstrations on a generated house.
+sarex gen demos --seed 1 --count 32 --length 40 --out "$tmp/demos.jsonl" --basis-out "$tmp/basis.json"
+for method in lfd projection maxent; do
+  sarex learn reward --method "$method" --demos "$tmp/demos.jsonl" --basis "$tmp/basis.json" --out "weights-$method.json"
+done
