@@ -25,6 +25,6 @@ mod runtime;
 mod stats;
 
 pub use config::{ConfigError, InputSpec, StageConfig};
-pub use ports::{Input, Output, Received, Stamp};
+pub use ports::{Input, Loaned, Output, Received, Stamp};
 pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, remove_run_resources};
 pub use stats::Counters;

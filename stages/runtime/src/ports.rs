@@ -219,6 +219,18 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
     }
 }
 
+/// A loaned, not yet sent sample of an [`Output`].
+pub struct Loaned<T: Debug + ZeroCopySend + 'static> {
+    sample: iceoryx2::sample_mut::SampleMut<ipc::Service, T, SampleHeader>,
+}
+
+impl<T: Debug + ZeroCopySend + 'static> Loaned<T> {
+    /// The payload, in shared memory.
+    pub fn payload_mut(&mut self) -> &mut T {
+        self.sample.payload_mut()
+    }
+}
+
 /// An output port: a publisher and its paired notifier.
 pub struct Output<T: Debug + ZeroCopySend + 'static> {
     name: String,
@@ -252,17 +264,19 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         &self.name
     }
 
-    /// Loans a sample, lets `fill` build the payload in place (from zeroed defaults), stamps
-    /// the header — sequence, frame and origin from `stamp`, the trace so far plus this
-    /// stage's hop — sends it and notifies the subscribers' listeners.
-    pub fn publish(
-        &mut self,
-        rt: &mut Runtime,
-        stamp: &Stamp,
-        fill: impl FnOnce(&mut T) -> Result<(), CapacityError>,
-    ) -> Result<(), RuntimeError> {
-        let mut sample = loan_default(&self.publisher).map_err(ipc("loan"))?;
-        fill(sample.payload_mut())?;
+    /// Loans a sample whose payload is initialised in place to zeroed defaults; fill it
+    /// through [`Loaned::payload_mut`], then [`Output::send`] it. Two outputs can hold loans at
+    /// once (e.g. a depth and a segmentation frame rendered by one call).
+    pub fn loan(&self) -> Result<Loaned<T>, RuntimeError> {
+        Ok(Loaned {
+            sample: loan_default(&self.publisher).map_err(ipc("loan"))?,
+        })
+    }
+
+    /// Stamps the header — sequence, frame and origin from `stamp`, the trace so far plus
+    /// this stage's hop — sends the loaned sample and notifies the subscribers' listeners.
+    pub fn send(&mut self, rt: &mut Runtime, stamp: &Stamp, loaned: Loaned<T>) -> Result<(), RuntimeError> {
+        let mut sample = loaned.sample;
         let header = sample.user_header_mut();
         *header = stamp.header;
         header.sequence = self.sequence;
@@ -282,5 +296,17 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
             publish_ns.saturating_sub(stamp.header.origin_ns),
         );
         Ok(())
+    }
+
+    /// [`Output::loan`], `fill`, [`Output::send`].
+    pub fn publish(
+        &mut self,
+        rt: &mut Runtime,
+        stamp: &Stamp,
+        fill: impl FnOnce(&mut T) -> Result<(), CapacityError>,
+    ) -> Result<(), RuntimeError> {
+        let mut loaned = self.loan()?;
+        fill(loaned.payload_mut())?;
+        self.send(rt, stamp, loaned)
     }
 }

@@ -1,0 +1,342 @@
+//! The sensor-bridge stage: the pipeline's source. The `sim` source renders depth and
+//! segmentation frames of the simulated household from the robot's pose, publishes them with
+//! the pose and the occupancy map, and moves the robot when an action arrives.
+//!
+//! Clocks:
+//! - `lockstep`: frame k + 1 is rendered once the action for frame k has arrived, so a
+//!   closed-loop episode is deterministic for a given seed and runs as fast as the stages
+//!   allow;
+//! - `realtime`: frames at a fixed `rate_hz`; the latest action is applied before each frame.
+//!
+//! The episode ends (the stage exits 0) when an action says every target was found, or when
+//! the step budget is spent. The `replay` source is fed from an MCAP recording.
+
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sarex_core::mdp::Action;
+use sarex_ipc_types::{
+    ActionCommand, CELL_FREE, CELL_OCCUPIED, DepthFrame, MAX_MAP_CELLS, MAX_PIXELS, OccupancyMap, RobotPose,
+    STATUS_DONE, STATUS_MOVING, SegmentationFrame, validate_capacity,
+};
+use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
+use serde::Deserialize;
+
+use crate::sim::{Camera, CameraSpec, FrameMut, Noise, Pose, SimWorld};
+
+/// Where frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// The closed-loop simulator.
+    Sim,
+    /// An MCAP recording.
+    Replay,
+}
+
+/// When frames are produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Frame k + 1 after the action for frame k.
+    Lockstep,
+    /// A fixed frame rate; the latest action is applied.
+    Realtime,
+}
+
+/// The stage's parameters.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// Frame source.
+    pub source: Source,
+    /// Frame clock.
+    pub clock: Clock,
+    /// Frame rate of the realtime clock (Hz).
+    pub rate_hz: f64,
+    /// Image width (pixels).
+    pub image_width: usize,
+    /// Image height (pixels).
+    pub image_height: usize,
+    /// Horizontal field of view (degrees).
+    pub fov_deg: f64,
+    /// Depth range (m).
+    pub max_range_m: f64,
+    /// Proportional depth noise (m per m).
+    pub depth_noise_m: f64,
+    /// Probability that a labelled pixel gets a wrong class.
+    pub label_confusion: f64,
+    /// Slip probability of the motion model.
+    pub slip: f64,
+    /// World width (cells).
+    pub world_width: usize,
+    /// World height (cells).
+    pub world_height: usize,
+    /// Cell side (m).
+    pub resolution_m: f64,
+    /// The recording, for the replay source.
+    pub recording: Option<String>,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            source: Source::Sim,
+            clock: Clock::Lockstep,
+            rate_hz: 30.0,
+            image_width: 320,
+            image_height: 240,
+            fov_deg: 70.0,
+            max_range_m: 6.0,
+            depth_noise_m: 0.01,
+            label_confusion: 0.02,
+            slip: 0.1,
+            world_width: 64,
+            world_height: 64,
+            resolution_m: 0.125,
+            recording: None,
+        }
+    }
+}
+
+/// Height of the camera above the floor (m).
+pub const CAMERA_HEIGHT_M: f64 = 1.0;
+
+/// The simulated robot and its sensor: world, camera, pose, noise streams.
+pub struct Simulation {
+    world: SimWorld,
+    camera: Camera,
+    noise: Noise,
+    motion: sarex_core::mdp::GridMdp,
+    pose: Pose,
+    step: u32,
+    render_rng: ChaCha8Rng,
+    motion_rng: ChaCha8Rng,
+}
+
+impl Simulation {
+    /// A simulation of the household world for `seed`.
+    pub fn new(params: &Params, seed: u64) -> Result<Simulation, String> {
+        validate_capacity(
+            "image pixels",
+            params.image_width * params.image_height,
+            MAX_PIXELS,
+        )
+        .map_err(|e| e.to_string())?;
+        validate_capacity(
+            "map cells",
+            params.world_width * params.world_height,
+            MAX_MAP_CELLS,
+        )
+        .map_err(|e| e.to_string())?;
+        let world = SimWorld::household(seed, params.world_width, params.world_height, params.resolution_m)
+            .map_err(|e| e.to_string())?
+            .with_furniture_labels(true);
+        let camera = Camera::new(CameraSpec {
+            width: params.image_width,
+            height: params.image_height,
+            fov_deg: params.fov_deg,
+            max_range_m: params.max_range_m,
+            camera_height_m: CAMERA_HEIGHT_M,
+        })
+        .map_err(|e| e.to_string())?;
+        let motion = world.motion_model(params.slip).map_err(|e| e.to_string())?;
+        let pose = world.start_pose(seed);
+        Ok(Simulation {
+            world,
+            camera,
+            noise: Noise {
+                depth_std_m: params.depth_noise_m,
+                label_confusion: params.label_confusion,
+                confidence_mean: 0.85,
+                confidence_jitter: 0.1,
+            },
+            motion,
+            pose,
+            step: 0,
+            render_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45),
+            motion_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0707),
+        })
+    }
+
+    /// The robot's pose payload.
+    pub fn robot_pose(&self) -> RobotPose {
+        self.world.robot_pose(&self.pose, CAMERA_HEIGHT_M, self.step)
+    }
+
+    /// Renders the current view into the frame payloads.
+    pub fn render(
+        &mut self,
+        depth: &mut DepthFrame,
+        segmentation: &mut SegmentationFrame,
+    ) -> Result<(), String> {
+        let intrinsics = self.camera.intrinsics();
+        depth.intrinsics = intrinsics;
+        depth.pose = self.robot_pose();
+        segmentation.width = intrinsics.width;
+        segmentation.height = intrinsics.height;
+        segmentation.num_classes = self.world.num_classes() as u32;
+        let out = FrameMut {
+            depth_mm: &mut depth.depth_mm,
+            class_id: &mut segmentation.class_id,
+            confidence: &mut segmentation.confidence,
+        };
+        self.world
+            .render(
+                &self.pose,
+                &mut self.camera,
+                &self.noise,
+                &mut self.render_rng,
+                out,
+            )
+            .map_err(|e| e.to_string())
+    }
+
+    /// Writes the occupancy map.
+    pub fn map(&self, map: &mut OccupancyMap) {
+        map.width = self.world.width() as u32;
+        map.height = self.world.height() as u32;
+        map.resolution_m = self.world.resolution_m() as f32;
+        map.origin_x_m = 0.0;
+        map.origin_y_m = 0.0;
+        for (cell, &occupied) in map.cells.iter_mut().zip(self.world.occupancy()) {
+            *cell = if occupied { CELL_OCCUPIED } else { CELL_FREE };
+        }
+    }
+
+    /// Applies one action (with the motion model's slip).
+    pub fn apply(&mut self, action: Action) {
+        let u: f64 = self.motion_rng.random();
+        self.pose = self.world.step_with(&self.motion, &self.pose, action, u);
+        self.step += 1;
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u32 {
+        self.step
+    }
+
+    /// The simulated world (ground truth, for summaries and tests).
+    pub fn world(&self) -> &SimWorld {
+        &self.world
+    }
+}
+
+struct Outputs {
+    depth: Output<DepthFrame>,
+    segmentation: Output<SegmentationFrame>,
+    pose: Output<RobotPose>,
+    map: Output<OccupancyMap>,
+}
+
+impl Outputs {
+    fn publish_frame(
+        &mut self,
+        rt: &mut Runtime,
+        sim: &mut Simulation,
+        frame: u64,
+    ) -> Result<(), RuntimeError> {
+        let stamp = Stamp::origin(frame, monotonic_ns());
+        let pose = sim.robot_pose();
+        self.pose.publish(rt, &stamp, |p| {
+            *p = pose;
+            Ok(())
+        })?;
+        self.map.publish(rt, &stamp, |m| {
+            sim.map(m);
+            Ok(())
+        })?;
+        // Depth and segmentation come from one render into both loaned samples.
+        let mut depth = self.depth.loan()?;
+        let mut segmentation = self.segmentation.loan()?;
+        sim.render(depth.payload_mut(), segmentation.payload_mut())
+            .map_err(RuntimeError::Stage)?;
+        self.segmentation.send(rt, &stamp, segmentation)?;
+        self.depth.send(rt, &stamp, depth)
+    }
+}
+
+/// Runs the stage.
+pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
+    let params: Params = config.params()?;
+    if params.source == Source::Replay {
+        return Err(RuntimeError::Stage(
+            "the replay source needs an MCAP recording; it arrives with `sarex play` (record/replay)".into(),
+        ));
+    }
+    let mut sim = Simulation::new(&params, config.seed).map_err(RuntimeError::Stage)?;
+    let max_steps = config.max_steps;
+    let mut rt = Runtime::new(config)?;
+    let mut action_in = Input::<ActionCommand>::open_optional(&mut rt, "action")?;
+    let mut outputs = Outputs {
+        depth: Output::create(&mut rt, "depth")?,
+        segmentation: Output::create(&mut rt, "segmentation")?,
+        pose: Output::create(&mut rt, "pose")?,
+        map: Output::create(&mut rt, "map")?,
+    };
+    let start = sim.robot_pose();
+    let mut frame = 0u64;
+    let mut outcome = "interrupted";
+    let period = Duration::from_secs_f64(1.0 / params.rate_hz.max(0.1));
+    let mut next_frame = Instant::now();
+    let mut latest_action: Option<ActionCommand> = None;
+    outputs.publish_frame(&mut rt, &mut sim, frame)?;
+    let result = rt.run(period.min(Duration::from_millis(100)), |rt| {
+        let mut acted = None;
+        if let Some(input) = action_in.as_mut() {
+            while let Some(a) = input.receive(rt)? {
+                if params.clock == Clock::Realtime || a.header().frame == frame {
+                    acted = Some(*a.payload());
+                }
+            }
+        }
+        match params.clock {
+            Clock::Lockstep => {
+                let Some(action) = acted else {
+                    return Ok(Flow::Continue);
+                };
+                if action.status == STATUS_DONE {
+                    outcome = "all targets found";
+                    return Ok(Flow::Stop);
+                }
+                if action.status == STATUS_MOVING {
+                    sim.apply(Action::from_index(usize::from(action.action)).unwrap_or(Action::Forward));
+                }
+            }
+            Clock::Realtime => {
+                if acted.is_some() {
+                    latest_action = acted;
+                }
+                if Instant::now() < next_frame {
+                    return Ok(Flow::Continue);
+                }
+                next_frame += period;
+                if let Some(action) = latest_action.take() {
+                    if action.status == STATUS_DONE {
+                        outcome = "all targets found";
+                        return Ok(Flow::Stop);
+                    }
+                    if action.status == STATUS_MOVING {
+                        sim.apply(Action::from_index(usize::from(action.action)).unwrap_or(Action::Forward));
+                    }
+                }
+            }
+        }
+        if u64::from(sim.steps()) >= max_steps {
+            outcome = "step budget";
+            return Ok(Flow::Stop);
+        }
+        frame += 1;
+        outputs.publish_frame(rt, &mut sim, frame)?;
+        rt.set_summary("steps", sim.steps().into());
+        Ok(Flow::Continue)
+    });
+    rt.set_summary("steps", sim.steps().into());
+    rt.set_summary("frames", (frame + 1).into());
+    rt.set_summary("outcome", outcome.into());
+    rt.set_summary("start", serde_json::json!({"x_m": start.x_m, "y_m": start.y_m}));
+    let end = sim.robot_pose();
+    rt.set_summary("end", serde_json::json!({"x_m": end.x_m, "y_m": end.y_m}));
+    result
+}
