@@ -36,6 +36,13 @@ pub enum Command {
     /// The offline demo: scenes, semantic model, a query in a generated house, a value map,
     /// a solved MDP and the three reward learners, in a temporary directory.
     Demo(DemoArgs),
+    /// Validate a pipeline file without starting anything; reports every problem, located.
+    Check(CheckArgs),
+    /// Run a pipeline: every stage as a supervised child process, until the episode ends.
+    Run(RunArgs),
+    /// Run one built-in stage (what `sarex run` starts, one process per stage).
+    #[command(hide = true)]
+    Stage(StageArgs),
 }
 
 /// `sarex gen ...`
@@ -338,4 +345,65 @@ pub struct DemoArgs {
     /// Keep the generated files in this directory instead of a temporary one.
     #[arg(long)]
     pub keep: Option<PathBuf>,
+}
+
+/// `sarex check`
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// The pipeline file.
+    pub file: PathBuf,
+}
+
+/// `sarex run`
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The pipeline file.
+    #[arg(default_value = "pipelines/default.toml")]
+    pub file: PathBuf,
+    /// Step budget (default: the file's `max_steps`).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Wall-time limit in seconds (default: the file's `wall_time_s`).
+    #[arg(long)]
+    pub wall_time: Option<f64>,
+    /// Seed passed to every stage (default: the file's `seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// No live status area: one status line per stage every 5 s.
+    #[arg(long)]
+    pub headless: bool,
+    /// Keep the stages' files (summaries) in this directory instead of a temporary one.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+}
+
+/// `sarex stage KIND`: the arguments the launcher gives every stage process.
+#[derive(Debug, Args)]
+pub struct StageArgs {
+    /// The stage kind (sensor-bridge, segmentation-adapter, semantic, valuemap, policy).
+    pub kind: String,
+    /// The pipeline file.
+    #[arg(long)]
+    pub pipeline: PathBuf,
+    /// The stage's name in it.
+    #[arg(long)]
+    pub stage: String,
+    /// The stage's index in it (default: its position in the file).
+    #[arg(long)]
+    pub index: Option<u32>,
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// The run directory (summary and pid files).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// Seed (default: the file's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Step budget (default: the file's).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Spin on the inputs instead of waiting on events.
+    #[arg(long)]
+    pub busy_poll: bool,
 }

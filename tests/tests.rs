@@ -3,6 +3,8 @@
 
 mod common;
 mod input_errors;
+mod pipeline_run;
 mod reward_cli;
 mod semantics_cli;
 mod solve_cli;
+mod stage_process;

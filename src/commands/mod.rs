@@ -1,13 +1,16 @@
 //! One module per subcommand; each turns arguments into calls on `sarex-core`.
 
 mod bench;
+mod check;
 mod demo;
 mod eval;
 mod generate;
 mod learn;
 mod query;
 mod reward;
+mod run;
 mod solve;
+mod stage;
 
 use crate::cli::{Command, Eval, Gen, Learn};
 
@@ -24,6 +27,9 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Eval(Eval::Irl(args)) => eval::irl(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Check(args) => check::check(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Stage(args) => stage::run(&args),
     }
 }
 

@@ -44,7 +44,7 @@ pub struct Furniture {
     pub concept: usize,
     /// First column, first row, and one past the last column and row, of the block.
     pub cells: [usize; 4],
-    /// Height of the top surface (m).
+    /// Height of the top surface (m): below the centroid of every object the concept places.
     pub height_m: f64,
 }
 
@@ -177,7 +177,14 @@ impl World {
             let row = rng.random_range(lo_r..hi_r);
             block(col, row, col + fw, row + fh, &mut occupied);
             let info = &vocabulary.concepts[concept];
-            let height_m = vocabulary.classes[info.anchor].height_m * 2.0;
+            // The top surface: twice the anchor's centroid height, but below the centroid of
+            // every member, so the objects placed on it stand on (not inside) the block.
+            let lowest_member = info
+                .members
+                .iter()
+                .map(|m| vocabulary.classes[m.class].height_m)
+                .fold(f64::INFINITY, f64::min);
+            let height_m = (vocabulary.classes[info.anchor].height_m * 2.0).min(lowest_member - 0.02).max(0.3);
             furniture.push(Furniture {
                 class: info.anchor,
                 concept,

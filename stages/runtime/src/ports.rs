@@ -234,7 +234,7 @@ impl<T: Debug + ZeroCopySend + 'static> Loaned<T> {
 /// An output port: a publisher and its paired notifier.
 pub struct Output<T: Debug + ZeroCopySend + 'static> {
     name: String,
-    publisher: Publisher<ipc::Service, T, SampleHeader>,
+    publisher: std::rc::Rc<Publisher<ipc::Service, T, SampleHeader>>,
     notifier: Notifier<ipc::Service>,
     sequence: u64,
 }
@@ -243,10 +243,13 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     /// Creates output `name` of the stage: service `"<stage>.<name>"`.
     pub fn create(rt: &mut Runtime, name: &str) -> Result<Output<T>, RuntimeError> {
         let service = format!("{}.{name}", rt.config.name);
-        let publisher = pubsub::<T>(&rt.node, &service)?
-            .publisher_builder()
-            .create()
-            .map_err(ipc(&service))?;
+        let publisher = std::rc::Rc::new(
+            pubsub::<T>(&rt.node, &service)?
+                .publisher_builder()
+                .create()
+                .map_err(ipc(&service))?,
+        );
+        rt.publishers.push(publisher.clone());
         let notifier = event(&rt.node, &service)?
             .notifier_builder()
             .create()

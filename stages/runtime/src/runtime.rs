@@ -4,6 +4,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use sarex_ipc_types::{CapacityError, SampleHeader, StageStats, loan_default};
@@ -70,6 +71,10 @@ pub struct Runtime {
     pub config: StageConfig,
     pub(crate) node: Node<ipc::Service>,
     pub(crate) listeners: Vec<Listener<ipc::Service>>,
+    /// The outputs' publishers, refreshed on every tick so that a subscriber that connects
+    /// late (a restarted stage) gets the last sample as history without waiting for the
+    /// next send.
+    pub(crate) publishers: Vec<std::rc::Rc<dyn UpdateConnections>>,
     /// The stage's counters and histograms.
     pub counters: Counters,
     stats: Publisher<ipc::Service, StageStats, SampleHeader>,
@@ -94,11 +99,7 @@ impl Runtime {
             .service_builder(&name)
             .publish_subscribe::<StageStats>()
             .user_header::<SampleHeader>()
-            .history_size(1)
-            .subscriber_max_buffer_size(MAX_BUFFER)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
-            .max_nodes(MAX_NODES)
+            // Default QoS: the launcher may create this service first, with the defaults.
             .open_or_create()
             .map_err(ipc("stats service"))?;
         let stats = service
@@ -109,6 +110,7 @@ impl Runtime {
             config,
             node,
             listeners: Vec::new(),
+            publishers: Vec::new(),
             counters: Counters::default(),
             stats,
             stats_sequence: 0,
@@ -174,6 +176,7 @@ impl Runtime {
                     let _ = l.try_wait(|_| {});
                 }
                 if last_report.elapsed() >= period {
+                    self.refresh_connections();
                     if self.node.wait(Duration::ZERO).is_err() {
                         return Ok(()); // termination requested
                     }
@@ -191,9 +194,9 @@ impl Runtime {
         for l in listeners {
             guards.push(waitset.attach_notification(l).map_err(ipc("attach listener"))?);
         }
-        let _tick = waitset
-            .attach_interval(tick.min(period))
-            .map_err(ipc("attach interval"))?;
+        let tick = tick.min(period);
+        let _tick = waitset.attach_interval(tick).map_err(ipc("attach interval"))?;
+        let mut last_refresh = Instant::now();
         // Anything already queued (history, or samples sent before we attached).
         if step(self)? == Flow::Stop {
             return Ok(());
@@ -217,10 +220,20 @@ impl Runtime {
             if step(self)? == Flow::Stop {
                 return Ok(());
             }
+            if last_refresh.elapsed() >= tick {
+                self.refresh_connections();
+                last_refresh = Instant::now();
+            }
             if last_report.elapsed() >= period {
                 self.publish_stats(1, last_report.elapsed().as_secs_f64());
                 last_report = Instant::now();
             }
+        }
+    }
+
+    fn refresh_connections(&self) {
+        for publisher in &self.publishers {
+            let _ = publisher.update_connections();
         }
     }
 

@@ -5,8 +5,10 @@
 //! affordance model the concept probabilities y = Mx, the correlated objects x* = Mᵀy, the
 //! neediness z = x* − x and the search order (method.md §2, eq. 3.16–3.23).
 //!
-//! Search targets: at the first frame with any detection, the stage fixes the episode's
-//! targets as the first `targets` classes of the search order with positive neediness. A target is found when it
+//! Search targets: at the first frame where at least [`MIN_CLASSES_SEEN`] classes have been
+//! detected with confidence ≥ tau (so that y rests on more than one object), the stage fixes
+//! the episode's targets as the first `targets` classes of the search order with positive
+//! neediness. A target is found when it
 //! is detected with confidence ≥ tau; the episode succeeds when every target is found
 //! (method.md §5). The frame of each finding goes into the state and the summary.
 
@@ -20,6 +22,9 @@ use sarex_ipc_types::{
 };
 use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
+
+/// Classes that must have been seen before the targets are fixed.
+pub const MIN_CLASSES_SEEN: usize = 2;
 
 /// The stage's parameters.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -103,8 +108,8 @@ impl Fusion {
             .affordance
             .query(&self.confidence, self.tau)
             .expect("x has the model's length and tau is finite");
-        let seen_anything = self.confidence.iter().any(|&c| c > 0.0);
-        if self.targets.is_empty() && seen_anything {
+        let seen = self.confidence.iter().filter(|&&c| c >= self.tau).count();
+        if self.targets.is_empty() && seen >= MIN_CLASSES_SEEN {
             self.targets = q
                 .search_order
                 .iter()

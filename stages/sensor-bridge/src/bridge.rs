@@ -277,12 +277,13 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     };
     let start = sim.robot_pose();
     let mut frame = 0u64;
-    let mut outcome = "interrupted";
+    rt.set_summary("outcome", "interrupted".into());
+    rt.set_summary("start", serde_json::json!({"x_m": start.x_m, "y_m": start.y_m, "cell": start.cell}));
     let period = Duration::from_secs_f64(1.0 / params.rate_hz.max(0.1));
     let mut next_frame = Instant::now();
     let mut latest_action: Option<ActionCommand> = None;
     outputs.publish_frame(&mut rt, &mut sim, frame)?;
-    let result = rt.run(period.min(Duration::from_millis(100)), |rt| {
+    rt.run(period.min(Duration::from_millis(100)), |rt| {
         let mut acted = None;
         if let Some(input) = action_in.as_mut() {
             while let Some(a) = input.receive(rt)? {
@@ -297,7 +298,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                     return Ok(Flow::Continue);
                 };
                 if action.status == STATUS_DONE {
-                    outcome = "all targets found";
+                    finish(rt, &sim, frame, "all targets found");
                     return Ok(Flow::Stop);
                 }
                 if action.status == STATUS_MOVING {
@@ -314,7 +315,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 next_frame += period;
                 if let Some(action) = latest_action.take() {
                     if action.status == STATUS_DONE {
-                        outcome = "all targets found";
+                        finish(rt, &sim, frame, "all targets found");
                         return Ok(Flow::Stop);
                     }
                     if action.status == STATUS_MOVING {
@@ -324,19 +325,21 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             }
         }
         if u64::from(sim.steps()) >= max_steps {
-            outcome = "step budget";
+            finish(rt, &sim, frame, "step budget");
             return Ok(Flow::Stop);
         }
         frame += 1;
         outputs.publish_frame(rt, &mut sim, frame)?;
-        rt.set_summary("steps", sim.steps().into());
+        finish(rt, &sim, frame, "interrupted");
         Ok(Flow::Continue)
-    });
+    })
+}
+
+/// Records the episode so far in the summary (written when the stage exits).
+fn finish(rt: &mut Runtime, sim: &Simulation, frame: u64, outcome: &str) {
+    let end = sim.robot_pose();
+    rt.set_summary("outcome", outcome.into());
     rt.set_summary("steps", sim.steps().into());
     rt.set_summary("frames", (frame + 1).into());
-    rt.set_summary("outcome", outcome.into());
-    rt.set_summary("start", serde_json::json!({"x_m": start.x_m, "y_m": start.y_m}));
-    let end = sim.robot_pose();
-    rt.set_summary("end", serde_json::json!({"x_m": end.x_m, "y_m": end.y_m}));
-    result
+    rt.set_summary("end", serde_json::json!({"x_m": end.x_m, "y_m": end.y_m, "cell": end.cell}));
 }

@@ -1,0 +1,36 @@
+//! `sarex run`: check a pipeline file, then run it under the supervisor.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use sarex_pipeline::{LaunchOptions, StatusMode};
+
+use crate::cli::RunArgs;
+use crate::commands::check::load_or_report;
+
+/// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let pipeline = load_or_report(&args.file)?;
+    let wall_time = args
+        .wall_time
+        .map(|s| Duration::try_from_secs_f64(s).ok().filter(|d| !d.is_zero()))
+        .map(|d| d.context("--wall-time must be a positive number of seconds"))
+        .transpose()?;
+    anyhow::ensure!(args.max_steps != Some(0), "--max-steps must be at least 1");
+    let exe = std::env::current_exe().context("cannot find the sarex executable")?;
+    let mut options = LaunchOptions::new(exe);
+    options.max_steps = args.max_steps;
+    options.wall_time = wall_time;
+    options.seed = args.seed;
+    options.run_dir = args.run_dir.clone();
+    options.status = if args.headless {
+        StatusMode::Headless
+    } else {
+        StatusMode::Live
+    };
+    options.handle_signals = true;
+    let report = sarex_pipeline::launch(&pipeline, &options)?;
+    print!("{report}");
+    anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
+    Ok(())
+}
