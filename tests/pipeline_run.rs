@@ -12,7 +12,12 @@ fn pipeline(name: &str) -> PathBuf {
 
 fn run_command(file: &Path, run_dir: &Path) -> Command {
     let mut command = Command::new(env!("CARGO_BIN_EXE_sarex"));
-    command.arg("run").arg(file).arg("--headless").arg("--run-dir").arg(run_dir);
+    command
+        .arg("run")
+        .arg(file)
+        .arg("--headless")
+        .arg("--run-dir")
+        .arg(run_dir);
     command.stdout(Stdio::piped()).stderr(Stdio::piped());
     command
 }
@@ -73,13 +78,20 @@ fn the_default_pipeline_runs_an_episode_to_completion_and_finds_its_targets() {
     let pid = child.id();
     let out = wait_bounded(child, Duration::from_secs(240));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "stdout: {stdout}\nstderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let sensor = summary(&run_dir, "sensor");
     assert_eq!(sensor["outcome"], "all targets found", "{sensor}");
     let semantic = summary(&run_dir, "semantic");
     assert_eq!(semantic["semantic"]["all_found"], true, "{semantic}");
     let found = semantic["semantic"]["targets_found"].as_array().unwrap();
-    assert!(!found.is_empty() && found.iter().all(|t| t["frame"].is_u64()), "{semantic}");
+    assert!(
+        !found.is_empty() && found.iter().all(|t| t["frame"].is_u64()),
+        "{semantic}"
+    );
     for stage in STAGES {
         assert_eq!(summary(&run_dir, stage)["counters"]["malformed"], 0, "{stage}");
     }
@@ -96,16 +108,35 @@ fn a_stage_killed_with_sigkill_is_restarted_and_the_episode_still_completes() {
     let pid_file = run_dir.join("adapter.pid");
     let start = Instant::now();
     while !pid_file.exists() {
-        assert!(start.elapsed() < Duration::from_secs(60), "the adapter never started");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the adapter never started"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     std::thread::sleep(Duration::from_millis(300));
-    let victim: i32 = std::fs::read_to_string(&pid_file).unwrap().trim().parse().unwrap();
-    rustix::process::kill_process(rustix::process::Pid::from_raw(victim).unwrap(), rustix::process::Signal::KILL).unwrap();
+    let victim: i32 = std::fs::read_to_string(&pid_file)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    rustix::process::kill_process(
+        rustix::process::Pid::from_raw(victim).unwrap(),
+        rustix::process::Signal::KILL,
+    )
+    .unwrap();
     let out = wait_bounded(child, Duration::from_secs(240));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "stdout: {stdout}\nstderr: {}", String::from_utf8_lossy(&out.stderr));
-    let restarted: i32 = std::fs::read_to_string(&pid_file).unwrap().trim().parse().unwrap();
+    assert!(
+        out.status.success(),
+        "stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let restarted: i32 = std::fs::read_to_string(&pid_file)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
     assert_ne!(restarted, victim, "a new adapter process wrote its pid");
     assert_eq!(summary(&run_dir, "sensor")["outcome"], "all targets found");
     assert_clean(&run_dir, pid);
@@ -114,18 +145,38 @@ fn a_stage_killed_with_sigkill_is_restarted_and_the_episode_still_completes() {
 #[test]
 fn a_malformed_pipeline_file_fails_check_and_run_with_the_location() {
     let dir = Scratch::new();
-    let text = std::fs::read_to_string(pipeline("default.toml")).unwrap().replace("epsilon = 0.01", "epsilonn = 0.01");
+    let text = std::fs::read_to_string(pipeline("default.toml"))
+        .unwrap()
+        .replace("epsilon = 0.01", "epsilonn = 0.01");
     let bad = dir.write("bad.toml", &text);
     let line = text.lines().position(|l| l.starts_with("epsilonn")).unwrap() + 1;
-    let check = Command::new(env!("CARGO_BIN_EXE_sarex")).arg("check").arg(&bad).output().unwrap();
+    let check = Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .arg("check")
+        .arg(&bad)
+        .output()
+        .unwrap();
     assert!(!check.status.success());
-    let report = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
-    assert!(report.contains(&format!("bad.toml:{line}:1")) && report.contains("epsilonn"), "{report}");
+    let report = format!(
+        "{}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    assert!(
+        report.contains(&format!("bad.toml:{line}:1")) && report.contains("epsilonn"),
+        "{report}"
+    );
     assert!(report.contains("did you mean `epsilon`"), "{report}");
     let run_dir = dir.path("run");
-    let out = wait_bounded(run_command(&bad, &run_dir).spawn().unwrap(), Duration::from_secs(60));
+    let out = wait_bounded(
+        run_command(&bad, &run_dir).spawn().unwrap(),
+        Duration::from_secs(60),
+    );
     assert!(!out.status.success());
-    let report = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let report = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(report.contains(&format!("bad.toml:{line}:1")), "{report}");
     assert!(!run_dir.join("sensor.pid").exists(), "no stage was started");
 }
@@ -135,8 +186,17 @@ fn every_bundled_pipeline_file_passes_check() {
     for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
-            let out = Command::new(env!("CARGO_BIN_EXE_sarex")).arg("check").arg(&path).output().unwrap();
-            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+            let out = Command::new(env!("CARGO_BIN_EXE_sarex"))
+                .arg("check")
+                .arg(&path)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                path.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
         }
     }
 }
@@ -144,7 +204,11 @@ fn every_bundled_pipeline_file_passes_check() {
 #[test]
 fn the_swapped_policy_pipelines_run_side_by_side_without_interfering() {
     let dir = Scratch::new();
-    let files = ["baseline-greedy.toml", "policy-projection.toml", "policy-maxent.toml"];
+    let files = [
+        "baseline-greedy.toml",
+        "policy-projection.toml",
+        "policy-maxent.toml",
+    ];
     let runs: Vec<(PathBuf, Child)> = files
         .iter()
         .map(|file| {
@@ -157,11 +221,18 @@ fn the_swapped_policy_pipelines_run_side_by_side_without_interfering() {
     for ((run_dir, child), file) in runs.into_iter().zip(files) {
         let pid = child.id();
         let out = wait_bounded(child, Duration::from_secs(240));
-        assert!(out.status.success(), "{file}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{file}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let sensor = summary(&run_dir, "sensor");
         let steps = sensor["steps"].as_u64().unwrap();
         assert!(steps <= 40, "{file}: {sensor}");
-        assert!(summary(&run_dir, "policy")["decisions"].as_u64().unwrap() >= steps, "{file}");
+        assert!(
+            summary(&run_dir, "policy")["decisions"].as_u64().unwrap() >= steps,
+            "{file}"
+        );
         assert_clean(&run_dir, pid);
     }
 }

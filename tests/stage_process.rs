@@ -49,15 +49,30 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
         // The test plays the adapter: it publishes on "adapter.detections".
         let mut adapter = Runtime::new(StageConfig::new("adapter", 1, &prefix, run_dir.clone())).unwrap();
         let mut out = Output::<Detections>::create(&mut adapter, "detections").unwrap();
-        let config = StageConfig::new("probe", 9, &prefix, run_dir.clone()).with_input("state", "semantic.state", 8);
+        let config =
+            StageConfig::new("probe", 9, &prefix, run_dir.clone()).with_input("state", "semantic.state", 8);
         let mut probe = Runtime::new(config).unwrap();
         let mut state_in = Input::<SemanticState>::open(&mut probe, "state").unwrap();
-        wait_for("the stage to start", Duration::from_secs(20), || run_dir.join("semantic.pid").exists());
+        wait_for("the stage to start", Duration::from_secs(20), || {
+            run_dir.join("semantic.pid").exists()
+        });
         std::thread::sleep(Duration::from_millis(200));
-        let bad = Detection { class_id: 200, confidence: 0.9, ..Detection::default() }; // 29 classes
-        let good = Detection { class_id: 2, confidence: 0.9, ..Detection::default() }; // plate
-        out.publish(&mut adapter, &Stamp::origin(0, monotonic_ns()), |d| d.set(&[bad])).unwrap();
-        out.publish(&mut adapter, &Stamp::origin(1, monotonic_ns()), |d| d.set(&[good])).unwrap();
+        let bad = Detection {
+            class_id: 200,
+            confidence: 0.9,
+            ..Detection::default()
+        }; // 29 classes
+        let good = Detection {
+            class_id: 2,
+            confidence: 0.9,
+            ..Detection::default()
+        }; // plate
+        out.publish(&mut adapter, &Stamp::origin(0, monotonic_ns()), |d| d.set(&[bad]))
+            .unwrap();
+        out.publish(&mut adapter, &Stamp::origin(1, monotonic_ns()), |d| {
+            d.set(&[good])
+        })
+        .unwrap();
         let mut frames = Vec::new();
         wait_for("a semantic state", Duration::from_secs(20), || {
             while let Some(s) = state_in.receive(&mut probe).unwrap() {
@@ -67,13 +82,17 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
         });
         assert_eq!(frames, vec![1], "only the valid sample produced a state");
     });
-    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), rustix::process::Signal::TERM)
-        .unwrap();
+    rustix::process::kill_process(
+        rustix::process::Pid::from_raw(pid as i32).unwrap(),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
     let status = child.wait().unwrap();
     result.unwrap();
     assert!(status.success(), "the stage exits 0 on SIGTERM: {status}");
     let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("semantic.summary.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("semantic.summary.json")).unwrap())
+            .unwrap();
     assert_eq!(summary["counters"]["malformed"], 1);
     assert_eq!(summary["counters"]["received"], 1);
     assert_eq!(summary["counters"]["published"], 1);

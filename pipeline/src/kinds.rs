@@ -270,6 +270,7 @@ pub const KINDS: &[KindSpec] = &[
             p("min_pixels", int(0, MAX_PIXELS as i64)),
             p("stride", int(1, 64)),
             p("max_depth_m", float(POSITIVE)),
+            p("min_confidence", float(PROBABILITY)),
         ],
         required_unless: &[],
     },

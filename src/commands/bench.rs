@@ -247,6 +247,7 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
                 width: side,
                 height: side,
                 resolution_m: 8.0 / side as f64,
+                complete_concepts: false,
             },
             ..ProblemSpec::default()
         };

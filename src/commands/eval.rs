@@ -60,6 +60,7 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
             width: args.size,
             height: args.size,
             resolution_m: 8.0 / args.size as f64,
+            complete_concepts: false,
         },
         ..ProblemSpec::default()
     };

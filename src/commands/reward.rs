@@ -99,6 +99,7 @@ pub fn gen_demos(args: &GenDemosArgs) -> anyhow::Result<()> {
             width: args.width,
             height: args.height,
             resolution_m: args.resolution,
+            complete_concepts: false,
         },
         targets: args.targets,
         gamma: args.gamma,

@@ -10,7 +10,8 @@ pub const DEFAULT_QUEUE: usize = 4;
 
 /// Reads the stage's section of the pipeline file and runs the stage of `args.kind`.
 pub fn run(args: &StageArgs) -> anyhow::Result<()> {
-    let pipeline = sarex_pipeline::load(&args.pipeline).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let pipeline =
+        sarex_pipeline::load(&args.pipeline).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
     let stage = pipeline
         .stage(&args.stage)
         .ok_or_else(|| anyhow::anyhow!("{}: no stage `{}`", args.pipeline.display(), args.stage))?;
@@ -30,7 +31,13 @@ pub fn run(args: &StageArgs) -> anyhow::Result<()> {
             .iter()
             .map(|i| {
                 let queue = i.queue.map_or(DEFAULT_QUEUE, |q| q as usize);
-                (i.name.clone(), InputSpec { service: i.service_name(), queue })
+                (
+                    i.name.clone(),
+                    InputSpec {
+                        service: i.service_name(),
+                        queue,
+                    },
+                )
             })
             .collect(),
         prefix: args.prefix.clone(),

@@ -91,6 +91,7 @@ impl Default for ProblemSpec {
                 width: 32,
                 height: 32,
                 resolution_m: 0.25,
+                complete_concepts: false,
             },
             targets: 3,
             gamma: 0.95,

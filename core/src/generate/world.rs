@@ -23,6 +23,10 @@ pub struct WorldSpec {
     pub height: usize,
     /// Cell side (m).
     pub resolution_m: f64,
+    /// Place every member of each room's concept (instead of each with its probability):
+    /// a household where every activity's objects are all there to be found.
+    #[serde(default)]
+    pub complete_concepts: bool,
 }
 
 impl Default for WorldSpec {
@@ -31,6 +35,7 @@ impl Default for WorldSpec {
             width: 64,
             height: 64,
             resolution_m: 0.125,
+            complete_concepts: false,
         }
     }
 }
@@ -184,7 +189,9 @@ impl World {
                 .iter()
                 .map(|m| vocabulary.classes[m.class].height_m)
                 .fold(f64::INFINITY, f64::min);
-            let height_m = (vocabulary.classes[info.anchor].height_m * 2.0).min(lowest_member - 0.02).max(0.3);
+            let height_m = (vocabulary.classes[info.anchor].height_m * 2.0)
+                .min(lowest_member - 0.02)
+                .max(0.3);
             furniture.push(Furniture {
                 class: info.anchor,
                 concept,
@@ -197,6 +204,15 @@ impl World {
             ];
             let (xmin, ymin) = ((c0 as f64 + 0.5) * res, (r0 as f64 + 0.5) * res);
             let (xmax, ymax) = ((c1 as f64 - 0.5) * res, (r1 as f64 - 0.5) * res);
+            let complete;
+            let info = if spec.complete_concepts {
+                let mut all = info.clone();
+                all.members.iter_mut().for_each(|m| m.probability = 1.0);
+                complete = all;
+                &complete
+            } else {
+                info
+            };
             for (class, mut position) in place_concept(vocabulary, info, centre, 0.01, &mut rng) {
                 // Keep objects inside their room.
                 position[0] = position[0].clamp(xmin, xmax);

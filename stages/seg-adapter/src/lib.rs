@@ -4,8 +4,9 @@
 //! semantic labeller outputs it) and the depth image of the same frame into object
 //! detections: every labelled pixel with a depth return is back-projected through the pinhole
 //! intrinsics and the camera pose into the map frame, and pixels are grouped per class; a
-//! class with at least `min_pixels` pixels becomes one detection at the centroid of its
-//! points, with the mean pixel confidence.
+//! class with at least `min_pixels` pixels and a mean pixel confidence of at least
+//! `min_confidence` becomes one detection at the centroid of its points, with that mean
+//! confidence.
 //!
 //! Frames: the camera looks horizontally along the robot's yaw from `camera_height_m`; image
 //! x grows to the right and y downwards. A pixel (u, v) with depth d (along the optical axis)
@@ -32,6 +33,9 @@ pub struct Params {
     pub stride: u32,
     /// Ignore returns beyond this depth (m).
     pub max_depth_m: f64,
+    /// Drop a class whose mean pixel confidence is below this (a labeller's scattered
+    /// confusions form low-confidence ghost classes).
+    pub min_confidence: f64,
 }
 
 impl Default for Params {
@@ -40,6 +44,7 @@ impl Default for Params {
             min_pixels: 8,
             stride: 2,
             max_depth_m: 6.0,
+            min_confidence: 0.6,
         }
     }
 }
@@ -97,7 +102,10 @@ pub fn detect(
     let detections: Vec<Detection> = acc
         .iter()
         .enumerate()
-        .filter(|(_, a)| a.pixels >= params.min_pixels.max(1))
+        .filter(|(_, a)| {
+            a.pixels >= params.min_pixels.max(1)
+                && a.confidence / f64::from(a.pixels) >= params.min_confidence
+        })
         .map(|(class, a)| {
             let n = f64::from(a.pixels);
             Detection {
@@ -195,6 +203,7 @@ mod tests {
             min_pixels: 1,
             stride: 1,
             max_depth_m: 6.0,
+            min_confidence: 0.5,
         };
         let found = detect(&params, &depth, &seg).unwrap();
         assert_eq!(found.len(), 1);
@@ -213,5 +222,11 @@ mod tests {
             ..params
         };
         assert!(detect(&strict, &depth, &seg).unwrap().is_empty());
+        // A class below the confidence floor: nothing.
+        let confident = Params {
+            min_confidence: 0.9,
+            ..params
+        };
+        assert!(detect(&confident, &depth, &seg).unwrap().is_empty());
     }
 }

@@ -15,6 +15,8 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sarex_core::generate::vocabulary::Vocabulary;
+use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::Action;
 use sarex_ipc_types::{
     ActionCommand, CELL_FREE, CELL_OCCUPIED, DepthFrame, MAX_MAP_CELLS, MAX_PIXELS, OccupancyMap, RobotPose,
@@ -130,7 +132,17 @@ impl Simulation {
             MAX_MAP_CELLS,
         )
         .map_err(|e| e.to_string())?;
-        let world = SimWorld::household(seed, params.world_width, params.world_height, params.resolution_m)
+        // Every room holds all of its activity's objects, so a target the semantic stage
+        // infers from a room can be found there; furniture is labelled with its class.
+        let vocabulary = Vocabulary::household();
+        let spec = WorldSpec {
+            width: params.world_width,
+            height: params.world_height,
+            resolution_m: params.resolution_m,
+            complete_concepts: true,
+        };
+        let world = World::generate(&vocabulary, &spec, seed).map_err(|e| e.to_string())?;
+        let world = SimWorld::new(&world, &vocabulary)
             .map_err(|e| e.to_string())?
             .with_furniture_labels(true);
         let camera = Camera::new(CameraSpec {
@@ -278,7 +290,20 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let start = sim.robot_pose();
     let mut frame = 0u64;
     rt.set_summary("outcome", "interrupted".into());
-    rt.set_summary("start", serde_json::json!({"x_m": start.x_m, "y_m": start.y_m, "cell": start.cell}));
+    let names = sarex_core::generate::vocabulary::Vocabulary::household().class_names();
+    let mut present: Vec<&str> = sim
+        .world()
+        .objects()
+        .iter()
+        .map(|o| names[usize::from(o.class)].as_str())
+        .collect();
+    present.sort_unstable();
+    present.dedup();
+    rt.set_summary("objects_in_world", serde_json::json!(present));
+    rt.set_summary(
+        "start",
+        serde_json::json!({"x_m": start.x_m, "y_m": start.y_m, "cell": start.cell}),
+    );
     let period = Duration::from_secs_f64(1.0 / params.rate_hz.max(0.1));
     let mut next_frame = Instant::now();
     let mut latest_action: Option<ActionCommand> = None;
@@ -341,5 +366,8 @@ fn finish(rt: &mut Runtime, sim: &Simulation, frame: u64, outcome: &str) {
     rt.set_summary("outcome", outcome.into());
     rt.set_summary("steps", sim.steps().into());
     rt.set_summary("frames", (frame + 1).into());
-    rt.set_summary("end", serde_json::json!({"x_m": end.x_m, "y_m": end.y_m, "cell": end.cell}));
+    rt.set_summary(
+        "end",
+        serde_json::json!({"x_m": end.x_m, "y_m": end.y_m, "cell": end.cell}),
+    );
 }

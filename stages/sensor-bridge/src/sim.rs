@@ -312,6 +312,7 @@ impl SimWorld {
             width,
             height,
             resolution_m,
+            complete_concepts: false,
         };
         let world = World::generate(&vocabulary, &spec, seed)?;
         SimWorld::new(&world, &vocabulary)
