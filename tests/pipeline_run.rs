@@ -104,22 +104,22 @@ fn a_stage_killed_with_sigkill_is_restarted_and_the_episode_still_completes() {
     let run_dir = dir.path("run");
     let child = run_command(&pipeline("default.toml"), &run_dir).spawn().unwrap();
     let pid = child.id();
-    // Kill the adapter as soon as it runs: the episode cannot have ended without it.
+    // Kill the adapter as soon as it runs: the episode cannot end without it.
     let pid_file = run_dir.join("adapter.pid");
     let start = Instant::now();
-    while !pid_file.exists() {
+    let victim: i32 = loop {
+        if let Some(pid) = std::fs::read_to_string(&pid_file)
+            .ok()
+            .and_then(|t| t.trim().parse().ok())
+        {
+            break pid;
+        }
         assert!(
             start.elapsed() < Duration::from_secs(60),
             "the adapter never started"
         );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    let victim: i32 = std::fs::read_to_string(&pid_file)
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    };
     rustix::process::kill_process(
         rustix::process::Pid::from_raw(victim).unwrap(),
         rustix::process::Signal::KILL,

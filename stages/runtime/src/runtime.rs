@@ -106,6 +106,9 @@ impl Runtime {
             .publisher_builder()
             .create()
             .map_err(ipc("stats publisher"))?;
+        // The pid file lets tests and tools find the process (and check it is gone later).
+        let pid_file = config.run_dir.join(format!("{}.pid", config.name));
+        let _ = std::fs::write(pid_file, std::process::id().to_string());
         Ok(Runtime {
             config,
             node,

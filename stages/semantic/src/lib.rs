@@ -237,14 +237,19 @@ mod tests {
         let m = model();
         let plate = detection(&m, "plate", 0.9);
         let mut fusion = Fusion::new(m.clone(), 0.5, 2).unwrap();
-        fusion.update(0, &[plate]);
         let mut state = zeroed_state();
+        // One class seen is not enough to fix the targets.
+        fusion.update(0, &[plate]);
+        fusion.state(&mut state);
+        assert_eq!(state.targets_len, 0);
+        fusion.update(0, &[detection(&m, "table", 0.8)]);
         fusion.state(&mut state);
         assert_eq!(state.targets_len, 2);
         let targets: Vec<usize> = state.target_ids().iter().map(|&t| usize::from(t)).collect();
         // The state's order matches the model's own query of the same x.
         let mut x = vec![0.0; m.objects.len()];
         x[m.class_id("plate").unwrap()] = 0.9;
+        x[m.class_id("table").unwrap()] = 0.8;
         let q = m.affordance.query(&x, 0.5).unwrap();
         assert_eq!(targets, q.search_order[..2].to_vec());
         assert!(!fusion.all_found());
