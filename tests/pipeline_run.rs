@@ -86,8 +86,8 @@ fn the_default_pipeline_runs_an_episode_to_completion_and_finds_its_targets() {
     let sensor = summary(&run_dir, "sensor");
     assert_eq!(sensor["outcome"], "all targets found", "{sensor}");
     let semantic = summary(&run_dir, "semantic");
-    assert_eq!(semantic["semantic"]["all_found"], true, "{semantic}");
-    let found = semantic["semantic"]["targets_found"].as_array().unwrap();
+    assert_eq!(semantic["all_found"], true, "{semantic}");
+    let found = semantic["targets_found"].as_array().unwrap();
     assert!(
         !found.is_empty() && found.iter().all(|t| t["frame"].is_u64()),
         "{semantic}"

@@ -243,7 +243,9 @@ impl Runtime {
     fn write_summary(&mut self) -> Result<(), RuntimeError> {
         let mut doc = self.summary.clone();
         doc.insert("stage".into(), self.config.name.clone().into());
-        doc.insert("counters".into(), self.counters.to_json());
+        let counters = self.counters.to_json();
+        doc.insert("latency_ms".into(), counters["latency_ms"].clone());
+        doc.insert("counters".into(), counters);
         let path = self
             .config
             .run_dir

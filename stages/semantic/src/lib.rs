@@ -204,7 +204,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 fusion.state(state);
                 Ok(())
             })?;
-            rt.set_summary("semantic", fusion.summary());
+            if let serde_json::Value::Object(summary) = fusion.summary() {
+                for (key, value) in summary {
+                    rt.set_summary(&key, value);
+                }
+            }
         }
         Ok(Flow::Continue)
     })
