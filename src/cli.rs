@@ -321,6 +321,9 @@ pub enum BenchTarget {
     Semantics,
     /// LfD-IRL learning time against the projection method and max-ent.
     Irl,
+    /// End-to-end pipeline latency (sensor frame to action) at 30 Hz, 320x240 frames, a
+    /// 128x128 map, with the per-stage split.
+    Pipeline,
     /// All of the above.
     All,
 }

@@ -946,6 +946,117 @@ impl SpatialModel {
     }
 }
 
+impl SpatialModel {
+    /// [`SpatialModel::value_grid`] restricted to each relation's support: a detection's term
+    /// is evaluated only at cells whose distance r from it satisfies |r − μ| ≤ `tail_sigmas` ·
+    /// σ_eff and taken as 0 elsewhere. With `tail_sigmas` = 8 every dropped contribution is
+    /// below exp(−32) ≈ 1.3·10⁻¹⁴ of its own term's peak — invisible in the `f32` basis maps
+    /// of the pipeline — and the cost falls from O(cells · detections) to the cells within
+    /// μ + 8σ of each detection (a few hundred on a 0.125 m grid instead of the whole map).
+    ///
+    /// Terms are added in detection order, as in [`SpatialModel::value_grid`], so a cell that
+    /// every term reaches gets exactly the same value.
+    ///
+    /// # Errors
+    /// As [`SpatialModel::value_grid`]; a `tail_sigmas` that is not positive is
+    /// [`ValueError::InvalidSigmaMin`]-like invalid input and reported as such.
+    pub fn value_grid_support(
+        &self,
+        target: usize,
+        grid: &GridSpec,
+        detections: &[Detection],
+        metric: Metric,
+        sigma_min: f64,
+        tail_sigmas: f64,
+    ) -> Result<Vec<f64>, ValueError> {
+        if !(tail_sigmas.is_finite() && tail_sigmas > 0.0) {
+            return Err(ValueError::InvalidSigmaMin {
+                sigma_min: tail_sigmas,
+            });
+        }
+        // Validates everything value_grid validates (on an empty grid: no evaluation).
+        let probe = GridSpec {
+            width: 0,
+            height: 0,
+            ..*grid
+        };
+        self.value_grid(target, &probe, detections, metric, sigma_min)?;
+        let terms = ValueTerms::new(self, target, detections, metric, sigma_min)?;
+        let cells = grid.cell_count().ok_or(ValueError::GridTooLarge {
+            width: grid.width,
+            height: grid.height,
+        })?;
+        let (w, h, res) = (grid.width, grid.height, grid.resolution);
+        let mut values = vec![0.0; cells];
+        if w == 0 || h == 0 {
+            return Ok(values);
+        }
+        // Per term: the cell box that can hold distances within [lo, hi] (planar distance ≤
+        // 3-D distance, so the planar box bounds both metrics).
+        let boxes: Vec<Option<SupportBox>> = terms
+            .terms
+            .iter()
+            .map(|t| {
+                let hi = t.density.mu + tail_sigmas * t.density.sigma;
+                if hi < 0.0 {
+                    return None;
+                }
+                let lo = (t.density.mu - tail_sigmas * t.density.sigma).max(0.0);
+                let span = |centre: f64, origin: f64, n: usize| {
+                    let first = ((centre - hi - origin) / res - 0.5).floor().max(0.0) as usize;
+                    let last = (((centre + hi - origin) / res - 0.5).ceil().max(0.0) as usize).min(n - 1);
+                    (first, last)
+                };
+                let (c0, c1) = span(t.position[0], grid.origin[0], w);
+                let (r0, r1) = span(t.position[1], grid.origin[1], h);
+                (c0 <= c1 && r0 <= r1).then_some(SupportBox {
+                    c0,
+                    c1,
+                    r0,
+                    r1,
+                    lo,
+                    hi,
+                })
+            })
+            .collect();
+        // Rows in parallel; within a cell the terms are added in detection order.
+        let fill_row = |(row, out): (usize, &mut [f64])| {
+            for (t, b) in terms.terms.iter().zip(&boxes) {
+                let Some((c0, c1, r0, r1, lo, hi)) = *b else {
+                    continue;
+                };
+                if row < r0 || row > r1 {
+                    continue;
+                }
+                for (col, v) in out.iter_mut().enumerate().take(c1 + 1).skip(c0) {
+                    let r = terms.metric.distance(&grid.cell_centre(col, row), &t.position);
+                    if r >= lo && r <= hi {
+                        *v += t.density.pdf(r) * t.confidence;
+                    }
+                }
+            }
+        };
+        if terms.is_parallel_worthwhile(cells) {
+            values.par_chunks_mut(w).enumerate().for_each(fill_row);
+        } else {
+            values.chunks_mut(w).enumerate().for_each(fill_row);
+        }
+        Ok(values)
+    }
+}
+
+/// The cells (columns c0..=c1, rows r0..=r1) and distances [lo, hi] where one term of
+/// [`SpatialModel::value_grid_support`] is evaluated.
+#[derive(Debug, Clone, Copy)]
+struct SupportBox {
+    c0: usize,
+    c1: usize,
+    r0: usize,
+    r1: usize,
+    lo: f64,
+    hi: f64,
+}
+
 /// One detection's contribution to V_i, ready to evaluate.
 struct ValueTerm {
     position: [f64; 3],
@@ -1038,6 +1149,55 @@ mod tests {
     use crate::special::reference::{reference_table, rel_err};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn value_grid_support_equals_the_full_sum_to_f32_precision() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let m = 5;
+        let scenes: Vec<Vec<(usize, [f64; 3])>> = (0..200)
+            .map(|_| {
+                (0..8)
+                    .map(|_| {
+                        (
+                            rng.random_range(0..m),
+                            [rng.random_range(0.0..2.0), rng.random_range(0.0..2.0), 0.5],
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let model = SpatialModel::learn(m, &scenes).unwrap();
+        let detections: Vec<Detection> = (0..m)
+            .map(|c| Detection {
+                class: c,
+                position: [1.0 + 0.3 * c as f64, 2.0, 0.5],
+                confidence: 0.8,
+            })
+            .collect();
+        let grid = GridSpec {
+            width: 40,
+            height: 30,
+            resolution: 0.125,
+            origin: [0.0, 0.5],
+            z: 0.5,
+        };
+        for metric in [Metric::Planar, Metric::ThreeD] {
+            let full = model.value_grid(0, &grid, &detections, metric, 0.05).unwrap();
+            let fast = model
+                .value_grid_support(0, &grid, &detections, metric, 0.05, 8.0)
+                .unwrap();
+            let peak = full.iter().cloned().fold(0.0, f64::max);
+            assert!(peak > 0.0);
+            for (a, b) in full.iter().zip(&fast) {
+                assert!((a - b).abs() <= 1e-12 * peak, "{a} vs {b}");
+            }
+        }
+        assert!(
+            model
+                .value_grid_support(0, &grid, &detections, Metric::Planar, 0.05, 0.0)
+                .is_err()
+        );
+    }
 
     // ---- truncated Gaussian ------------------------------------------------------------
 

@@ -27,6 +27,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if all || args.target == BenchTarget::Irl {
         irl(args.repeats)?;
     }
+    if all || args.target == BenchTarget::Pipeline {
+        pipeline()?;
+    }
     Ok(())
 }
 
@@ -287,4 +290,77 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The default pipeline, realtime clock at 30 Hz, 320 x 240 frames, a 128 x 128 map (16 m at
+/// 0.125 m), 300 frames, seed 2 (an episode that runs to its step budget, so every frame is
+/// measured). Every stage's histograms come from its summary file.
+fn pipeline() -> anyhow::Result<()> {
+    println!("\n## Pipeline latency: sensor frame to action, 30 Hz, 320x240, 128x128 map\n");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("pipelines/default.toml"))?
+        .replace("clock = \"lockstep\"", "clock = \"realtime\"\nrate_hz = 30.0")
+        .replace("world_width = 64", "world_width = 128")
+        .replace("world_height = 64", "world_height = 128")
+        .replace("seed = 1", "seed = 2")
+        .replace("wall_time_s = 120.0", "wall_time_s = 60.0");
+    let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let file = root
+        .join("pipelines")
+        .join(format!(".bench-{}.toml", std::process::id()));
+    std::fs::write(&file, text)?;
+    let result = (|| -> anyhow::Result<()> {
+        let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+        let mut options = sarex_pipeline::LaunchOptions::new(std::env::current_exe()?);
+        options.status = sarex_pipeline::StatusMode::Quiet;
+        options.run_dir = Some(dir.join("run"));
+        options.max_steps = Some(300);
+        let report = sarex_pipeline::launch(&pipeline, &options)?;
+        anyhow::ensure!(report.outcome.is_success(), "the run ended: {}", report.outcome);
+        let read = |stage: &str| -> anyhow::Result<serde_json::Value> {
+            Ok(serde_json::from_str(&std::fs::read_to_string(
+                dir.join("run").join(format!("{stage}.summary.json")),
+            )?)?)
+        };
+        let sensor = read("sensor")?;
+        println!(
+            "frames: {}, steps: {}, outcome: {}",
+            sensor["frames"], sensor["steps"], sensor["outcome"]
+        );
+        println!();
+        println!(
+            "| stage | processing p50 | processing p99 | frame → publish p50 | frame → publish p99 | max | received | published | dropped |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|");
+        let mut dropped = 0;
+        for stage in ["sensor", "adapter", "semantic", "valuemap", "policy"] {
+            let s = read(stage)?;
+            let c = &s["counters"];
+            let ms = |v: &serde_json::Value| v.as_f64().map_or("—".to_owned(), |x| format!("{x:.3} ms"));
+            dropped += c["dropped"].as_u64().unwrap_or(0);
+            println!(
+                "| {stage} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                ms(&c["process_ms"]["p50"]),
+                ms(&c["process_ms"]["p99"]),
+                ms(&c["latency_ms"]["p50"]),
+                ms(&c["latency_ms"]["p99"]),
+                ms(&c["latency_ms"]["max"]),
+                c["received"],
+                c["published"],
+                c["dropped"]
+            );
+        }
+        let policy = read("policy")?;
+        println!(
+            "\nend to end (sensor frame → action published): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; dropped samples: {dropped}",
+            policy["latency_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+            policy["latency_ms"]["p99"].as_f64().unwrap_or(f64::NAN),
+            policy["latency_ms"]["max"].as_f64().unwrap_or(f64::NAN)
+        );
+        Ok(())
+    })();
+    let _ = std::fs::remove_file(&file);
+    let _ = std::fs::remove_dir_all(&dir);
+    result
 }

@@ -235,6 +235,9 @@ impl Simulation {
     }
 }
 
+/// Frames between two occupancy-map samples.
+pub const MAP_EVERY: u64 = 30;
+
 struct Outputs {
     depth: Output<DepthFrame>,
     segmentation: Output<SegmentationFrame>,
@@ -250,22 +253,28 @@ impl Outputs {
         frame: u64,
     ) -> Result<(), RuntimeError> {
         let stamp = Stamp::origin(frame, monotonic_ns());
-        let pose = sim.robot_pose();
-        self.pose.publish(rt, &stamp, |p| {
-            *p = pose;
-            Ok(())
-        })?;
-        self.map.publish(rt, &stamp, |m| {
-            sim.map(m);
-            Ok(())
-        })?;
-        // Depth and segmentation come from one render into both loaned samples.
+        // Depth and segmentation come from one render into both loaned samples, and go
+        // first: they start the pipeline's critical path.
         let mut depth = self.depth.loan()?;
         let mut segmentation = self.segmentation.loan()?;
         sim.render(depth.payload_mut(), segmentation.payload_mut())
             .map_err(RuntimeError::Stage)?;
         self.segmentation.send(rt, &stamp, segmentation)?;
-        self.depth.send(rt, &stamp, depth)
+        self.depth.send(rt, &stamp, depth)?;
+        let pose = sim.robot_pose();
+        self.pose.publish(rt, &stamp, |p| {
+            *p = pose;
+            Ok(())
+        })?;
+        // The map is static in the simulator: send it with the first frame and then every
+        // MAP_EVERY frames (late subscribers get the last one as history).
+        if frame % MAP_EVERY == 0 {
+            self.map.publish(rt, &stamp, |m| {
+                sim.map(m);
+                Ok(())
+            })?;
+        }
+        Ok(())
     }
 }
 

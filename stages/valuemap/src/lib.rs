@@ -50,6 +50,11 @@ impl Default for Params {
     }
 }
 
+/// Relations are evaluated within μ ± 8σ of each detection (see
+/// [`SpatialModel::value_grid_support`](sarex_core::spatial::SpatialModel::value_grid_support)):
+/// what lies beyond is below 1.3·10⁻¹⁴ of the term's peak, invisible in the `f32` basis.
+pub const TAIL_SIGMAS: f64 = 8.0;
+
 /// The fused detections of a semantic state, as the spatial model's detections.
 pub fn detections(state: &SemanticState) -> Vec<SpatialDetection> {
     (0..usize::from(state.num_classes))
@@ -74,6 +79,34 @@ pub fn open_targets(state: &SemanticState, k: usize) -> Vec<usize> {
         .collect()
 }
 
+/// What a basis is a function of: the open targets, the fused detections (bit for bit) and
+/// the map's cells.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BasisKey {
+    targets: Vec<usize>,
+    detections: Vec<(usize, [u64; 3], u64)>,
+    map: (u32, u32, u32, u64),
+}
+
+impl BasisKey {
+    /// The key of the basis for `state` over `map` with at most `k` value maps.
+    pub fn new(state: &SemanticState, map: &OccupancyMap, k: usize) -> BasisKey {
+        let cells = &map.cells[..(map.width * map.height) as usize];
+        // FNV-1a over the cells: cheap next to building a basis, and any change shows.
+        let checksum = cells.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &c| {
+            (h ^ u64::from(c)).wrapping_mul(0x100_0000_01b3)
+        });
+        BasisKey {
+            targets: open_targets(state, k),
+            detections: detections(state)
+                .iter()
+                .map(|d| (d.class, d.position.map(f64::to_bits), d.confidence.to_bits()))
+                .collect(),
+            map: (map.width, map.height, map.resolution_m.to_bits(), checksum),
+        }
+    }
+}
+
 /// Builds the basis over `map` for the open targets of `state` (the stage's algorithm).
 pub fn build_basis(
     model: &SemanticModel,
@@ -95,7 +128,7 @@ pub fn build_basis(
     for &t in &targets {
         let values = model
             .spatial
-            .value_grid(t, &grid, &found, Metric::Planar, params.sigma_min)
+            .value_grid_support(t, &grid, &found, Metric::Planar, params.sigma_min, TAIL_SIGMAS)
             .map_err(|e| RuntimeError::Stage(e.to_string()))?;
         value_maps.push((model.objects[t].clone(), values));
     }
@@ -200,6 +233,8 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut map = None;
     let mut depth = None;
     let mut pending = None;
+    let mut cache: Option<(BasisKey, Basis, Vec<usize>)> = None;
+    let mut rebuilt = 0u64;
     rt.run(Duration::from_millis(100), |rt| {
         if let Some(m) = map_in.latest(rt)? {
             map = Some(m);
@@ -218,11 +253,23 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         let stamp = state.stamp();
         let s = state.payload();
         let done = s.targets_len > 0 && open_targets(s, MAX_TARGETS).is_empty();
-        let (basis, targets) = build_basis(&model, &params, s, map.payload())?;
+        // The basis depends only on the open targets, the fused detections and the map:
+        // rebuild it when one of them changed, otherwise send the previous one again.
+        let key = BasisKey::new(s, map.payload(), params.targets);
+        if cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
+            let (basis, targets) = build_basis(&model, &params, s, map.payload())?;
+            cache = Some((key, basis, targets));
+            rebuilt += 1;
+        }
+        let Some((_, basis, targets)) = cache.as_ref() else {
+            return Ok(Flow::Continue);
+        };
         basis_out.publish(rt, &stamp, |out| {
-            fill_basis(out, &basis, &targets, map.payload(), done)
+            fill_basis(out, basis, targets, map.payload(), done)
         })?;
+        rt.set_summary("basis_rebuilt", rebuilt.into());
         if let Some(d) = depth.as_ref() {
+            let targets = cache.as_ref().map(|(_, _, t)| t.clone()).unwrap_or_default();
             let estimates = fov_estimates(&model, &params, s, d.payload(), &targets);
             targets_out.publish(rt, &stamp, |out| {
                 validate_capacity("target estimates", estimates.len(), MAX_TARGETS)?;
