@@ -1022,7 +1022,15 @@ impl SpatialModel {
         // Rows in parallel; within a cell the terms are added in detection order.
         let fill_row = |(row, out): (usize, &mut [f64])| {
             for (t, b) in terms.terms.iter().zip(&boxes) {
-                let Some((c0, c1, r0, r1, lo, hi)) = *b else {
+                let Some(SupportBox {
+                    c0,
+                    c1,
+                    r0,
+                    r1,
+                    lo,
+                    hi,
+                }) = *b
+                else {
                     continue;
                 };
                 if row < r0 || row > r1 {
