@@ -268,7 +268,7 @@ impl Outputs {
         })?;
         // The map is static in the simulator: send it with the first frame and then every
         // MAP_EVERY frames (late subscribers get the last one as history).
-        if frame % MAP_EVERY == 0 {
+        if frame.is_multiple_of(MAP_EVERY) {
             self.map.publish(rt, &stamp, |m| {
                 sim.map(m);
                 Ok(())
