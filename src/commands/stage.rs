@@ -47,6 +47,9 @@ pub fn run(args: &StageArgs) -> anyhow::Result<()> {
         busy_poll: args.busy_poll,
         base_dir: pipeline.dir().to_path_buf(),
     };
+    // The pipeline's parallelism is its processes: a stage's own rayon workers would spin on
+    // the cores the other stages need.
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(1).build_global();
     let result = match args.kind.as_str() {
         "sensor-bridge" => sarex_sensor_bridge::bridge::run(config),
         "segmentation-adapter" => sarex_seg_adapter::run(config),

@@ -20,9 +20,6 @@ use sarex_ipc_types::{
 use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
-/// Grids from this many cells up are solved on the rayon pool.
-pub const PARALLEL_MIN_CELLS: usize = 128 * 128;
-
 /// How the action is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -91,28 +91,70 @@ pub struct BasisKey {
 impl BasisKey {
     /// The key of the basis for `state` over `map` with at most `k` value maps.
     pub fn new(state: &SemanticState, map: &OccupancyMap, k: usize) -> BasisKey {
-        let cells = &map.cells[..(map.width * map.height) as usize];
-        // FNV-1a over the cells: cheap next to building a basis, and any change shows.
-        let checksum = cells.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &c| {
-            (h ^ u64::from(c)).wrapping_mul(0x100_0000_01b3)
-        });
         BasisKey {
             targets: open_targets(state, k),
             detections: detections(state)
                 .iter()
                 .map(|d| (d.class, d.position.map(f64::to_bits), d.confidence.to_bits()))
                 .collect(),
-            map: (map.width, map.height, map.resolution_m.to_bits(), checksum),
+            map: map_key(map),
         }
     }
 }
 
-/// Builds the basis over `map` for the open targets of `state` (the stage's algorithm).
+/// The part of the basis that depends on the map alone: the free cells and the normalised
+/// clearances. The simulator's map is static, so this is built once per map.
+#[derive(Debug, Clone)]
+pub struct MapBasis {
+    key: (u32, u32, u32, u64),
+    free: Vec<bool>,
+    distance: Vec<f64>,
+    clearances: Basis,
+}
+
+impl MapBasis {
+    /// The distance transform and clearances of `map`.
+    pub fn new(map: &OccupancyMap, params: &Params) -> Result<MapBasis, RuntimeError> {
+        let (w, h) = (map.width as usize, map.height as usize);
+        let occupied: Vec<bool> = map.cells[..w * h].iter().map(|&c| c != CELL_FREE).collect();
+        let free: Vec<bool> = occupied.iter().map(|o| !o).collect();
+        let stage = |e: &dyn std::fmt::Display| RuntimeError::Stage(e.to_string());
+        let distance = costmap::distance_transform(w, h, &occupied, f64::from(map.resolution_m))
+            .map_err(|e| stage(&e))?;
+        let clearances = Basis::build(w, h, Vec::new(), &distance, &params.radii_m, &free, params.r_min)
+            .map_err(|e| stage(&e))?;
+        Ok(MapBasis {
+            key: map_key(map),
+            free,
+            distance,
+            clearances,
+        })
+    }
+
+    /// Whether this was built from `map`.
+    pub fn is_for(&self, map: &OccupancyMap) -> bool {
+        self.key == map_key(map)
+    }
+}
+
+/// Size, resolution and an FNV-1a checksum of the cells: cheap next to building a basis, and
+/// any change shows.
+fn map_key(map: &OccupancyMap) -> (u32, u32, u32, u64) {
+    let cells = &map.cells[..(map.width * map.height) as usize];
+    let checksum = cells.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &c| {
+        (h ^ u64::from(c)).wrapping_mul(0x100_0000_01b3)
+    });
+    (map.width, map.height, map.resolution_m.to_bits(), checksum)
+}
+
+/// Builds the basis over `map` for the open targets of `state` (the stage's algorithm): the
+/// value maps, normalised, followed by the map's clearances.
 pub fn build_basis(
     model: &SemanticModel,
     params: &Params,
     state: &SemanticState,
     map: &OccupancyMap,
+    map_basis: &MapBasis,
 ) -> Result<(Basis, Vec<usize>), RuntimeError> {
     let (w, h) = (map.width as usize, map.height as usize);
     let grid = GridSpec {
@@ -132,12 +174,20 @@ pub fn build_basis(
             .map_err(|e| RuntimeError::Stage(e.to_string()))?;
         value_maps.push((model.objects[t].clone(), values));
     }
-    let occupied: Vec<bool> = map.cells[..w * h].iter().map(|&c| c != CELL_FREE).collect();
-    let free: Vec<bool> = occupied.iter().map(|o| !o).collect();
-    let distance = costmap::distance_transform(w, h, &occupied, grid.resolution)
-        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
-    let basis = Basis::build(w, h, value_maps, &distance, &params.radii_m, &free, params.r_min)
-        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    let mut basis = Basis::build(
+        w,
+        h,
+        value_maps,
+        &map_basis.distance,
+        &[],
+        &map_basis.free,
+        params.r_min,
+    )
+    .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    basis.names.extend(map_basis.clearances.names.iter().cloned());
+    basis
+        .features
+        .extend(map_basis.clearances.features.iter().cloned());
     Ok((basis, targets))
 }
 
@@ -235,6 +285,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut pending = None;
     let mut cache: Option<(BasisKey, Basis, Vec<usize>)> = None;
     let mut rebuilt = 0u64;
+    let mut map_basis: Option<MapBasis> = None;
     rt.run(Duration::from_millis(100), |rt| {
         if let Some(m) = map_in.latest(rt)? {
             map = Some(m);
@@ -257,7 +308,13 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         // rebuild it when one of them changed, otherwise send the previous one again.
         let key = BasisKey::new(s, map.payload(), params.targets);
         if cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
-            let (basis, targets) = build_basis(&model, &params, s, map.payload())?;
+            if map_basis.as_ref().is_none_or(|m| !m.is_for(map.payload())) {
+                map_basis = Some(MapBasis::new(map.payload(), &params)?);
+            }
+            let Some(map_part) = map_basis.as_ref() else {
+                return Ok(Flow::Continue);
+            };
+            let (basis, targets) = build_basis(&model, &params, s, map.payload(), map_part)?;
             cache = Some((key, basis, targets));
             rebuilt += 1;
         }
