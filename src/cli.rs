@@ -42,7 +42,7 @@ pub enum Command {
     Run(RunArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
-    Stage(StageArgs),
+    Stage(StageCommand),
 }
 
 /// `sarex gen ...`
@@ -382,31 +382,10 @@ pub struct RunArgs {
 
 /// `sarex stage KIND`: the arguments the launcher gives every stage process.
 #[derive(Debug, Args)]
-pub struct StageArgs {
+pub struct StageCommand {
     /// The stage kind (sensor-bridge, segmentation-adapter, semantic, valuemap, policy).
     pub kind: String,
-    /// The pipeline file.
-    #[arg(long)]
-    pub pipeline: PathBuf,
-    /// The stage's name in it.
-    #[arg(long)]
-    pub stage: String,
-    /// The stage's index in it (default: its position in the file).
-    #[arg(long)]
-    pub index: Option<u32>,
-    /// The run's iceoryx2 prefix.
-    #[arg(long)]
-    pub prefix: String,
-    /// The run directory (summary and pid files).
-    #[arg(long)]
-    pub run_dir: PathBuf,
-    /// Seed (default: the file's).
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Step budget (default: the file's).
-    #[arg(long)]
-    pub max_steps: Option<u64>,
-    /// Spin on the inputs instead of waiting on events.
-    #[arg(long)]
-    pub busy_poll: bool,
+    /// The launch contract's arguments.
+    #[command(flatten)]
+    pub args: sarex_pipeline::stage::StageArgs,
 }

@@ -236,3 +236,36 @@ fn the_swapped_policy_pipelines_run_side_by_side_without_interfering() {
         assert_clean(&run_dir, pid);
     }
 }
+
+#[test]
+fn a_stage_swapped_for_its_own_binary_runs_the_same_episode() {
+    // `binary = ...` runs an executable instead of the built-in stage: here the policy
+    // crate's own thin binary, which is what a researcher's modified stage would be.
+    let dir = Scratch::new();
+    let exe_dir = Path::new(env!("CARGO_BIN_EXE_sarex"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let policy = exe_dir.join("sarex-policy");
+    assert!(
+        policy.exists(),
+        "{} is built by `cargo test --workspace`",
+        policy.display()
+    );
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/models");
+    let text = std::fs::read_to_string(pipeline("default.toml"))
+        .unwrap()
+        .replace("\"models/", &format!("\"{}/", models.display()))
+        .replace(
+            "kind = \"policy\"",
+            &format!("kind = \"policy\"\nbinary = \"{}\"", policy.display()),
+        );
+    let file = dir.write("swapped.toml", &text);
+    let run_dir = dir.path("run");
+    let child = run_command(&file, &run_dir).spawn().unwrap();
+    let pid = child.id();
+    let out = wait_bounded(child, Duration::from_secs(240));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(summary(&run_dir, "sensor")["outcome"], "all targets found");
+    assert_clean(&run_dir, pid);
+}

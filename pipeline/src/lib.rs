@@ -65,6 +65,7 @@ pub mod diagnostics;
 pub mod kinds;
 pub mod launch;
 mod model;
+pub mod stage;
 mod validate;
 
 use std::path::Path;

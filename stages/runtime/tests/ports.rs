@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use sarex_ipc_types::{Detection, Detections};
+use sarex_ipc_types::{Detection, Detections, RobotPose};
 use sarex_stage_runtime::{
     Flow, Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_run_resources,
 };
@@ -136,4 +136,34 @@ fn the_loop_wakes_on_events_and_writes_a_summary() {
     }
     let left = leftovers(&prefix);
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
+#[test]
+fn a_nan_pose_is_malformed_and_the_next_pose_is_taken() {
+    let prefix = prefix("c");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut source = Runtime::new(StageConfig::new("sensor", 0, &prefix, dir.path().into())).unwrap();
+        let mut out = Output::<RobotPose>::create(&mut source, "pose").unwrap();
+        let config =
+            StageConfig::new("policy", 4, &prefix, dir.path().into()).with_input("pose", "sensor.pose", 8);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<RobotPose>::open(&mut sink, "pose").unwrap();
+        for (frame, x_m) in [(0, f64::NAN), (1, 2.0)] {
+            out.publish(&mut source, &Stamp::origin(frame, monotonic_ns()), |p| {
+                *p = RobotPose {
+                    x_m,
+                    y_m: 1.0,
+                    ..RobotPose::default()
+                };
+                Ok(())
+            })
+            .unwrap();
+        }
+        let pose = input.receive(&mut sink).unwrap().expect("the valid pose");
+        assert_eq!((pose.header().frame, pose.payload().x_m), (1, 2.0));
+        assert_eq!((sink.counters.malformed, sink.counters.received), (1, 1));
+    }
+    assert!(leftovers(&prefix).is_empty());
 }
