@@ -269,3 +269,43 @@ fn a_stage_swapped_for_its_own_binary_runs_the_same_episode() {
     assert_eq!(summary(&run_dir, "sensor")["outcome"], "all targets found");
     assert_clean(&run_dir, pid);
 }
+
+#[test]
+fn lockstep_episodes_are_deterministic_and_busy_polling_changes_only_the_timing() {
+    // The default pipeline twice, the second with every downstream stage busy-polling:
+    // the same seed gives the same episode (steps, end cell, what was found and when).
+    let dir = Scratch::new();
+    let text = std::fs::read_to_string(pipeline("default.toml")).unwrap();
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/models");
+    let busy = text
+        .replace("\"models/", &format!("\"{}/", models.display()))
+        .replace(
+            "restart = \"on-failure\"\n[stages.adapter",
+            "restart = \"on-failure\"\nbusy_poll = true\n[stages.adapter",
+        )
+        .replace("kind = \"policy\"", "kind = \"policy\"\nbusy_poll = true");
+    assert_eq!(busy.matches("busy_poll = true").count(), 2);
+    let busy_file = dir.write("busy.toml", &busy);
+    let mut episodes = Vec::new();
+    for (file, name) in [
+        (pipeline("default.toml"), "a"),
+        (pipeline("default.toml"), "b"),
+        (busy_file, "c"),
+    ] {
+        let run_dir = dir.path(name);
+        let out = wait_bounded(
+            run_command(&file, &run_dir).spawn().unwrap(),
+            Duration::from_secs(240),
+        );
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let sensor = summary(&run_dir, "sensor");
+        let semantic = summary(&run_dir, "semantic");
+        episodes.push((
+            sensor["steps"].clone(),
+            sensor["end"].clone(),
+            semantic["targets_found"].clone(),
+        ));
+    }
+    assert_eq!(episodes[0], episodes[1], "two runs of one seed");
+    assert_eq!(episodes[0], episodes[2], "busy polling changes no decision");
+}

@@ -749,6 +749,9 @@ impl Children {
                     "--max-steps".into(),
                     args.max_steps.to_string().into(),
                 ]);
+                if stage.busy_poll {
+                    argv.push("--busy-poll".into());
+                }
                 Slot {
                     index: stage.index,
                     name: stage.name.clone(),

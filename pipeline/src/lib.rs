@@ -21,6 +21,7 @@
 //! restart = "on-failure"           # never | on-failure | always   (default never)
 //! max_restarts = 3                 # 0..=100, default 3 (restarts over the whole run)
 //! backoff_ms = 200                 # 0..=5000, default 200; doubles per consecutive restart, capped at 5 s
+//! busy_poll = false                # true: spin on the inputs instead of waiting on events (lowest latency, one busy core)
 //! [stages.sensor.params]           # kind-specific, checked against the kind's parameter list
 //! clock = "lockstep"
 //! [stages.sensor.inputs]           # input name -> "stage.output" or { from = "stage.output", queue = 4 }

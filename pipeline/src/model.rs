@@ -83,6 +83,9 @@ pub struct Stage {
     pub outputs: Vec<Output>,
     /// What to do when the stage's process exits.
     pub restart: RestartPolicy,
+    /// `busy_poll = true`: the stage spins on its inputs instead of waiting on events
+    /// (lowest latency; it keeps one core busy).
+    pub busy_poll: bool,
 }
 
 impl Stage {

@@ -33,6 +33,7 @@ const STAGE_KEYS: &[&str] = &[
     "restart",
     "max_restarts",
     "backoff_ms",
+    "busy_poll",
     "params",
     "inputs",
     "outputs",
@@ -110,6 +111,7 @@ struct RawStage {
     outputs: Option<Vec<Output>>,
     binary: Option<PathBuf>,
     restart: RestartPolicy,
+    busy_poll: bool,
     params: toml::Table,
     inputs: Vec<RawInput>,
     /// Input names given in the file, whether or not they could be read.
@@ -335,6 +337,7 @@ impl Validator {
             outputs: None,
             binary: None,
             restart: RestartPolicy::default(),
+            busy_poll: false,
             params: toml::Table::new(),
             inputs: Vec::new(),
             mentioned_inputs: HashSet::new(),
@@ -422,6 +425,10 @@ impl Validator {
                         s.restart.backoff_ms = n as u64;
                     }
                 }
+                "busy_poll" => match value.get_ref() {
+                    DeValue::Boolean(b) => s.busy_poll = *b,
+                    _ => self.wrong_type(k, place, value, "boolean"),
+                },
                 "params" => {
                     let params_place = format!("[stages.{name}.params]");
                     if let Some(table) = self.table(key, value, place) {
@@ -1118,5 +1125,6 @@ fn finish_stage(index: usize, s: RawStage) -> Stage {
             .collect(),
         outputs: s.outputs.unwrap_or_default(),
         restart: s.restart,
+        busy_poll: s.busy_poll,
     }
 }
