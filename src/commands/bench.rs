@@ -292,30 +292,21 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The default pipeline, realtime clock at 30 Hz, 320 x 240 frames, a 128 x 128 map (16 m at
-/// 0.125 m), 900 frames (30 s), seed 2 (an episode that runs to its step budget, so every frame is
-/// measured). Every stage's histograms come from its summary file.
+/// `pipelines/realtime.toml`: the default loop with the realtime clock at 30 Hz, 320 x 240
+/// frames, a 128 x 128 map (16 m at 0.125 m), 900 frames (30 s), seed 2 (an episode that runs
+/// to its step budget, so every frame is measured). Every stage's histograms come from its
+/// summary file.
 fn pipeline() -> anyhow::Result<()> {
     println!("\n## Pipeline latency: sensor frame to action, 30 Hz, 320x240, 128x128 map\n");
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("pipelines/default.toml"))?
-        .replace("clock = \"lockstep\"", "clock = \"realtime\"\nrate_hz = 30.0")
-        .replace("world_width = 64", "world_width = 128")
-        .replace("world_height = 64", "world_height = 128")
-        .replace("seed = 1", "seed = 2")
-        .replace("wall_time_s = 120.0", "wall_time_s = 90.0");
+    let file = root.join("pipelines/realtime.toml");
     let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let file = root
-        .join("pipelines")
-        .join(format!(".bench-{}.toml", std::process::id()));
-    std::fs::write(&file, text)?;
     let result = (|| -> anyhow::Result<()> {
         let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
         let mut options = sarex_pipeline::LaunchOptions::new(std::env::current_exe()?);
         options.status = sarex_pipeline::StatusMode::Quiet;
         options.run_dir = Some(dir.join("run"));
-        options.max_steps = Some(900);
         let report = sarex_pipeline::launch(&pipeline, &options)?;
         anyhow::ensure!(report.outcome.is_success(), "the run ended: {}", report.outcome);
         let read = |stage: &str| -> anyhow::Result<serde_json::Value> {
@@ -360,7 +351,6 @@ fn pipeline() -> anyhow::Result<()> {
         );
         Ok(())
     })();
-    let _ = std::fs::remove_file(&file);
     let _ = std::fs::remove_dir_all(&dir);
     result
 }
