@@ -687,6 +687,26 @@ struct Slot {
 }
 
 impl Slot {
+    /// A slot not yet started: stage `index` called `name`, run as `program args`.
+    fn new(index: usize, name: String, program: PathBuf, args: Vec<OsString>, policy: RestartPolicy) -> Slot {
+        Slot {
+            index,
+            name,
+            program,
+            args,
+            policy,
+            child: None,
+            state: StageState::Starting,
+            restarts: 0,
+            consecutive: 0,
+            started_at: None,
+            restart_at: None,
+            last_exit: None,
+            error: None,
+            pids: Vec::new(),
+        }
+    }
+
     fn report(&self) -> StageReport {
         StageReport {
             name: self.name.clone(),
@@ -752,22 +772,7 @@ impl Children {
                 if stage.busy_poll {
                     argv.push("--busy-poll".into());
                 }
-                Slot {
-                    index: stage.index,
-                    name: stage.name.clone(),
-                    program,
-                    args: argv,
-                    policy: stage.restart,
-                    child: None,
-                    state: StageState::Starting,
-                    restarts: 0,
-                    consecutive: 0,
-                    started_at: None,
-                    restart_at: None,
-                    last_exit: None,
-                    error: None,
-                    pids: Vec::new(),
-                }
+                Slot::new(stage.index, stage.name.clone(), program, argv, stage.restart)
             })
             .collect();
         let (tx, rx) = mpsc::channel();
@@ -1063,22 +1068,13 @@ mod tests {
     use super::*;
 
     fn slot(index: usize, program: &str, args: &[&str]) -> Slot {
-        Slot {
+        Slot::new(
             index,
-            name: format!("s{index}"),
-            program: program.into(),
-            args: args.iter().map(OsString::from).collect(),
-            policy: RestartPolicy::default(),
-            child: None,
-            state: StageState::Starting,
-            restarts: 0,
-            consecutive: 0,
-            started_at: None,
-            restart_at: None,
-            last_exit: None,
-            error: None,
-            pids: Vec::new(),
-        }
+            format!("s{index}"),
+            program.into(),
+            args.iter().map(OsString::from).collect(),
+            RestartPolicy::default(),
+        )
     }
 
     fn children(slots: Vec<Slot>) -> Children {
