@@ -6,7 +6,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use sarex_ipc_types::{Detection, Detections, SemanticState};
-use sarex_stage_runtime::{Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_run_resources};
+use sarex_stage_runtime::{
+    Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_prefixed_entries,
+};
 
 use crate::common::Scratch;
 
@@ -14,7 +16,7 @@ struct Cleanup(String);
 
 impl Drop for Cleanup {
     fn drop(&mut self) {
-        let _ = remove_run_resources(&self.0);
+        let _ = remove_prefixed_entries(&self.0);
     }
 }
 

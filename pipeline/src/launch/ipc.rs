@@ -2,7 +2,6 @@
 //! under it (this run's files after it stops; earlier runs' whose launcher died).
 
 use std::collections::BTreeSet;
-use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -14,8 +13,7 @@ use super::LaunchError;
 
 /// Every run prefix starts with this: `sx{launcher pid}_{n}_`.
 pub const PREFIX_HEAD: &str = "sx";
-/// Where POSIX shared memory objects appear on Linux.
-pub const SHM_DIR: &str = "/dev/shm";
+pub use sarex_stage_runtime::SHM_DIR;
 
 /// A new iceoryx2 prefix for a run, `sx{pid}_{n}_` with `n` in 0..10⁶ taken from the clock;
 /// distinct from every other prefix this process chose, and short, since it starts every
@@ -56,78 +54,8 @@ pub fn iceoryx_config(prefix: &str) -> Result<Config, LaunchError> {
     Ok(config)
 }
 
-/// iceoryx2's root directory (`/tmp/iceoryx2` on Linux).
-fn iceoryx_root() -> PathBuf {
-    PathBuf::from(Config::default().global.root_path().to_string())
-}
-
-/// Every entry in [`SHM_DIR`] and (recursively) under the iceoryx2 root whose name contains
-/// `prefix`, sorted.
-pub fn prefixed_entries(prefix: &str) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    for dir in [PathBuf::from(SHM_DIR), iceoryx_root()] {
-        walk(&dir, &mut |path| {
-            if path
-                .file_name()
-                .is_some_and(|n| n.to_string_lossy().contains(prefix))
-            {
-                found.push(path.to_path_buf());
-            }
-        });
-    }
-    found.sort();
-    found
-}
-
-/// Removes every entry [`prefixed_entries`] lists, and the directories under the iceoryx2
-/// root that held only such entries; returns what was removed.
-pub fn remove_prefixed_entries(prefix: &str) -> Vec<PathBuf> {
-    let entries = prefixed_entries(prefix);
-    let mut removed = Vec::new();
-    let mut parents = BTreeSet::new();
-    for path in entries {
-        let result = if path.is_dir() {
-            fs::remove_dir_all(&path)
-        } else {
-            fs::remove_file(&path)
-        };
-        match result {
-            Ok(()) => {
-                if let Some(parent) = path.parent() {
-                    parents.insert(parent.to_path_buf());
-                }
-                removed.push(path);
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(_) => {}
-        }
-    }
-    // A node's directory (named by its id, without the prefix) that is now empty.
-    let root = iceoryx_root();
-    let keep = [
-        root.clone(),
-        root.join("nodes"),
-        root.join("services"),
-        PathBuf::from(SHM_DIR),
-    ];
-    for dir in parents {
-        if dir.starts_with(&root) && !keep.contains(&dir) && fs::remove_dir(&dir).is_ok() {
-            removed.push(dir);
-        }
-    }
-    removed
-}
-
-fn walk(dir: &Path, visit: &mut dyn FnMut(&Path)) {
-    let Ok(entries) = fs::read_dir(dir) else { return };
-    for entry in entries.flatten() {
-        let path = entry.path();
-        visit(&path);
-        if entry.file_type().is_ok_and(|t| t.is_dir()) {
-            walk(&path, visit);
-        }
-    }
-}
+use sarex_stage_runtime::{iceoryx_root, walk};
+pub use sarex_stage_runtime::{prefixed_entries, remove_prefixed_entries};
 
 /// What [`clean_stale_resources`] did.
 #[derive(Debug, Clone, Default)]

@@ -19,12 +19,14 @@
 //! SIGTERM and SIGINT end the loop after the current step; the stage then writes
 //! `<run-dir>/<stage>.summary.json` and exits 0.
 
+mod cleanup;
 mod config;
 mod ports;
 mod runtime;
 mod stats;
 
+pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, walk};
 pub use config::{ConfigError, InputSpec, StageConfig};
 pub use ports::{Input, Loaned, Output, Received, Stamp};
-pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, remove_run_resources};
+pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns};
 pub use stats::Counters;

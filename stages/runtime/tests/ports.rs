@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use sarex_ipc_types::{Detection, Detections, RobotPose};
 use sarex_stage_runtime::{
-    Flow, Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_run_resources,
+    Flow, Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_prefixed_entries,
 };
 
 fn prefix(test: &str) -> String {
@@ -15,8 +15,7 @@ fn prefix(test: &str) -> String {
 /// After every node of the test is gone only the prefix's global management segment may be
 /// left (iceoryx2 keeps it past the last node); remove it and return anything else.
 fn leftovers(prefix: &str) -> Vec<String> {
-    remove_run_resources(prefix)
-        .unwrap()
+    remove_prefixed_entries(prefix)
         .into_iter()
         .map(|p| p.display().to_string())
         .filter(|p| !p.ends_with(".global_mgmt"))
@@ -28,7 +27,7 @@ struct Cleanup(String);
 
 impl Drop for Cleanup {
     fn drop(&mut self) {
-        let _ = remove_run_resources(&self.0);
+        let _ = remove_prefixed_entries(&self.0);
     }
 }
 
