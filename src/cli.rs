@@ -159,6 +159,23 @@ pub enum Method {
     Maxent,
 }
 
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+impl Method {
+    /// The name used on the command line and in weights files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Lfd => "lfd",
+            Method::Projection => "projection",
+            Method::Maxent => "maxent",
+        }
+    }
+}
+
 /// `sarex learn reward`
 #[derive(Debug, Args)]
 pub struct LearnRewardArgs {

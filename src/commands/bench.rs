@@ -270,8 +270,13 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
         let mut solves = [0; 3];
         for _ in 0..repeats {
             for (k, method) in super::eval::METHODS.iter().enumerate() {
-                let (learned, seconds) =
-                    super::eval::run_learner(method, &problem.mdp, &problem.basis, &demos)?;
+                let (learned, seconds) = super::eval::run_learner(
+                    *method,
+                    &super::eval::LearnerSettings::default(),
+                    &problem.mdp,
+                    &problem.basis,
+                    &demos,
+                )?;
                 times[k].push(seconds);
                 solves[k] = learned.mdp_solves;
             }

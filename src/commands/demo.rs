@@ -158,8 +158,13 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         "method", "EVD", "agreement", "cosine", "ms", "solves"
     );
     for method in super::eval::METHODS {
-        let (learned, seconds) =
-            super::eval::run_learner(method, &problem.mdp, &problem.basis, &demonstrations)?;
+        let (learned, seconds) = super::eval::run_learner(
+            method,
+            &super::eval::LearnerSettings::default(),
+            &problem.mdp,
+            &problem.basis,
+            &demonstrations,
+        )?;
         let score = irl::evaluate(
             &problem.mdp,
             &problem.basis,

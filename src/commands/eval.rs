@@ -10,29 +10,61 @@ use sarex_core::generate::world::WorldSpec;
 use sarex_core::irl::{self, Demonstration, Learned, LfdIrl, MaxEnt, Projection};
 use sarex_core::mdp::{GridMdp, ValueIteration};
 
-use crate::cli::EvalIrlArgs;
+use crate::cli::{EvalIrlArgs, Method};
 use crate::files;
 
 /// The learners compared, in table order.
-pub const METHODS: [&str; 3] = ["lfd", "projection", "maxent"];
+pub const METHODS: [Method; 3] = [Method::Lfd, Method::Projection, Method::Maxent];
 
-/// Runs learner `method` and times it.
+/// The learner settings the command line exposes; the rest are each learner's defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnerSettings {
+    /// LfD-IRL: initial step size.
+    pub alpha0: f64,
+    /// LfD-IRL: gradient steps per demonstration.
+    pub steps: usize,
+    /// Projection and max-ent: most iterations (one MDP solve each).
+    pub iterations: usize,
+}
+
+impl Default for LearnerSettings {
+    fn default() -> Self {
+        let lfd = LfdIrl::default();
+        LearnerSettings {
+            alpha0: lfd.alpha0,
+            steps: lfd.steps,
+            iterations: Projection::default().max_iterations,
+        }
+    }
+}
+
+/// Runs learner `method` with `settings` and times it (learning only).
 pub fn run_learner(
-    method: &str,
+    method: Method,
+    settings: &LearnerSettings,
     mdp: &GridMdp,
     basis: &Basis,
     demos: &[Demonstration],
 ) -> anyhow::Result<(Learned, f64)> {
     let started = Instant::now();
     let learned = match method {
-        "lfd" => LfdIrl {
+        Method::Lfd => LfdIrl {
             gamma: mdp.gamma(),
+            alpha0: settings.alpha0,
+            steps: settings.steps,
             ..LfdIrl::default()
         }
         .learn(mdp, basis, demos)?,
-        "projection" => Projection::default().learn(mdp, basis, demos)?,
-        "maxent" => MaxEnt::default().learn(mdp, basis, demos)?,
-        other => anyhow::bail!("unknown learner `{other}`"),
+        Method::Projection => Projection {
+            max_iterations: settings.iterations,
+            ..Projection::default()
+        }
+        .learn(mdp, basis, demos)?,
+        Method::Maxent => MaxEnt {
+            iterations: settings.iterations,
+            ..MaxEnt::default()
+        }
+        .learn(mdp, basis, demos)?,
     };
     Ok((learned, started.elapsed().as_secs_f64()))
 }
@@ -88,7 +120,13 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
         for (c, &count) in args.demos.iter().enumerate() {
             for (m, method) in METHODS.iter().enumerate() {
                 bar.set_message(format!("problem {} · {method} · {count} demos", p + 1));
-                let (learned, seconds) = run_learner(method, &problem.mdp, &problem.basis, &all[..count])?;
+                let (learned, seconds) = run_learner(
+                    *method,
+                    &LearnerSettings::default(),
+                    &problem.mdp,
+                    &problem.basis,
+                    &all[..count],
+                )?;
                 let score = irl::evaluate(
                     &problem.mdp,
                     &problem.basis,

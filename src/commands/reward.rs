@@ -1,16 +1,15 @@
 //! `sarex gen demos` and `sarex learn reward`, and the basis file they share.
 
 use std::path::Path;
-use std::time::Instant;
 
 use sarex_core::costmap::Basis;
 use sarex_core::generate::demos::{self, DemoSpec, IrlProblem, ProblemSpec};
 use sarex_core::generate::world::WorldSpec;
-use sarex_core::irl::{Demonstration, LfdIrl, MaxEnt, Projection};
+use sarex_core::irl::Demonstration;
 use sarex_core::mdp::{GridMdp, ValueIteration};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{GenDemosArgs, LearnRewardArgs, Method};
+use crate::cli::{GenDemosArgs, LearnRewardArgs};
 use crate::files::{self, FileError};
 
 /// One basis function in the basis file.
@@ -227,32 +226,14 @@ pub fn load_demos(path: &Path, mdp: &GridMdp) -> Result<Vec<Demonstration>, File
 pub fn learn(args: &LearnRewardArgs) -> anyhow::Result<()> {
     let (mdp, basis) = load_basis(&args.basis)?;
     let demonstrations = load_demos(&args.demos, &mdp)?;
-    let started = Instant::now();
-    let learned = match args.method {
-        Method::Lfd => LfdIrl {
-            gamma: mdp.gamma(),
-            alpha0: args.alpha0,
-            steps: args.steps,
-            ..LfdIrl::default()
-        }
-        .learn(&mdp, &basis, &demonstrations)?,
-        Method::Projection => Projection {
-            max_iterations: args.iterations,
-            ..Projection::default()
-        }
-        .learn(&mdp, &basis, &demonstrations)?,
-        Method::Maxent => MaxEnt {
-            iterations: args.iterations,
-            ..MaxEnt::default()
-        }
-        .learn(&mdp, &basis, &demonstrations)?,
+    let settings = super::eval::LearnerSettings {
+        alpha0: args.alpha0,
+        steps: args.steps,
+        iterations: args.iterations,
     };
-    let learn_seconds = started.elapsed().as_secs_f64();
-    let method = match args.method {
-        Method::Lfd => "lfd",
-        Method::Projection => "projection",
-        Method::Maxent => "maxent",
-    };
+    let (learned, learn_seconds) =
+        super::eval::run_learner(args.method, &settings, &mdp, &basis, &demonstrations)?;
+    let method = args.method.name();
     files::write_json(
         &args.out,
         &WeightsFile {

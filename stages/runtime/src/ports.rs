@@ -7,7 +7,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use sarex_ipc_types::{CapacityError, MAX_TRACE_HOPS, SampleHeader, TraceHop, Validate, loan_default};
+use sarex_ipc_types::{
+    CapacityError, MAX_TRACE_HOPS, PayloadError, SampleHeader, TraceHop, Validate, loan_default,
+};
 
 use crate::config::ConfigError;
 use crate::runtime::{
@@ -179,6 +181,17 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
     /// The next valid sample, if any. Malformed samples are counted and dropped (the stage
     /// keeps running); gaps in the sequence numbers are counted as dropped.
     pub fn receive(&mut self, rt: &mut Runtime) -> Result<Option<Received<T>>, RuntimeError> {
+        self.receive_checked(rt, |_| Ok(()))
+    }
+
+    /// [`Input::receive`] with a stage-specific check on top of the payload's own
+    /// [`Validate`] (e.g. class ids against the stage's model): a sample failing either is
+    /// counted as malformed and dropped.
+    pub fn receive_checked(
+        &mut self,
+        rt: &mut Runtime,
+        check: impl Fn(&T) -> Result<(), PayloadError>,
+    ) -> Result<Option<Received<T>>, RuntimeError> {
         loop {
             let Some(sample) = self.subscriber.receive().map_err(ipc("receive"))? else {
                 return Ok(None);
@@ -192,7 +205,7 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
             }
             self.next_sequence = Some(sequence + 1);
             let hops = sample.user_header().hops as usize;
-            match sample.payload().validate() {
+            match sample.payload().validate().and_then(|()| check(sample.payload())) {
                 Ok(()) if hops <= MAX_TRACE_HOPS => {
                     rt.counters.received += 1;
                     return Ok(Some(Received { sample, receive_ns }));

@@ -191,13 +191,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut out = Output::<SemanticState>::create(&mut rt, "state")?;
     let m = fusion.model().objects.len();
     rt.run(Duration::from_millis(100), |rt| {
-        while let Some(sample) = input.receive(rt)? {
-            if let Err(e) = sample.payload().validate_classes(m) {
-                rt.counters.malformed += 1;
-                rt.counters.received -= 1;
-                eprintln!("detections: dropped a malformed sample: {e}");
-                continue;
-            }
+        while let Some(sample) = input.receive_checked(rt, |d| d.validate_classes(m))? {
             let stamp = sample.stamp();
             fusion.update(sample.header().frame, sample.payload().as_slice());
             out.publish(rt, &stamp, |state| {
