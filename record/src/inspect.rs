@@ -1,0 +1,1 @@
+//! What `sarex info` reports about an MCAP file.
