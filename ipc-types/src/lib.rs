@@ -13,7 +13,7 @@
 //! Units are in field names: `_m` metres, `_mm` millimetres, `_rad` radians, `_ns`
 //! nanoseconds of the monotonic clock.
 
-#![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan` holds the one unsafe block.
+#![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan_default` and `boxed_default` hold the unsafe blocks.
 
 mod payloads;
 mod validate;
@@ -22,6 +22,7 @@ pub use payloads::*;
 pub use validate::{CapacityError, PayloadError, Validate, validate_capacity};
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+use serde::{Deserialize, Serialize};
 
 /// Widest depth or segmentation image (pixels).
 pub const MAX_IMAGE_WIDTH: usize = 640;
@@ -51,7 +52,7 @@ pub const MAX_TRACE_HOPS: usize = 8;
 pub const NO_CLASS: u16 = u16::MAX;
 
 /// Times one stage recorded for a sample, monotonic clock, nanoseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/TraceHop/v1")]
 pub struct TraceHop {
@@ -68,7 +69,7 @@ pub struct TraceHop {
 }
 
 /// The user header every SAREx sample carries.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/SampleHeader/v1")]
 pub struct SampleHeader {
@@ -119,6 +120,19 @@ where
     unsafe {
         P::placement_default(sample.payload_mut().as_mut_ptr());
         Ok(sample.assume_init())
+    }
+}
+
+/// A payload on the heap, initialised in place with [`PlacementDefault`] (for tools and tests
+/// that need a payload outside shared memory: the large ones do not fit on a stack).
+pub fn boxed_default<P: PlacementDefault>() -> Box<P> {
+    let mut boxed = Box::<P>::new_uninit();
+    // SAFETY: the box owns properly aligned, sized, uninitialised memory for one `P`, which
+    // is what `placement_default` requires; it initialises every field, so the box holds a
+    // valid `P` afterwards.
+    unsafe {
+        P::placement_default(boxed.as_mut_ptr());
+        boxed.assume_init()
     }
 }
 

@@ -1,11 +1,12 @@
 //! The stage payloads, in pipeline order.
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+use serde::{Deserialize, Serialize};
 
 use crate::{MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_DETECTIONS, MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS};
 
 /// Pinhole intrinsics of the depth camera (pixels), and the image size.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/CameraIntrinsics/v1")]
 pub struct CameraIntrinsics {
@@ -24,7 +25,7 @@ pub struct CameraIntrinsics {
 }
 
 /// The robot's planar pose in the map frame, and the grid cell it stands in.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/RobotPose/v1")]
 pub struct RobotPose {
@@ -104,7 +105,7 @@ pub struct OccupancyMap {
 }
 
 /// One detected object.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/Detection/v1")]
 pub struct Detection {
@@ -188,7 +189,7 @@ pub struct BasisMaps {
 }
 
 /// The best estimate of where one target is (eq. 3.6).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/TargetEstimate/v1")]
 pub struct TargetEstimate {
@@ -223,7 +224,7 @@ pub const STATUS_DONE: u8 = 1;
 pub const STATUS_IDLE: u8 = 2;
 
 /// The policy's command (method.md §4).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/ActionCommand/v1")]
 pub struct ActionCommand {
@@ -244,7 +245,7 @@ pub struct ActionCommand {
 }
 
 /// A stage's counters, published twice a second for `sarex run`'s status line.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("sarex/StageStats/v1")]
 pub struct StageStats {

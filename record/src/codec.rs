@@ -1,0 +1,855 @@
+//! How each payload is written into a recording, and read back.
+//!
+//! A recorded message is the sample's [`SampleHeader`] followed by its payload, both in
+//! bincode (standard configuration with fixed-width little-endian integers). A payload is
+//! encoded as its *used* part: a 320 × 240 depth frame takes 150 KiB, not the 600 KiB of
+//! its fixed capacity. The layout of each payload's encoding is its `*Wire` struct below,
+//! field by field, in order; the same text goes into the MCAP schema (see [`Recordable::LAYOUT`]),
+//! so a reader in another language can decode a recording without this crate.
+//!
+//! Decoding checks every length against the payload's capacity before writing anything, so a
+//! corrupt message gives a [`CodecError`], never an out-of-bounds write; the caller then runs
+//! the payload's own [`Validate`] as it would for a live sample.
+
+use std::borrow::Cow;
+use std::fmt::Debug;
+
+use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+use sarex_ipc_types::{
+    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS,
+    MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose,
+    SampleHeader, SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, Validate,
+};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// The message encoding of every channel sarex records (not an MCAP-registered encoding:
+/// viewers cannot decode it; `sarex export --foxglove` adds channels they can).
+pub const MESSAGE_ENCODING: &str = "bincode";
+/// The schema encoding of those channels: the schema data is the layout text of the payload.
+pub const SCHEMA_ENCODING: &str = "sarex-wire";
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard()
+        .with_little_endian()
+        .with_fixed_int_encoding()
+}
+
+/// Why a message could not be encoded or decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum CodecError {
+    /// bincode could not encode the value.
+    #[error("encoding: {0}")]
+    Encode(#[from] bincode::error::EncodeError),
+    /// The bytes are not a valid encoding (truncated, or not this type).
+    #[error("decoding: {0}")]
+    Decode(#[from] bincode::error::DecodeError),
+    /// A decoded length exceeds the payload's capacity, or disagrees with its size fields.
+    #[error("`{field}` has {len} entries, at most {capacity} fit")]
+    Length {
+        /// The field.
+        field: &'static str,
+        /// Entries in the message.
+        len: usize,
+        /// Entries the payload holds (or must hold).
+        capacity: usize,
+    },
+    /// Bytes are left over after the payload.
+    #[error("{0} bytes left over after the payload")]
+    Trailing(usize),
+    /// The channel's schema names a type this build of sarex does not know.
+    #[error("unknown payload type `{0}`")]
+    UnknownType(String),
+}
+
+/// A payload type that can be recorded and replayed.
+pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'static {
+    /// The payload's versioned type name (its `#[type_name]`): the MCAP schema name.
+    const TYPE_NAME: &'static str;
+    /// The encoding's layout, field by field (the MCAP schema data).
+    const LAYOUT: &'static str;
+    /// The wire form: borrowed when encoding, owned when decoding.
+    type Wire<'a>: Serialize + DeserializeOwned
+    where
+        Self: 'a;
+
+    /// The used part of `self`, borrowed.
+    fn wire(&self) -> Self::Wire<'_>;
+    /// Writes a decoded wire form into `self` (a loaned sample: every used field is written).
+    fn fill(&mut self, wire: Self::Wire<'_>) -> Result<(), CodecError>;
+    /// The owned wire form as a [`Decoded`].
+    fn decoded(wire: Self::Wire<'static>) -> Decoded;
+}
+
+/// Appends the encoding of `header` and `payload` to `out`.
+pub fn encode<P: Recordable>(header: &SampleHeader, payload: &P, out: &mut Vec<u8>) -> Result<(), CodecError> {
+    bincode::serde::encode_into_std_write(header, out, config())?;
+    bincode::serde::encode_into_std_write(payload.wire(), out, config())?;
+    Ok(())
+}
+
+fn split_header(bytes: &[u8]) -> Result<(SampleHeader, &[u8]), CodecError> {
+    let (header, used): (SampleHeader, usize) = bincode::serde::decode_from_slice(bytes, config())?;
+    Ok((header, &bytes[used..]))
+}
+
+fn decode_wire<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, CodecError> {
+    let (wire, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config())?;
+    match bytes.len() - used {
+        0 => Ok(wire),
+        extra => Err(CodecError::Trailing(extra)),
+    }
+}
+
+/// Decodes a message of type `P` into `payload` (e.g. a loaned sample) and returns its header.
+pub fn decode_into<P: Recordable>(bytes: &[u8], payload: &mut P) -> Result<SampleHeader, CodecError> {
+    let (header, rest) = split_header(bytes)?;
+    payload.fill(decode_wire::<P::Wire<'static>>(rest)?)?;
+    Ok(header)
+}
+
+/// Decodes only the header of a message (what the profiler needs).
+pub fn decode_header(bytes: &[u8]) -> Result<SampleHeader, CodecError> {
+    split_header(bytes).map(|(header, _)| header)
+}
+
+/// Decodes a message of the type named `type_name` into its owned wire form.
+pub fn decode(type_name: &str, bytes: &[u8]) -> Result<(SampleHeader, Decoded), CodecError> {
+    struct Visit<'b>(&'b [u8]);
+    impl PayloadVisitor for Visit<'_> {
+        type Output = Result<(SampleHeader, Decoded), CodecError>;
+        fn visit<P: Recordable>(self) -> Self::Output {
+            let (header, rest) = split_header(self.0)?;
+            Ok((header, P::decoded(decode_wire::<P::Wire<'static>>(rest)?)))
+        }
+    }
+    visit_type(type_name, Visit(bytes)).unwrap_or_else(|| Err(CodecError::UnknownType(type_name.to_owned())))
+}
+
+/// Something done with a payload type chosen at run time by its name.
+pub trait PayloadVisitor {
+    /// What the visit gives.
+    type Output;
+    /// Called with the payload type.
+    fn visit<P: Recordable>(self) -> Self::Output;
+}
+
+/// Every recordable payload type name.
+pub const TYPE_NAMES: &[&str] = &[
+    <DepthFrame as Recordable>::TYPE_NAME,
+    <SegmentationFrame as Recordable>::TYPE_NAME,
+    <RobotPose as Recordable>::TYPE_NAME,
+    <OccupancyMap as Recordable>::TYPE_NAME,
+    <Detections as Recordable>::TYPE_NAME,
+    <SemanticState as Recordable>::TYPE_NAME,
+    <BasisMaps as Recordable>::TYPE_NAME,
+    <TargetEstimates as Recordable>::TYPE_NAME,
+    <ActionCommand as Recordable>::TYPE_NAME,
+    <StageStats as Recordable>::TYPE_NAME,
+];
+
+/// Calls `visitor` with the payload type named `type_name`; `None` if no such type.
+pub fn visit_type<V: PayloadVisitor>(type_name: &str, visitor: V) -> Option<V::Output> {
+    Some(match type_name {
+        n if n == DepthFrame::TYPE_NAME => visitor.visit::<DepthFrame>(),
+        n if n == SegmentationFrame::TYPE_NAME => visitor.visit::<SegmentationFrame>(),
+        n if n == RobotPose::TYPE_NAME => visitor.visit::<RobotPose>(),
+        n if n == OccupancyMap::TYPE_NAME => visitor.visit::<OccupancyMap>(),
+        n if n == Detections::TYPE_NAME => visitor.visit::<Detections>(),
+        n if n == SemanticState::TYPE_NAME => visitor.visit::<SemanticState>(),
+        n if n == BasisMaps::TYPE_NAME => visitor.visit::<BasisMaps>(),
+        n if n == TargetEstimates::TYPE_NAME => visitor.visit::<TargetEstimates>(),
+        n if n == ActionCommand::TYPE_NAME => visitor.visit::<ActionCommand>(),
+        n if n == StageStats::TYPE_NAME => visitor.visit::<StageStats>(),
+        _ => return None,
+    })
+}
+
+/// A decoded payload of any type, in its wire form (only the used entries).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Decoded {
+    /// `sarex/DepthFrame/v1`
+    Depth(DepthWire<'static>),
+    /// `sarex/SegmentationFrame/v1`
+    Segmentation(SegmentationWire<'static>),
+    /// `sarex/RobotPose/v1`
+    Pose(RobotPose),
+    /// `sarex/OccupancyMap/v1`
+    Map(MapWire<'static>),
+    /// `sarex/Detections/v1`
+    Detections(DetectionsWire<'static>),
+    /// `sarex/SemanticState/v1`
+    State(StateWire<'static>),
+    /// `sarex/BasisMaps/v1`
+    Basis(BasisWire<'static>),
+    /// `sarex/TargetEstimates/v1`
+    Targets(TargetsWire<'static>),
+    /// `sarex/ActionCommand/v1`
+    Action(ActionCommand),
+    /// `sarex/StageStats/v1`
+    Stats(StageStats),
+}
+
+impl Decoded {
+    /// The payload as JSON (field names as in the wire structs).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+
+/// The used prefix of `data` for encoding: a size field beyond capacity (a malformed sample
+/// being recorded as it was) is clamped, so the recording stays decodable.
+fn prefix<T>(data: &[T], len: usize) -> &[T] {
+    &data[..len.min(data.len())]
+}
+
+fn copy_into<T: Copy>(field: &'static str, dst: &mut [T], src: &[T]) -> Result<(), CodecError> {
+    let capacity = dst.len();
+    let dst = dst.get_mut(..src.len()).ok_or(CodecError::Length {
+        field,
+        len: src.len(),
+        capacity,
+    })?;
+    dst.copy_from_slice(src);
+    Ok(())
+}
+
+fn expect_len(field: &'static str, len: usize, expected: usize) -> Result<(), CodecError> {
+    if len == expected {
+        Ok(())
+    } else {
+        Err(CodecError::Length {
+            field,
+            len,
+            capacity: expected,
+        })
+    }
+}
+
+/// Byte arrays as bincode byte strings (one length, then the bytes), always decoded owned.
+mod bytes {
+    use std::borrow::Cow;
+
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(value: &Cow<'_, [u8]>, s: S) -> Result<S::Ok, S::Error> {
+        serde_bytes::serialize(value.as_ref(), s)
+    }
+
+    pub fn deserialize<'de, 'a, D: Deserializer<'de>>(d: D) -> Result<Cow<'a, [u8]>, D::Error> {
+        serde_bytes::ByteBuf::deserialize(d).map(|b| Cow::Owned(b.into_vec()))
+    }
+}
+
+fn pixels(width: u32, height: u32) -> usize {
+    width as usize * height as usize
+}
+
+/// [`DepthFrame`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthWire<'a> {
+    /// Image size and intrinsics.
+    pub intrinsics: CameraIntrinsics,
+    /// Camera pose.
+    pub pose: RobotPose,
+    /// `width · height` depths (mm).
+    pub depth_mm: Cow<'a, [u16]>,
+}
+
+impl Recordable for DepthFrame {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Depth(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/DepthFrame/v1";
+    const LAYOUT: &'static str = "intrinsics: CameraIntrinsics { width u32, height u32, fx f32, fy f32, cx f32, cy f32 }\n\
+         pose: RobotPose { x_m f64, y_m f64, yaw_rad f64, camera_height_m f64, cell u32, step u32 }\n\
+         depth_mm: u64 length, then u16 × length (row-major, width · height)\n";
+    type Wire<'a> = DepthWire<'a>;
+
+    fn wire(&self) -> DepthWire<'_> {
+        let n = pixels(self.intrinsics.width, self.intrinsics.height);
+        DepthWire {
+            intrinsics: self.intrinsics,
+            pose: self.pose,
+            depth_mm: Cow::Borrowed(prefix(&self.depth_mm, n)),
+        }
+    }
+
+    fn fill(&mut self, wire: DepthWire<'_>) -> Result<(), CodecError> {
+        let n = pixels(wire.intrinsics.width, wire.intrinsics.height);
+        expect_len("depth_mm", wire.depth_mm.len(), n.min(MAX_PIXELS))?;
+        copy_into("depth_mm", &mut self.depth_mm, &wire.depth_mm)?;
+        self.intrinsics = wire.intrinsics;
+        self.pose = wire.pose;
+        Ok(())
+    }
+}
+
+/// [`SegmentationFrame`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentationWire<'a> {
+    /// Image width (pixels).
+    pub width: u32,
+    /// Image height (pixels).
+    pub height: u32,
+    /// Classes of the labeller.
+    pub num_classes: u32,
+    /// `width · height` class ids.
+    pub class_id: Cow<'a, [u16]>,
+    /// `width · height` confidences (0–255).
+    #[serde(with = "bytes")]
+    pub confidence: Cow<'a, [u8]>,
+}
+
+impl Recordable for SegmentationFrame {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Segmentation(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/SegmentationFrame/v1";
+    const LAYOUT: &'static str = "width u32, height u32, num_classes u32\n\
+         class_id: u64 length, then u16 × length (row-major; 65535 = background)\n\
+         confidence: u64 length, then u8 × length (0–255 for 0–1)\n";
+    type Wire<'a> = SegmentationWire<'a>;
+
+    fn wire(&self) -> SegmentationWire<'_> {
+        let n = pixels(self.width, self.height);
+        SegmentationWire {
+            width: self.width,
+            height: self.height,
+            num_classes: self.num_classes,
+            class_id: Cow::Borrowed(prefix(&self.class_id, n)),
+            confidence: Cow::Borrowed(prefix(&self.confidence, n)),
+        }
+    }
+
+    fn fill(&mut self, wire: SegmentationWire<'_>) -> Result<(), CodecError> {
+        let n = pixels(wire.width, wire.height).min(MAX_PIXELS);
+        expect_len("class_id", wire.class_id.len(), n)?;
+        expect_len("confidence", wire.confidence.len(), n)?;
+        copy_into("class_id", &mut self.class_id, &wire.class_id)?;
+        copy_into("confidence", &mut self.confidence, &wire.confidence)?;
+        self.width = wire.width;
+        self.height = wire.height;
+        self.num_classes = wire.num_classes;
+        Ok(())
+    }
+}
+
+/// Implements [`Recordable`] for a small `Copy` payload that is its own wire form.
+macro_rules! recordable_as_is {
+    ($ty:ty, $name:literal, $variant:ident, $layout:literal) => {
+        impl Recordable for $ty {
+            const TYPE_NAME: &'static str = $name;
+            const LAYOUT: &'static str = $layout;
+            type Wire<'a> = $ty;
+
+            fn wire(&self) -> $ty {
+                *self
+            }
+
+            fn fill(&mut self, wire: $ty) -> Result<(), CodecError> {
+                *self = wire;
+                Ok(())
+            }
+
+            fn decoded(wire: $ty) -> Decoded {
+                Decoded::$variant(wire)
+            }
+        }
+    };
+}
+
+recordable_as_is!(
+    RobotPose,
+    "sarex/RobotPose/v1",
+    Pose,
+    "x_m f64, y_m f64, yaw_rad f64, camera_height_m f64, cell u32, step u32\n"
+);
+recordable_as_is!(
+    ActionCommand,
+    "sarex/ActionCommand/v1",
+    Action,
+    "action u8 (0 forward, 1 backward, 2 left, 3 right), status u8 (0 moving, 1 done, 2 idle), \
+     num_targets u8, _reserved u8, expected_value f32, targets [u16; 4], sweeps u32\n"
+);
+recordable_as_is!(
+    StageStats,
+    "sarex/StageStats/v1",
+    Stats,
+    "stage u32, state u32, received u64, published u64, dropped u64, malformed u64, \
+     process_p50_ns u64, process_p99_ns u64, latency_p50_ns u64, latency_p99_ns u64, rate_hz f64\n"
+);
+
+/// [`OccupancyMap`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapWire<'a> {
+    /// Width (cells).
+    pub width: u32,
+    /// Height (cells).
+    pub height: u32,
+    /// Cell side (m).
+    pub resolution_m: f32,
+    /// Corner x (m).
+    pub origin_x_m: f32,
+    /// Corner y (m).
+    pub origin_y_m: f32,
+    /// `width · height` cells (0 free, 1 occupied, 255 unknown).
+    #[serde(with = "bytes")]
+    pub cells: Cow<'a, [u8]>,
+}
+
+impl Recordable for OccupancyMap {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Map(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/OccupancyMap/v1";
+    const LAYOUT: &'static str = "width u32, height u32, resolution_m f32, origin_x_m f32, origin_y_m f32\n\
+         cells: u64 length, then u8 × length (row-major; 0 free, 1 occupied, 255 unknown)\n";
+    type Wire<'a> = MapWire<'a>;
+
+    fn wire(&self) -> MapWire<'_> {
+        MapWire {
+            width: self.width,
+            height: self.height,
+            resolution_m: self.resolution_m,
+            origin_x_m: self.origin_x_m,
+            origin_y_m: self.origin_y_m,
+            cells: Cow::Borrowed(prefix(&self.cells, pixels(self.width, self.height))),
+        }
+    }
+
+    fn fill(&mut self, wire: MapWire<'_>) -> Result<(), CodecError> {
+        expect_len(
+            "cells",
+            wire.cells.len(),
+            pixels(wire.width, wire.height).min(MAX_MAP_CELLS),
+        )?;
+        copy_into("cells", &mut self.cells, &wire.cells)?;
+        self.width = wire.width;
+        self.height = wire.height;
+        self.resolution_m = wire.resolution_m;
+        self.origin_x_m = wire.origin_x_m;
+        self.origin_y_m = wire.origin_y_m;
+        Ok(())
+    }
+}
+
+/// [`Detections`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionsWire<'a> {
+    /// The used detections.
+    pub items: Cow<'a, [Detection]>,
+}
+
+impl Recordable for Detections {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Detections(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/Detections/v1";
+    const LAYOUT: &'static str = "items: u64 length, then Detection × length, each \
+         { class_id u16, _reserved u16, confidence f32, position_m [f32; 3], pixels u32 }\n";
+    type Wire<'a> = DetectionsWire<'a>;
+
+    fn wire(&self) -> DetectionsWire<'_> {
+        DetectionsWire {
+            items: Cow::Borrowed(prefix(&self.items, self.count as usize)),
+        }
+    }
+
+    fn fill(&mut self, wire: DetectionsWire<'_>) -> Result<(), CodecError> {
+        copy_into("items", &mut self.items, &wire.items)?;
+        self.count = wire.items.len() as u32;
+        Ok(())
+    }
+}
+
+/// [`SemanticState`] on the wire: per-class arrays have `num_classes` entries.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateWire<'a> {
+    /// Concept probabilities y.
+    pub concept_p: Cow<'a, [f32]>,
+    /// Fused confidence x per class.
+    pub confidence: Cow<'a, [f32]>,
+    /// Position (m) of each class's best detection.
+    pub position_m: Cow<'a, [[f32; 3]]>,
+    /// Neediness z per class.
+    pub neediness: Cow<'a, [f32]>,
+    /// Search order (class ids).
+    pub search_order: Cow<'a, [u16]>,
+    /// The episode's targets.
+    pub targets: Cow<'a, [u16]>,
+    /// Frame at which each target was found (`u64::MAX`: not yet).
+    pub found_frame: Cow<'a, [u64]>,
+}
+
+impl Recordable for SemanticState {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::State(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/SemanticState/v1";
+    const LAYOUT: &'static str = "each field a u64 length then its entries:\n\
+         concept_p f32 × num_concepts, confidence f32 × num_classes, position_m [f32; 3] × num_classes,\n\
+         neediness f32 × num_classes, search_order u16 × order_len, targets u16 × targets_len,\n\
+         found_frame u64 × targets_len (u64::MAX: not found)\n";
+    type Wire<'a> = StateWire<'a>;
+
+    fn wire(&self) -> StateWire<'_> {
+        let m = usize::from(self.num_classes);
+        let t = usize::from(self.targets_len);
+        StateWire {
+            concept_p: Cow::Borrowed(prefix(&self.concept_p, usize::from(self.num_concepts))),
+            confidence: Cow::Borrowed(prefix(&self.confidence, m)),
+            position_m: Cow::Borrowed(prefix(&self.position_m, m)),
+            neediness: Cow::Borrowed(prefix(&self.neediness, m)),
+            search_order: Cow::Borrowed(prefix(&self.search_order, usize::from(self.order_len))),
+            targets: Cow::Borrowed(prefix(&self.targets, t)),
+            found_frame: Cow::Borrowed(prefix(&self.found_frame, t)),
+        }
+    }
+
+    fn fill(&mut self, w: StateWire<'_>) -> Result<(), CodecError> {
+        let m = w.confidence.len();
+        expect_len("position_m", w.position_m.len(), m)?;
+        expect_len("neediness", w.neediness.len(), m)?;
+        expect_len("found_frame", w.found_frame.len(), w.targets.len())?;
+        copy_into("concept_p", &mut self.concept_p, &w.concept_p)?;
+        copy_into("confidence", &mut self.confidence, &w.confidence)?;
+        copy_into("position_m", &mut self.position_m, &w.position_m)?;
+        copy_into("neediness", &mut self.neediness, &w.neediness)?;
+        copy_into("search_order", &mut self.search_order, &w.search_order)?;
+        copy_into("targets", &mut self.targets, &w.targets)?;
+        copy_into("found_frame", &mut self.found_frame, &w.found_frame)?;
+        // (the lengths fit the capacities now, all far below u16::MAX)
+        self.num_classes = m as u16;
+        self.num_concepts = w.concept_p.len() as u16;
+        self.order_len = w.search_order.len() as u16;
+        self.targets_len = w.targets.len() as u16;
+        Ok(())
+    }
+}
+
+/// [`BasisMaps`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BasisWire<'a> {
+    /// Width (cells).
+    pub width: u32,
+    /// Height (cells).
+    pub height: u32,
+    /// Value maps K.
+    pub num_values: u16,
+    /// Clearances H.
+    pub num_costmaps: u16,
+    /// 1 when the episode is over.
+    pub episode_done: u32,
+    /// Class id of each value map's target (K entries).
+    pub targets: Cow<'a, [u16]>,
+    /// `width · height` blocked flags.
+    #[serde(with = "bytes")]
+    pub blocked: Cow<'a, [u8]>,
+    /// `(K + H) · width · height` feature values, one basis function after the other.
+    pub features: Cow<'a, [f32]>,
+}
+
+impl Recordable for BasisMaps {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Basis(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/BasisMaps/v1";
+    const LAYOUT: &'static str = "width u32, height u32, num_values u16, num_costmaps u16, episode_done u32\n\
+         targets: u64 length, then u16 × num_values\n\
+         blocked: u64 length, then u8 × (width · height)\n\
+         features: u64 length, then f32 × ((num_values + num_costmaps) · width · height), \
+         one basis function after the other\n";
+    type Wire<'a> = BasisWire<'a>;
+
+    fn wire(&self) -> BasisWire<'_> {
+        let cells = pixels(self.width, self.height).min(MAX_MAP_CELLS);
+        let rows = (usize::from(self.num_values) + usize::from(self.num_costmaps)).min(MAX_BASIS);
+        let features = self.features.as_flattened();
+        // Rows are stored at a stride of MAX_MAP_CELLS: contiguous only when the map is full.
+        let features = if cells == MAX_MAP_CELLS || rows <= 1 {
+            Cow::Borrowed(prefix(features, rows.saturating_sub(1) * MAX_MAP_CELLS + cells))
+        } else {
+            Cow::Owned(self.features[..rows].iter().flat_map(|row| &row[..cells]).copied().collect())
+        };
+        BasisWire {
+            width: self.width,
+            height: self.height,
+            num_values: self.num_values,
+            num_costmaps: self.num_costmaps,
+            episode_done: self.episode_done,
+            targets: Cow::Borrowed(prefix(&self.targets, usize::from(self.num_values))),
+            blocked: Cow::Borrowed(prefix(&self.blocked, cells)),
+            features,
+        }
+    }
+
+    fn fill(&mut self, w: BasisWire<'_>) -> Result<(), CodecError> {
+        let cells = pixels(w.width, w.height);
+        let rows = usize::from(w.num_values) + usize::from(w.num_costmaps);
+        if cells > MAX_MAP_CELLS || rows > MAX_BASIS || usize::from(w.num_values) > MAX_TARGETS {
+            return Err(CodecError::Length {
+                field: "features",
+                len: rows * cells,
+                capacity: MAX_BASIS * MAX_MAP_CELLS,
+            });
+        }
+        expect_len("targets", w.targets.len(), usize::from(w.num_values))?;
+        expect_len("blocked", w.blocked.len(), cells)?;
+        expect_len("features", w.features.len(), rows * cells)?;
+        copy_into("targets", &mut self.targets, &w.targets)?;
+        copy_into("blocked", &mut self.blocked, &w.blocked)?;
+        if cells > 0 {
+            for (row, values) in self.features.iter_mut().zip(w.features.chunks_exact(cells)) {
+                row[..cells].copy_from_slice(values);
+            }
+        }
+        self.width = w.width;
+        self.height = w.height;
+        self.num_values = w.num_values;
+        self.num_costmaps = w.num_costmaps;
+        self.episode_done = w.episode_done;
+        Ok(())
+    }
+}
+
+/// [`TargetEstimates`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetsWire<'a> {
+    /// The used estimates.
+    pub items: Cow<'a, [TargetEstimate]>,
+}
+
+impl Recordable for TargetEstimates {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Targets(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/TargetEstimates/v1";
+    const LAYOUT: &'static str = "items: u64 length, then TargetEstimate × length, each \
+         { class_id u16, _reserved u16, value f32, position_m [f32; 3] }\n";
+    type Wire<'a> = TargetsWire<'a>;
+
+    fn wire(&self) -> TargetsWire<'_> {
+        TargetsWire {
+            items: Cow::Borrowed(prefix(&self.items, self.count as usize)),
+        }
+    }
+
+    fn fill(&mut self, wire: TargetsWire<'_>) -> Result<(), CodecError> {
+        copy_into("items", &mut self.items, &wire.items)?;
+        self.count = wire.items.len() as u32;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use sarex_ipc_types::{MAX_CONCEPTS, TraceHop, boxed_default};
+
+    use super::*;
+
+    fn header() -> SampleHeader {
+        let mut h = SampleHeader {
+            sequence: 41,
+            frame: 7,
+            origin_ns: 1_000,
+            ..SampleHeader::default()
+        };
+        h.push_hop(TraceHop {
+            stage: 2,
+            _reserved: 0,
+            receive_ns: 1_100,
+            start_ns: 1_150,
+            publish_ns: 1_900,
+        });
+        h
+    }
+
+    /// Encodes `a`, decodes into a fresh payload `b`, and checks the two agree through `same`.
+    fn round_trip<P: Recordable>(a: &P, same: impl Fn(&P, &P) -> bool) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        encode(&header(), a, &mut bytes).unwrap();
+        let mut b = boxed_default::<P>();
+        let h = decode_into(&bytes, &mut *b).unwrap();
+        assert_eq!(h, header());
+        assert!(same(a, &b), "{} did not round-trip", P::TYPE_NAME);
+        assert_eq!(decode_header(&bytes).unwrap(), header());
+        let (h, decoded) = decode(P::TYPE_NAME, &bytes).unwrap();
+        assert_eq!(h, header());
+        assert!(decoded.to_json().is_object());
+        bytes
+    }
+
+    #[test]
+    fn depth_round_trips_and_encodes_only_the_used_pixels() {
+        let mut a = boxed_default::<DepthFrame>();
+        a.intrinsics.width = 32;
+        a.intrinsics.height = 24;
+        a.intrinsics.fx = 40.0;
+        a.pose.x_m = 1.5;
+        for (i, d) in a.depth_mm.iter_mut().take(32 * 24).enumerate() {
+            *d = (i * 7 % 5000) as u16;
+        }
+        a.depth_mm[32 * 24] = 9; // beyond the used part: not recorded
+        let bytes = round_trip(&*a, |a, b| {
+            a.intrinsics == b.intrinsics && a.pose == b.pose && a.depth_mm[..768] == b.depth_mm[..768]
+        });
+        // header (32 + 8 · 32) + intrinsics 24 + pose 40 + length 8 + 768 · 2
+        assert_eq!(bytes.len(), 288 + 24 + 40 + 8 + 768 * 2);
+    }
+
+    #[test]
+    fn segmentation_map_and_basis_round_trip() {
+        let mut s = boxed_default::<SegmentationFrame>();
+        s.width = 10;
+        s.height = 3;
+        s.num_classes = 5;
+        for i in 0..30 {
+            s.class_id[i] = (i % 5) as u16;
+            s.confidence[i] = (i * 8) as u8;
+        }
+        round_trip(&*s, |a, b| {
+            a.width == b.width
+                && a.num_classes == b.num_classes
+                && a.class_id[..30] == b.class_id[..30]
+                && a.confidence[..30] == b.confidence[..30]
+        });
+
+        let mut m = boxed_default::<OccupancyMap>();
+        m.width = 4;
+        m.height = 5;
+        m.resolution_m = 0.25;
+        m.cells[..20].copy_from_slice(&[0, 1, 255, 0, 1].repeat(4));
+        round_trip(&*m, |a, b| a.resolution_m == b.resolution_m && a.cells[..20] == b.cells[..20]);
+
+        let mut basis = boxed_default::<BasisMaps>();
+        basis.width = 6;
+        basis.height = 2;
+        basis.num_values = 2;
+        basis.num_costmaps = 1;
+        basis.targets[..2].copy_from_slice(&[4, 9]);
+        basis.blocked[3] = 1;
+        for (r, row) in basis.features.iter_mut().take(3).enumerate() {
+            for (c, v) in row.iter_mut().take(12).enumerate() {
+                *v = r as f32 + c as f32 / 16.0;
+            }
+        }
+        let bytes = round_trip(&*basis, |a, b| {
+            a.targets[..2] == b.targets[..2]
+                && a.blocked[..12] == b.blocked[..12]
+                && (0..3).all(|r| a.features[r][..12] == b.features[r][..12])
+        });
+        let (_, Decoded::Basis(wire)) = decode(BasisMaps::TYPE_NAME, &bytes).unwrap() else {
+            panic!("not a basis")
+        };
+        // rows packed one after the other at the used width
+        assert_eq!(wire.features[12], 1.0);
+        assert_eq!(wire.features[13], 1.0 + 1.0 / 16.0);
+    }
+
+    #[test]
+    fn state_detections_and_small_types_round_trip() {
+        let mut st = boxed_default::<SemanticState>();
+        st.num_classes = 3;
+        st.num_concepts = 2;
+        st.order_len = 2;
+        st.targets_len = 1;
+        st.concept_p[..2].copy_from_slice(&[0.25, 0.75]);
+        st.confidence[..3].copy_from_slice(&[0.0, 0.9, 0.1]);
+        st.position_m[1] = [1.0, 2.0, 0.5];
+        st.neediness[..3].copy_from_slice(&[0.5, -0.1, 0.2]);
+        st.search_order[..2].copy_from_slice(&[0, 2]);
+        st.targets[0] = 0;
+        st.found_frame[0] = u64::MAX;
+        round_trip(&*st, |a, b| {
+            a.num_classes == b.num_classes
+                && a.concept_p[..2] == b.concept_p[..2]
+                && a.position_m[..3] == b.position_m[..3]
+                && a.neediness[..3] == b.neediness[..3]
+                && a.search_order[..2] == b.search_order[..2]
+                && a.found_frame[0] == b.found_frame[0]
+                && b.targets_len == 1
+        });
+
+        let mut d = boxed_default::<Detections>();
+        d.count = 2;
+        d.items[1].class_id = 3;
+        d.items[1].position_m = [0.5, 0.25, 1.0];
+        round_trip(&*d, |a, b| a.count == b.count && a.items[..2] == b.items[..2]);
+
+        let action = ActionCommand {
+            action: 3,
+            status: 0,
+            num_targets: 1,
+            expected_value: 0.5,
+            sweeps: 12,
+            ..ActionCommand::default()
+        };
+        round_trip(&action, |a, b| a == b);
+        let pose = RobotPose {
+            x_m: 1.0,
+            yaw_rad: -0.5,
+            cell: 9,
+            ..RobotPose::default()
+        };
+        round_trip(&pose, |a, b| a == b);
+    }
+
+    #[test]
+    fn corrupt_messages_give_errors_not_panics() {
+        let mut d = boxed_default::<DepthFrame>();
+        d.intrinsics.width = 8;
+        d.intrinsics.height = 8;
+        let mut bytes = Vec::new();
+        encode(&header(), &*d, &mut bytes).unwrap();
+        let mut into = boxed_default::<DepthFrame>();
+        // every truncation fails cleanly
+        for cut in [0, 10, 287, 288, 300, bytes.len() - 1] {
+            assert!(decode_into(&bytes[..cut], &mut *into).is_err(), "cut at {cut}");
+        }
+        // trailing bytes
+        let mut long = bytes.clone();
+        long.push(0);
+        assert!(matches!(decode_into(&long, &mut *into), Err(CodecError::Trailing(1))));
+        // a size field that disagrees with the data: width 9 claims 72 pixels, 64 are there
+        let mut wrong = bytes.clone();
+        wrong[288] = 9;
+        assert!(matches!(decode_into(&wrong, &mut *into), Err(CodecError::Length { .. })));
+        // a length beyond capacity
+        let mut st = boxed_default::<SemanticState>();
+        let mut bytes = Vec::new();
+        encode(&header(), &*st, &mut bytes).unwrap();
+        bytes[288..296].copy_from_slice(&(MAX_CONCEPTS as u64 + 1).to_le_bytes());
+        bytes.extend(std::iter::repeat_n(0u8, 4 * (MAX_CONCEPTS + 1)));
+        assert!(decode_into(&bytes, &mut *st).is_err());
+        assert!(matches!(decode("sarex/Nope/v1", &bytes), Err(CodecError::UnknownType(_))));
+    }
+
+    #[test]
+    fn type_names_match_the_payload_declarations() {
+        let declared = include_str!("../../ipc-types/src/payloads.rs");
+        for name in TYPE_NAMES {
+            assert!(
+                declared.contains(&format!("#[type_name(\"{name}\")]")),
+                "{name} is not a declared payload type"
+            );
+            assert!(visit_type(name, NameOf).is_some_and(|n| n == *name));
+        }
+        struct NameOf;
+        impl PayloadVisitor for NameOf {
+            type Output = &'static str;
+            fn visit<P: Recordable>(self) -> &'static str {
+                P::TYPE_NAME
+            }
+        }
+    }
+}
