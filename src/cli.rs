@@ -40,6 +40,8 @@ pub enum Command {
     Check(CheckArgs),
     /// Run a pipeline: every stage as a supervised child process, until the episode ends.
     Run(RunArgs),
+    /// Record a running pipeline's topics into an MCAP file, until Ctrl-C or the run's end.
+    Record(RecordArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -395,6 +397,41 @@ pub struct RunArgs {
     /// Keep the stages' files (summaries) in this directory instead of a temporary one.
     #[arg(long)]
     pub run_dir: Option<PathBuf>,
+    /// A stage parameter over the file's, `stage.key=value` (value in TOML; repeatable).
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Record the run from its start into this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// What to record (with --record).
+    #[command(flatten)]
+    pub recording: RecordingArgs,
+}
+
+/// Which topics to record, and how.
+#[derive(Debug, Args)]
+pub struct RecordingArgs {
+    /// Topics to record, comma-separated: `stage.output`, or `stage.*` for all of a stage's
+    /// (default: every stage output).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Write uncompressed chunks (default: zstd).
+    #[arg(long)]
+    pub no_compression: bool,
+}
+
+/// `sarex record`
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// The MCAP file to write.
+    #[arg(short, long, value_name = "FILE.mcap")]
+    pub output: PathBuf,
+    /// The run to attach to (see the error listing when several run; default: the only one).
+    #[arg(long, value_name = "ID")]
+    pub pipeline_run: Option<String>,
+    /// What to record.
+    #[command(flatten)]
+    pub recording: RecordingArgs,
 }
 
 /// `sarex stage KIND`: the arguments the launcher gives every stage process.

@@ -27,6 +27,7 @@
 //!    stage's `<run-dir>/<stage>.summary.json`, and returns a [`RunReport`].
 
 mod ipc;
+mod manifest;
 mod stats;
 
 use std::collections::VecDeque;
@@ -49,6 +50,8 @@ pub use ipc::{
     PREFIX_HEAD, SHM_DIR, StaleCleanup, clean_stale_resources, iceoryx_config, parse_prefix,
     prefixed_entries, remove_prefixed_entries, unique_prefix,
 };
+
+pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
 
 use crate::model::{Pipeline, RestartPolicy};
 use stats::StatsMonitor;
@@ -112,6 +115,65 @@ pub struct LaunchOptions {
     pub handle_signals: bool,
     /// Set this flag (from another thread) to stop the run as interrupted.
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// Parameters set on the command line, over the file's (`sarex run --set stage.key=value`).
+    pub overrides: Vec<ParamOverride>,
+}
+
+/// One parameter of one stage set from outside the pipeline file: the stage gets it as
+/// `--set key=value` (a TOML value) and its parameters take it over the file's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamOverride {
+    /// The stage's name.
+    pub stage: String,
+    /// The parameter.
+    pub key: String,
+    /// Its value.
+    pub value: toml::Value,
+}
+
+impl ParamOverride {
+    /// Parses `stage.key=value`; a value that is not valid TOML is taken as a string.
+    pub fn parse(text: &str) -> Result<ParamOverride, String> {
+        let (path, value) = text
+            .split_once('=')
+            .ok_or_else(|| format!("`{text}`: expected stage.key=value"))?;
+        let (stage, key) = path
+            .trim()
+            .split_once('.')
+            .filter(|(s, k)| !s.is_empty() && !k.is_empty())
+            .ok_or_else(|| format!("`{text}`: expected stage.key=value"))?;
+        Ok(ParamOverride {
+            stage: stage.to_owned(),
+            key: key.to_owned(),
+            value: parse_toml_value(value.trim()),
+        })
+    }
+
+    /// Checks the override names a stage of `pipeline` and, for a built-in kind, one of its
+    /// parameters.
+    pub fn check(&self, pipeline: &Pipeline) -> Result<(), String> {
+        let stage = pipeline
+            .stage(&self.stage)
+            .ok_or_else(|| format!("--set {}.{}: no stage `{}`", self.stage, self.key, self.stage))?;
+        if let Some(spec) = stage.spec
+            && spec.param(&self.key).is_none()
+        {
+            return Err(format!(
+                "--set {}.{}: a `{}` stage has no parameter `{}`",
+                self.stage, self.key, spec.name, self.key
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `text` as a TOML value (`3`, `true`, `"x"`, `[1, 2]`), or as a string when it is none.
+pub fn parse_toml_value(text: &str) -> toml::Value {
+    format!("v = {text}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_owned()))
 }
 
 impl LaunchOptions {
@@ -128,6 +190,7 @@ impl LaunchOptions {
             grace: DEFAULT_GRACE,
             handle_signals: false,
             interrupt: None,
+            overrides: Vec::new(),
         }
     }
 }
@@ -154,6 +217,17 @@ pub enum LaunchError {
     /// The wall-time limit is not a positive, finite number of seconds.
     #[error("invalid wall-time limit {0} s")]
     WallTime(f64),
+    /// A [`RunHooks::before_stages`] hook refused to start the run.
+    #[error("{0}")]
+    Hook(String),
+}
+
+/// Removes the run's registry entry when the run ends, however it ends.
+struct Registered<'a>(&'a RunManifest);
+impl Drop for Registered<'_> {
+    fn drop(&mut self) {
+        self.0.withdraw();
+    }
 }
 
 /// How a run ended.
@@ -365,6 +439,33 @@ pub fn describe_exit(status: &ExitStatus) -> String {
 /// Errors only when the run cannot start at all; a stage that cannot be started fails the
 /// run like a stage that crashes, and is reported in the [`RunReport`].
 pub fn launch(pipeline: &Pipeline, options: &LaunchOptions) -> Result<RunReport, LaunchError> {
+    launch_with(pipeline, options, &mut NoHooks)
+}
+
+/// What a caller of [`launch_with`] does around the stages: a recorder or a profiler that
+/// must see every sample starts before the first stage and stops after the last.
+pub trait RunHooks {
+    /// Called once the run's prefix exists and its manifest is written, before any stage
+    /// starts; an error ends the run before it starts (as a failed launch).
+    fn before_stages(&mut self, _run: &RunManifest) -> Result<(), String> {
+        Ok(())
+    }
+    /// Called once every stage has stopped, before the run's shared memory is removed (the
+    /// stages' last samples are still there).
+    fn after_stages(&mut self) {}
+}
+
+/// No hooks.
+#[derive(Debug, Default)]
+pub struct NoHooks;
+impl RunHooks for NoHooks {}
+
+/// [`launch`] with hooks around the stages.
+pub fn launch_with(
+    pipeline: &Pipeline,
+    options: &LaunchOptions,
+    hooks: &mut dyn RunHooks,
+) -> Result<RunReport, LaunchError> {
     let started = Instant::now();
     let wall_time = match options.wall_time {
         Some(limit) => limit,
@@ -429,6 +530,16 @@ pub fn launch(pipeline: &Pipeline, options: &LaunchOptions) -> Result<RunReport,
         seed,
         max_steps,
     };
+    let manifest = RunManifest::new(pipeline, &prefix, &run_dir, seed);
+    if let Err(e) = manifest.publish() {
+        out.note(&format!("cannot register the run for `sarex record`/`sarex profile`: {e}"));
+    }
+    let _registered = Registered(&manifest);
+    if let Err(e) = hooks.before_stages(&manifest) {
+        drop(monitor);
+        remove_prefixed_entries(&prefix);
+        return Err(LaunchError::Hook(e));
+    }
     let mut children = Children::new(pipeline, options, &args);
     // (a limit too far away to represent is no limit)
     let deadline = started
@@ -438,6 +549,7 @@ pub fn launch(pipeline: &Pipeline, options: &LaunchOptions) -> Result<RunReport,
     children.stop(options.grace, &out);
     children.drain_output(&out, OUTPUT_DRAIN);
     out.finish();
+    hooks.after_stages();
 
     let mut stages: Vec<StageReport> = children.slots.iter().map(Slot::report).collect();
     if let Some(monitor) = monitor.as_mut() {
@@ -771,6 +883,10 @@ impl Children {
                 ]);
                 if stage.busy_poll {
                     argv.push("--busy-poll".into());
+                }
+                for o in options.overrides.iter().filter(|o| o.stage == stage.name) {
+                    argv.push("--set".into());
+                    argv.push(format!("{}={}", o.key, o.value).into());
                 }
                 Slot::new(stage.index, stage.name.clone(), program, argv, stage.restart)
             })

@@ -40,6 +40,9 @@ pub struct StageArgs {
     /// Spin on the inputs instead of waiting on events (lowest latency, a busy core).
     #[arg(long)]
     pub busy_poll: bool,
+    /// A parameter over the file's: `key=value`, the value in TOML (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// Reads the stage's section of the pipeline file. `kind`, when given, must be the stage's
@@ -57,10 +60,17 @@ pub fn config(args: &StageArgs, kind: Option<&str>) -> Result<StageConfig, Strin
             args.stage, stage.kind
         ));
     }
+    let mut params = stage.params.clone();
+    for set in &args.set {
+        let (key, value) = set
+            .split_once('=')
+            .ok_or_else(|| format!("--set `{set}`: expected key=value"))?;
+        params.insert(key.trim().to_owned(), crate::launch::parse_toml_value(value.trim()));
+    }
     Ok(StageConfig {
         name: stage.name.clone(),
         index: args.index.unwrap_or(stage.index as u32),
-        params: stage.params.clone(),
+        params,
         inputs: stage
             .inputs
             .iter()

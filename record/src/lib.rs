@@ -1,8 +1,20 @@
 //! # sarex-record
 //!
-//! Pipeline traffic as MCAP files: how each payload is encoded in a recording (`codec`),
-//! reading any MCAP file robustly (`read`), and what `sarex info` prints about one (`inspect`).
+//! Pipeline traffic as MCAP files:
+//!
+//! - [`codec`]: how each payload is encoded in a recording (bincode of its used part) and
+//!   decoded again, by type name;
+//! - [`write`]: the file layout (schemas, channels and their metadata, the pipeline file as an
+//!   attachment) and [`write::RecordingWriter`];
+//! - [`tap`]: subscribers to a running pipeline's topics, typed at run time;
+//! - [`recorder`]: [`recorder::Recorder`], taps plus writer on their own threads, counting
+//!   every lost sample;
+//! - [`read`]: reading any MCAP file robustly, keeping what is readable of a damaged one;
+//! - [`inspect`]: what `sarex info` reports about a file.
 
 pub mod codec;
 pub mod inspect;
 pub mod read;
+pub mod recorder;
+pub mod tap;
+pub mod write;

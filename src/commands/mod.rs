@@ -7,6 +7,7 @@ mod eval;
 mod generate;
 mod learn;
 mod query;
+mod record;
 mod reward;
 mod run;
 mod solve;
@@ -29,6 +30,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Check(args) => check::check(&args),
         Command::Run(args) => run::run(&args),
+        Command::Record(args) => record::record(&args),
         Command::Stage(args) => stage::run(&args),
     }
 }

@@ -7,6 +7,7 @@ use sarex_pipeline::{LaunchOptions, StatusMode};
 
 use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
+use crate::commands::record::{RecordHook, check_report};
 
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
@@ -29,8 +30,25 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         StatusMode::Live
     };
     options.handle_signals = true;
-    let report = sarex_pipeline::launch(&pipeline, &options)?;
+    for set in &args.set {
+        let o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
+        o.check(&pipeline).map_err(anyhow::Error::msg)?;
+        options.overrides.push(o);
+    }
+    let (report, recording) = match &args.record {
+        Some(path) => {
+            let mut hook = RecordHook::new(&args.recording, path);
+            let report = sarex_pipeline::launch_with(&pipeline, &options, &mut hook)?;
+            (report, hook.report)
+        }
+        None => (sarex_pipeline::launch(&pipeline, &options)?, None),
+    };
     print!("{report}");
+    if let Some(recording) = recording {
+        let recording = recording?;
+        print!("{recording}");
+        check_report(&recording)?;
+    }
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
 }

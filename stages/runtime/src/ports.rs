@@ -2,6 +2,7 @@
 
 use std::fmt::Debug;
 
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -54,6 +55,27 @@ fn event(
         .max_notifiers(MAX_PUBLISHERS)
         .open_or_create()
         .map_err(ipc(&name))
+}
+
+/// A subscriber to a run's topic for a tool that is not a stage (a recorder, a profiler):
+/// the publish-subscribe service `service` opened with the run's settings, with a queue of
+/// `buffer` samples (at most the service's maximum, 8), and a listener on its event service
+/// to wait on.
+pub fn subscribe<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &str,
+    buffer: usize,
+) -> Result<(Subscriber<ipc::Service, T, SampleHeader>, Listener<ipc::Service>), RuntimeError> {
+    let subscriber = pubsub::<T>(node, service)?
+        .subscriber_builder()
+        .buffer_size(buffer.clamp(1, MAX_BUFFER))
+        .create()
+        .map_err(ipc(service))?;
+    let listener = event(node, service)?
+        .listener_builder()
+        .create()
+        .map_err(ipc(service))?;
+    Ok((subscriber, listener))
 }
 
 /// Where a derived sample comes from: the frame, its origin time and the trace so far, plus

@@ -19,6 +19,21 @@ pub fn monotonic_ns() -> u64 {
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
 
+/// An iceoryx2 node called `name` in the run whose prefix is `prefix`: what a stage, or a tool
+/// attaching to a running pipeline (recorder, profiler), talks through. SIGINT and SIGTERM
+/// are recorded as termination requests (`Node::wait` returns an error after one).
+pub fn run_node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, RuntimeError> {
+    let mut ice = Config::default();
+    ice.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("run prefix"))?;
+    let node_name = NodeName::new(name).map_err(ipc("node name"))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&ice)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<ipc::Service>()
+        .map_err(ipc("create node"))
+}
+
 /// What a step asks the loop to do next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -85,15 +100,7 @@ pub struct Runtime {
 impl Runtime {
     /// Creates the stage's node under the run's prefix and its stats topic.
     pub fn new(config: StageConfig) -> Result<Runtime, RuntimeError> {
-        let mut ice = Config::default();
-        ice.global.prefix = FileName::new(config.prefix.as_bytes()).map_err(ipc("run prefix"))?;
-        let node_name = NodeName::new(&config.name).map_err(ipc("node name"))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&ice)
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<ipc::Service>()
-            .map_err(ipc("create node"))?;
+        let node = run_node(&config.prefix, &config.name)?;
         let name = ServiceName::new(&format!("{}.stats", config.name)).map_err(ipc("stats service name"))?;
         let service = node
             .service_builder(&name)

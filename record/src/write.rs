@@ -1,0 +1,281 @@
+//! Writing a recording: one MCAP file per run, one channel per topic.
+//!
+//! What a file holds, besides the messages:
+//! - header: profile `sarex`, library `sarex <version> (mcap 0.26)`;
+//! - one schema per payload type, named by its versioned type name (`sarex/DepthFrame/v1`),
+//!   encoding [`SCHEMA_ENCODING`], data the encoding's layout ([`Recordable::LAYOUT`]);
+//! - one channel per topic (`sensor.depth`), message encoding [`MESSAGE_ENCODING`], with the
+//!   metadata a reader needs: `sarex.type`, `sarex.type_version`, `sarex.capacities` (the
+//!   payload capacities of the build that recorded it, JSON), `sarex.pipeline` (the pipeline
+//!   file) and `sarex.stage` / `sarex.output`;
+//! - the pipeline file as an attachment (`pipeline.toml`) and a metadata record `sarex.run`
+//!   (pipeline name and path, seed, recorder);
+//! - zstd chunks (or none), message and chunk indexes, statistics and the summary.
+//!
+//! Message times: `log_time` is when the recorder took the sample (CLOCK_REALTIME, ns since
+//! the Unix epoch, as viewers expect); `publish_time` is the sample's last publish time from
+//! its header, moved to the same clock. The sequence is the sample's own per-topic sequence
+//! number (its low 32 bits).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use crate::codec::{MESSAGE_ENCODING, PayloadVisitor, Recordable, SCHEMA_ENCODING, visit_type};
+
+/// How chunks are compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    /// zstd (the default).
+    Zstd,
+    /// No compression.
+    None,
+}
+
+/// Where a recording comes from (the channel metadata and the `sarex.run` record).
+#[derive(Debug, Clone, Default)]
+pub struct Provenance {
+    /// The pipeline's name.
+    pub pipeline_name: String,
+    /// The pipeline file.
+    pub pipeline_path: Option<PathBuf>,
+    /// The pipeline file's text (attached as `pipeline.toml`).
+    pub pipeline_text: Option<String>,
+    /// The run's seed.
+    pub seed: Option<u64>,
+    /// Anything else to put in the `sarex.run` record.
+    pub extra: BTreeMap<String, String>,
+}
+
+/// A topic to record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Topic {
+    /// `stage.output`.
+    pub name: String,
+    /// Its payload type name.
+    pub type_name: String,
+}
+
+/// Why writing a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// The file could not be created.
+    #[error("creating {path}: {source}")]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed (disk full, ...).
+    #[error("writing {path}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What mcap said.
+        source: mcap::McapError,
+    },
+    /// A topic's type is not a payload this build can record.
+    #[error("topic `{topic}`: sarex cannot record payload type `{type_name}`")]
+    UnknownType {
+        /// The topic.
+        topic: String,
+        /// Its type.
+        type_name: String,
+    },
+}
+
+/// The capacities the payloads of this build have (a reader checks a recording fits its own).
+pub fn capacities_json() -> String {
+    use sarex_ipc_types as t;
+    serde_json::json!({
+        "max_image_width": t::MAX_IMAGE_WIDTH,
+        "max_image_height": t::MAX_IMAGE_HEIGHT,
+        "max_map_side": t::MAX_MAP_SIDE,
+        "max_detections": t::MAX_DETECTIONS,
+        "max_classes": t::MAX_CLASSES,
+        "max_concepts": t::MAX_CONCEPTS,
+        "max_targets": t::MAX_TARGETS,
+        "max_costmaps": t::MAX_COSTMAPS,
+        "max_trace_hops": t::MAX_TRACE_HOPS,
+    })
+    .to_string()
+}
+
+/// An open recording.
+pub struct RecordingWriter {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: Vec<u16>,
+    bytes: u64,
+    messages: u64,
+}
+
+struct Layout;
+impl PayloadVisitor for Layout {
+    type Output = &'static str;
+    fn visit<P: Recordable>(self) -> &'static str {
+        P::LAYOUT
+    }
+}
+
+impl RecordingWriter {
+    /// Creates `path` with a channel per topic (channel `i` is `topics[i]`).
+    pub fn create(
+        path: &Path,
+        compression: Compression,
+        topics: &[Topic],
+        provenance: &Provenance,
+    ) -> Result<RecordingWriter, WriteError> {
+        let file = File::create(path).map_err(|source| WriteError::Create {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mcap_err = |source| WriteError::Mcap {
+            path: path.to_owned(),
+            source,
+        };
+        let options = mcap::WriteOptions::new()
+            .profile("sarex")
+            .library(format!("sarex {} (mcap 0.26)", env!("CARGO_PKG_VERSION")))
+            .compression(match compression {
+                Compression::Zstd => Some(mcap::Compression::Zstd),
+                Compression::None => None,
+            })
+            .chunk_size(Some(4 << 20))
+            // Compress on the writer's own thread: the machine's other cores run the pipeline.
+            .compression_threads(0);
+        let mut writer = options.create(BufWriter::with_capacity(1 << 20, file)).map_err(mcap_err)?;
+        let capacities = capacities_json();
+        let mut schemas = BTreeMap::new();
+        let mut channels = Vec::with_capacity(topics.len());
+        for topic in topics {
+            let layout = visit_type(&topic.type_name, Layout).ok_or_else(|| WriteError::UnknownType {
+                topic: topic.name.clone(),
+                type_name: topic.type_name.clone(),
+            })?;
+            let schema = match schemas.get(&topic.type_name) {
+                Some(&id) => id,
+                None => {
+                    let id = writer
+                        .add_schema(&topic.type_name, SCHEMA_ENCODING, layout.as_bytes())
+                        .map_err(mcap_err)?;
+                    schemas.insert(topic.type_name.clone(), id);
+                    id
+                }
+            };
+            let (stage, output) = topic.name.split_once('.').unwrap_or((&topic.name, ""));
+            let mut metadata = BTreeMap::from([
+                ("sarex.type".to_owned(), topic.type_name.clone()),
+                (
+                    "sarex.type_version".to_owned(),
+                    topic.type_name.rsplit('/').next().unwrap_or("").to_owned(),
+                ),
+                ("sarex.capacities".to_owned(), capacities.clone()),
+                ("sarex.stage".to_owned(), stage.to_owned()),
+                ("sarex.output".to_owned(), output.to_owned()),
+            ]);
+            if let Some(p) = &provenance.pipeline_path {
+                metadata.insert("sarex.pipeline".to_owned(), p.display().to_string());
+            }
+            channels.push(
+                writer
+                    .add_channel(schema, &topic.name, MESSAGE_ENCODING, &metadata)
+                    .map_err(mcap_err)?,
+            );
+        }
+        let now = realtime_ns();
+        if let Some(text) = &provenance.pipeline_text {
+            writer
+                .attach(&mcap::Attachment {
+                    log_time: now,
+                    create_time: now,
+                    name: "pipeline.toml".to_owned(),
+                    media_type: "application/toml".to_owned(),
+                    data: std::borrow::Cow::Borrowed(text.as_bytes()),
+                })
+                .map_err(mcap_err)?;
+        }
+        let mut run = provenance.extra.clone();
+        run.insert("pipeline".to_owned(), provenance.pipeline_name.clone());
+        if let Some(p) = &provenance.pipeline_path {
+            run.insert("pipeline_path".to_owned(), p.display().to_string());
+        }
+        if let Some(seed) = provenance.seed {
+            run.insert("seed".to_owned(), seed.to_string());
+        }
+        run.insert("recorder".to_owned(), format!("sarex {}", env!("CARGO_PKG_VERSION")));
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "sarex.run".to_owned(),
+                metadata: run,
+            })
+            .map_err(mcap_err)?;
+        Ok(RecordingWriter {
+            path: path.to_owned(),
+            writer,
+            channels,
+            bytes: 0,
+            messages: 0,
+        })
+    }
+
+    /// Writes one message on topic `topic` (an index into the topics it was created with).
+    pub fn write(
+        &mut self,
+        topic: usize,
+        sequence: u64,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        let Some(&channel_id) = self.channels.get(topic) else {
+            return Ok(());
+        };
+        self.writer
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: sequence as u32,
+                    log_time,
+                    publish_time,
+                },
+                data,
+            )
+            .map_err(|source| WriteError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
+        self.bytes += data.len() as u64;
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Messages and payload bytes written so far.
+    pub fn written(&self) -> (u64, u64) {
+        (self.messages, self.bytes)
+    }
+
+    /// Writes the last chunk, the indexes and the summary, and closes the file.
+    pub fn finish(mut self) -> Result<(), WriteError> {
+        let path = self.path.clone();
+        let mcap_err = |source| WriteError::Mcap { path, source };
+        self.writer.finish().map_err(mcap_err)?;
+        let file = self.writer.into_inner();
+        file.into_inner()
+            .map_err(|e| e.into_error())
+            .and_then(|f| f.sync_all())
+            .map_err(|source| WriteError::Create {
+                path: self.path.clone(),
+                source,
+            })
+    }
+}
+
+/// CLOCK_REALTIME, ns since the Unix epoch.
+pub fn realtime_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
