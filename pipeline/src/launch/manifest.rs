@@ -38,7 +38,7 @@ pub struct RunManifest {
     pub seed: u64,
     /// Stage names, by index (the `stage` of trace hops).
     pub stages: Vec<String>,
-    /// Every stage output, in file order.
+    /// Every stage's data outputs (not `stats`), in file order.
     pub topics: Vec<ManifestTopic>,
 }
 
@@ -58,7 +58,9 @@ impl RunManifest {
                 .stages
                 .iter()
                 .flat_map(|s| {
-                    s.outputs.iter().map(move |o| ManifestTopic {
+                    // (the stats topic is the launcher's, with its own QoS: not a data topic)
+                    let data = s.outputs.iter().filter(|o| o.name != crate::kinds::STATS_OUTPUT);
+                    data.map(move |o| ManifestTopic {
                         topic: format!("{}.{}", s.name, o.name),
                         type_name: o.type_name.clone(),
                     })
