@@ -14,6 +14,7 @@
 
 pub mod codec;
 pub mod inspect;
+pub mod player;
 pub mod read;
 pub mod recorder;
 pub mod tap;
