@@ -40,6 +40,8 @@ pub enum Command {
     Check(CheckArgs),
     /// Run a pipeline: every stage as a supervised child process, until the episode ends.
     Run(RunArgs),
+    /// Describe an MCAP recording: channels, counts, rates, compression, attachments, damage.
+    Info(InfoArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -405,4 +407,14 @@ pub struct StageCommand {
     /// The launch contract's arguments.
     #[command(flatten)]
     pub args: sarex_pipeline::stage::StageArgs,
+}
+
+/// `sarex info`
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// Print the report as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
 }

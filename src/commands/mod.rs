@@ -1,10 +1,12 @@
-//! One module per subcommand; each turns arguments into calls on `sarex-core`.
+//! One module per subcommand; each turns arguments into calls on `sarex-core` (or, for
+//! recordings, `sarex-record`).
 
 mod bench;
 mod check;
 mod demo;
 mod eval;
 mod generate;
+mod info;
 mod learn;
 mod query;
 mod reward;
@@ -29,6 +31,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Check(args) => check::check(&args),
         Command::Run(args) => run::run(&args),
+        Command::Info(args) => info::info(&args),
         Command::Stage(args) => stage::run(&args),
     }
 }
