@@ -172,9 +172,9 @@ pub struct Footer {
 /// What [`scan`] reports to. Every method has a default that ignores the record, so a visitor
 /// implements only what it needs.
 pub trait Visitor<'a> {
-    /// Whether chunks should be decompressed (to reach their messages, schemas and channels).
-    /// When `false`, chunks are only framed and reported to [`Visitor::chunk`], which is much
-    /// faster but does not check their CRCs.
+    /// Whether messages should be read. When `false`, messages are passed over and chunks are
+    /// only framed and reported to [`Visitor::chunk`], not decompressed: much faster, but
+    /// chunk CRCs are not checked and schemas and channels inside chunks are not seen.
     fn wants_messages(&self) -> bool {
         true
     }
@@ -529,6 +529,7 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
         match record {
             Record::Schema { header, data } => self.schema(header, &data),
             Record::Channel(channel) => self.channel(channel),
+            Record::Message { .. } if !self.visitor.wants_messages() => {}
             Record::Message { header, data } => {
                 let Some(channel) = self.channels.get(&header.channel_id) else {
                     *self
