@@ -39,8 +39,9 @@ pub struct FileInfo {
     /// Chunks per compression, by compression name (`none` for uncompressed chunks); empty for
     /// an unchunked file.
     pub compression: Vec<CompressionCount>,
-    /// Whether the file has a summary section (its footer's `summary_start` is not 0).
-    pub summary_present: bool,
+    /// Whether the file has a summary section (its footer's `summary_start` is not 0); `None`
+    /// when reading stopped before the footer.
+    pub summary_present: Option<bool>,
     /// Where the message counts and times come from.
     pub counts_from: CountSource,
     /// One entry per channel, by channel id.
@@ -248,7 +249,7 @@ impl<'a> Visitor<'a> for Inspection {
 pub fn inspect(path: &Path, bytes: &[u8]) -> FileInfo {
     let mut seen = Inspection::default();
     let outcome = read::scan(bytes, &mut seen);
-    let summary_present = seen.footer.is_some_and(|f| f.summary_start != 0);
+    let summary_present = seen.footer.map(|f| f.summary_start != 0);
     let mut notes = Vec::new();
 
     let mut channels: Vec<ChannelInfo> = seen
@@ -275,7 +276,7 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> FileInfo {
     let (mut start_ns, mut end_ns) = (seen.start_ns, seen.end_ns);
     let mut counts_from = CountSource::Scan;
 
-    if summary_present && outcome.is_intact() {
+    if summary_present == Some(true) && outcome.is_intact() {
         match mcap::Summary::read(bytes) {
             Ok(Some(summary)) => match summary.stats {
                 Some(stats) => {
@@ -488,11 +489,12 @@ impl fmt::Display for FileInfo {
                 .collect();
             writeln!(f, "Compression:   {} ({} chunks)", per.join("; "), self.chunks)?;
         }
-        writeln!(
-            f,
-            "Summary:       {}",
-            if self.summary_present { "present" } else { "absent" }
-        )?;
+        let summary = match self.summary_present {
+            Some(true) => "present",
+            Some(false) => "absent",
+            None => "unknown (the footer was not reached)",
+        };
+        writeln!(f, "Summary:       {summary}")?;
         writeln!(f, "Channels:      {}", self.channels.len())?;
         if !self.channels.is_empty() {
             let mut rows = vec![

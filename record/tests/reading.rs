@@ -59,7 +59,7 @@ fn unchunked_file_with_schemaless_channel_attachments_and_metadata() {
     assert_eq!(info.profile.as_deref(), Some(""));
     assert_eq!(info.chunks, 0);
     assert!(info.compression.is_empty());
-    assert!(info.summary_present);
+    assert_eq!(info.summary_present, Some(true));
     assert_eq!(info.counts_from, CountSource::Summary);
     assert_eq!(info.messages, 15);
     assert_eq!(info.start_ns, Some(T0));
@@ -239,7 +239,7 @@ fn lz4_file_with_a_protobuf_channel_sarex_cannot_decode() {
 fn zstd_file_without_summary_is_counted_by_scanning() {
     let info = inspect_testdata("zstd-nosummary.mcap");
     assert!(info.is_intact(), "{info}");
-    assert!(!info.summary_present);
+    assert_eq!(info.summary_present, Some(false));
     assert_eq!(info.counts_from, CountSource::Scan);
     assert_eq!(info.compression.len(), 1);
     assert_eq!(info.compression[0].compression, "zstd");
@@ -475,6 +475,7 @@ fn truncated_inside_the_summary_gives_every_message() {
             "a damaged summary is not trusted"
         );
         assert_eq!(info.messages, 200);
+        assert_eq!(info.summary_present, None, "the footer was cut off");
     }
 }
 
