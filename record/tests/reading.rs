@@ -681,3 +681,25 @@ fn bincode_with_a_sarex_schema_is_sarex_and_other_bincode_is_not() {
     );
     assert_eq!(info.channels[1].rate_hz, None, "one message has no rate");
 }
+
+#[test]
+fn flipping_any_byte_never_panics_and_damage_stays_inside_the_file() {
+    for name in ["unchunked.mcap", "lz4.mcap", "zstd-nosummary.mcap", "brotli.mcap"] {
+        let clean = testdata(name);
+        for at in 0..clean.len() {
+            for flip in [0x01u8, 0xFF] {
+                let mut bytes = clean.clone();
+                bytes[at] ^= flip;
+                let info = inspect::inspect(Path::new(name), &bytes);
+                for damage in info.damage.iter().chain(&info.bad_records) {
+                    assert!(
+                        damage.offset <= bytes.len() as u64,
+                        "{name} flip at {at}: {damage}"
+                    );
+                }
+                let _ = info.to_string();
+                let _ = read::read_attachments_and_metadata(&bytes);
+            }
+        }
+    }
+}
