@@ -42,6 +42,8 @@ pub enum Command {
     Run(RunArgs),
     /// Record a running pipeline's topics into an MCAP file, until Ctrl-C or the run's end.
     Record(RecordArgs),
+    /// Describe an MCAP recording: channels, counts, rates, compression, attachments, damage.
+    Info(InfoArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -442,4 +444,14 @@ pub struct StageCommand {
     /// The launch contract's arguments.
     #[command(flatten)]
     pub args: sarex_pipeline::stage::StageArgs,
+}
+
+/// `sarex info`
+#[derive(Debug, Args)]
+pub struct InfoArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// Print the report as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
