@@ -119,6 +119,10 @@ pub enum ParamType {
         /// Most elements.
         max_len: usize,
     },
+    /// `true` or `false`.
+    Bool,
+    /// An array of strings (e.g. topic names).
+    StringArray,
     /// A file path relative to the pipeline file (stored resolved to an absolute path);
     /// with `must_exist`, the file must exist and be readable when the pipeline is checked.
     Path {
@@ -255,6 +259,11 @@ pub const KINDS: &[KindSpec] = &[
             p("world_height", int(1, MAX_MAP_SIDE as i64)),
             p("resolution_m", float(POSITIVE)),
             p("recording", ParamType::Path { must_exist: false }),
+            p("replay_rate", float(NON_NEGATIVE)),
+            p("replay_loop", ParamType::Bool),
+            p("replay_topics", ParamType::StringArray),
+            p("start_offset_s", float(NON_NEGATIVE)),
+            p("start_paused", ParamType::Bool),
         ],
         required_unless: &[],
     },

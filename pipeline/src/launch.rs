@@ -117,6 +117,20 @@ pub struct LaunchOptions {
     pub interrupt: Option<Arc<AtomicBool>>,
     /// Parameters set on the command line, over the file's (`sarex run --set stage.key=value`).
     pub overrides: Vec<ParamOverride>,
+    /// A progress bar (live status) or line (headless) for one stage's work of known size.
+    pub progress: Option<Progress>,
+}
+
+/// A stage's progress through work of known size (`sarex play`: the messages of a recording),
+/// measured by the samples it has published.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Progress {
+    /// The stage's index.
+    pub stage: usize,
+    /// Samples it will publish in all.
+    pub total: u64,
+    /// What the bar shows before the counts.
+    pub label: String,
 }
 
 /// One parameter of one stage set from outside the pipeline file: the stage gets it as
@@ -191,6 +205,7 @@ impl LaunchOptions {
             handle_signals: false,
             interrupt: None,
             overrides: Vec::new(),
+            progress: None,
         }
     }
 }
@@ -494,7 +509,7 @@ pub fn launch_with(
         let _ = std::fs::remove_file(summary_path(&run_dir, &stage.name));
     }
 
-    let out = Output::new(options.status, pipeline);
+    let out = Output::new(options.status, pipeline, options.progress.as_ref());
     let stale = clean_stale_resources();
     if stale.dead_nodes > 0 || !stale.stale_prefixes.is_empty() {
         out.note(&format!(
@@ -733,12 +748,20 @@ fn supervise(
             }
         }
         if now >= next_status {
-            let lines: Vec<String> = children
+            let mut lines: Vec<String> = children
                 .slots
                 .iter()
                 .enumerate()
                 .map(|(i, slot)| status_line(slot, monitor.as_ref().and_then(|m| m.latest(i)).map(|l| &l.0)))
                 .collect();
+            let published = options
+                .progress
+                .as_ref()
+                .and_then(|p| monitor.as_ref().and_then(|m| m.latest(p.stage)))
+                .map(|(stats, _)| stats.published);
+            if let Some(line) = out.progress(published) {
+                lines.push(line);
+            }
             next_status = now + out.status(&lines);
         }
     }
@@ -1088,10 +1111,11 @@ fn spawn_reader<R: Read + Send + 'static>(stream: R, slot: usize, stderr: bool, 
 struct Output {
     mode: StatusMode,
     multi: Option<(MultiProgress, Vec<ProgressBar>)>,
+    progress: Option<(Progress, Option<ProgressBar>)>,
 }
 
 impl Output {
-    fn new(mode: StatusMode, pipeline: &Pipeline) -> Self {
+    fn new(mode: StatusMode, pipeline: &Pipeline, progress: Option<&Progress>) -> Self {
         let multi = (mode == StatusMode::Live).then(|| {
             let multi = MultiProgress::with_draw_target(ProgressDrawTarget::stderr_with_hz(4));
             let style =
@@ -1108,7 +1132,30 @@ impl Output {
                 .collect();
             (multi, bars)
         });
-        Output { mode, multi }
+        let progress = progress.map(|p| {
+            let bar = multi.as_ref().map(|(multi, _)| {
+                let bar = multi.add(ProgressBar::new(p.total));
+                let template = format!("{} [{{bar:40}}] {{pos}}/{{len}} ({{percent}}%, eta {{eta}})", p.label);
+                if let Ok(style) = ProgressStyle::with_template(&template) {
+                    bar.set_style(style.progress_chars("=> "));
+                }
+                bar
+            });
+            (p.clone(), bar)
+        });
+        Output { mode, multi, progress }
+    }
+
+    /// Updates the progress bar (or line) from the stage's published count.
+    fn progress(&self, published: Option<u64>) -> Option<String> {
+        let (p, bar) = self.progress.as_ref()?;
+        let done = published.unwrap_or(0).min(p.total);
+        if let Some(bar) = bar {
+            bar.set_position(done);
+            return None;
+        }
+        let percent = if p.total == 0 { 100 } else { done * 100 / p.total };
+        Some(format!("{} {done}/{} ({percent}%)", p.label, p.total))
     }
 
     /// A message of the launcher's own, on stderr.
@@ -1166,7 +1213,7 @@ impl Output {
     /// Removes the status area.
     fn finish(&self) {
         if let Some((multi, bars)) = &self.multi {
-            for bar in bars {
+            for bar in bars.iter().chain(self.progress.iter().filter_map(|(_, b)| b.as_ref())) {
                 bar.finish_and_clear();
             }
             let _ = multi.clear();

@@ -73,7 +73,7 @@ use std::path::Path;
 
 pub use diagnostics::{Diagnostics, Location, Problem, ProblemKind};
 pub use launch::{
-    LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, RunHooks, RunManifest, RunReport, StageReport,
+    LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, Progress, RunHooks, RunManifest, RunReport, StageReport,
     StageState, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{

@@ -584,6 +584,25 @@ impl Validator {
                 }
                 ok.then_some(toml::Value::Array(out))
             }
+            ParamType::Bool => match value.get_ref() {
+                DeValue::Boolean(b) => Some(toml::Value::Boolean(*b)),
+                _ => {
+                    self.wrong_type(key, place, value, "boolean");
+                    None
+                }
+            },
+            ParamType::StringArray => {
+                let DeValue::Array(items) = value.get_ref() else {
+                    self.wrong_type(key, place, value, "array of strings");
+                    return None;
+                };
+                let strings: Vec<_> = items.iter().map(|item| self.string(key, place, item)).collect();
+                strings
+                    .into_iter()
+                    .map(|s| s.map(|s| toml::Value::String(s.to_owned())))
+                    .collect::<Option<Vec<_>>>()
+                    .map(toml::Value::Array)
+            }
             ParamType::Path { must_exist } => {
                 let raw = self.string(key, place, value)?;
                 let resolved = normalize(&self.dir.join(raw));

@@ -89,12 +89,11 @@ impl PayloadVisitor for Create<'_> {
 
 /// What the reader thread hands the stage.
 enum Item {
-    /// A message of output `output`, recorded at `log_time`, from recorded frame `frame`.
+    /// A message of output `output` from recorded frame `frame` of pass `pass` over the file.
     Message {
-        output: usize,
+        pass: u64,
         frame: u64,
-        log_time: u64,
-        data: Vec<u8>,
+        message: Recorded,
     },
     /// The end of one pass over the file (with what went wrong, if anything).
     End {
@@ -104,6 +103,18 @@ enum Item {
         again: bool,
     },
 }
+
+/// One recorded message to publish.
+struct Recorded {
+    output: usize,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+/// A recording's messages of one frame may be interleaved with those of the next few (the
+/// recorder drains its topics one after the other): a frame is complete once a message of a
+/// frame this much later has been read, or the pass is over.
+pub const FRAME_WINDOW: u64 = 8;
 
 /// What [`Player::publish_frame`] did.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,7 +134,11 @@ pub enum Frame {
 pub struct Player {
     outputs: Vec<Box<dyn ErasedOutput>>,
     rx: Receiver<Item>,
-    pending: Option<Item>,
+    /// Messages read ahead, by (pass, recorded frame).
+    frames: std::collections::BTreeMap<(u64, u64), Vec<Recorded>>,
+    /// The latest (pass, frame) read, and whether the reader is done.
+    newest: Option<(u64, u64)>,
+    finished: bool,
     reader: Option<JoinHandle<()>>,
     /// Notes from the reader (damage, skipped channels), reported once.
     pub notes: Vec<String>,
@@ -159,110 +174,57 @@ impl Player {
         let options = options.clone();
         let reader = std::thread::Builder::new()
             .name("replay-reader".into())
-            .spawn(move || {
-                let bytes = match std::fs::read(&options.path) {
-                    Ok(b) => b,
-                    Err(e) => {
-                        let notes = vec![format!("cannot read {}: {e}", options.path.display())];
-                        let _ = tx.send(Item::End { notes, again: false });
-                        return;
-                    }
-                };
-                loop {
-                    let mut first_log = None;
-                    let mut mismatched = std::collections::BTreeSet::new();
-                    let mut receiver_gone = false;
-                    let outcome = read_messages(&bytes, |m| {
-                        let Some(output) = wanted.iter().position(|(t, _)| !t.is_empty() && *t == m.channel.topic)
-                        else {
-                            return std::ops::ControlFlow::Continue(());
-                        };
-                        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-                        if schema != wanted[output].1 {
-                            mismatched.insert(format!(
-                                "`{}` is recorded as `{schema}`, not `{}`: skipped",
-                                m.channel.topic, wanted[output].1
-                            ));
-                            return std::ops::ControlFlow::Continue(());
-                        }
-                        let first = *first_log.get_or_insert(m.log_time);
-                        if m.log_time.saturating_sub(first) < options.start_offset_ns {
-                            return std::ops::ControlFlow::Continue(());
-                        }
-                        let frame = codec::decode_header(m.data).map_or(u64::MAX, |h| h.frame);
-                        let item = Item::Message {
-                            output,
-                            frame,
-                            log_time: m.log_time,
-                            data: m.data.to_vec(),
-                        };
-                        if tx.send(item).is_err() {
-                            receiver_gone = true;
-                            return std::ops::ControlFlow::Break(());
-                        }
-                        std::ops::ControlFlow::Continue(())
-                    });
-                    if receiver_gone {
-                        return;
-                    }
-                    let mut notes: Vec<String> = mismatched.into_iter().collect();
-                    if let Some(damage) = &outcome.damage {
-                        notes.push(format!(
-                            "{} is damaged at {damage}; replayed the {} messages before it",
-                            options.path.display(),
-                            outcome.messages
-                        ));
-                    }
-                    notes.extend(outcome.skipped.iter().cloned());
-                    let again = options.looped && outcome.messages > 0;
-                    if tx.send(Item::End { notes, again }).is_err() || !again {
-                        return;
-                    }
-                }
-            })
+            .spawn(move || read_passes(&options, &wanted, &tx))
             .map_err(|_| PlayError::Thread)?;
         Ok(Player {
             outputs: ports,
             rx,
-            pending: None,
+            frames: std::collections::BTreeMap::new(),
+            newest: None,
+            finished: false,
             reader: Some(reader),
             notes: Vec::new(),
             passes: 0,
         })
     }
 
-    fn next_item(&mut self) -> Option<Item> {
-        self.pending.take().or_else(|| self.rx.recv().ok())
-    }
-
-    /// Log time of the next frame's first message (blocks until the reader has it); `None`
-    /// at the end.
-    pub fn peek_log_time(&mut self) -> Option<u64> {
+    /// Reads ahead until the earliest frame held is complete (or the reader is done).
+    fn fill(&mut self) {
         loop {
-            match self.next_item()? {
-                Item::Message {
-                    output,
-                    frame,
-                    log_time,
-                    data,
-                } => {
-                    self.pending = Some(Item::Message {
-                        output,
-                        frame,
-                        log_time,
-                        data,
-                    });
-                    return Some(log_time);
+            let complete = match (self.frames.keys().next(), self.newest) {
+                (Some(&(pass, frame)), Some((newest_pass, newest_frame))) => {
+                    newest_pass > pass || newest_frame > frame.saturating_add(FRAME_WINDOW)
                 }
-                Item::End { notes, again } => {
+                _ => false,
+            };
+            if complete || self.finished {
+                return;
+            }
+            match self.rx.recv() {
+                Ok(Item::Message { pass, frame, message }) => {
+                    self.newest = Some(self.newest.map_or((pass, frame), |n| n.max((pass, frame))));
+                    self.frames.entry((pass, frame)).or_default().push(message);
+                }
+                Ok(Item::End { notes, again }) => {
                     self.end_of_pass(notes);
-                    if !again {
-                        self.pending = Some(Item::End { notes: Vec::new(), again });
-                        return None;
+                    if again {
+                        // everything held belongs to the finished pass: it is complete
+                        self.newest = self.newest.map(|(pass, frame)| (pass + 1, frame));
+                    } else {
+                        self.finished = true;
                     }
                 }
+                Err(_) => self.finished = true,
             }
         }
+    }
+
+    /// Log time of the next frame's first message (blocks until the reader has the frame);
+    /// `None` at the end.
+    pub fn peek_log_time(&mut self) -> Option<u64> {
+        self.fill();
+        let (_, first) = self.frames.iter().next()?;
+        first.iter().map(|m| m.log_time).min()
     }
 
     fn end_of_pass(&mut self, notes: Vec<String>) {
@@ -280,64 +242,92 @@ impl Player {
         self.passes
     }
 
-    /// Publishes every message of the next recorded frame as frame `frame` of this run.
+    /// Publishes every message of the next recorded frame as frame `frame` of this run, in
+    /// their recorded order.
     pub fn publish_frame(&mut self, rt: &mut Runtime, frame: u64) -> Result<Frame, RuntimeError> {
+        self.fill();
+        let Some((_, mut group)) = self.frames.pop_first() else {
+            return Ok(Frame::End);
+        };
+        group.sort_by_key(|m| m.log_time);
         let stamp = Stamp::origin(frame, monotonic_ns());
-        let mut group: Option<u64> = None;
-        let mut first_log = 0;
         let mut messages = 0;
-        loop {
-            let Some(item) = self.next_item() else {
-                break;
-            };
-            match item {
-                Item::Message {
-                    output,
-                    frame: recorded,
-                    log_time,
-                    data,
-                } => {
-                    match group {
-                        None => {
-                            group = Some(recorded);
-                            first_log = log_time;
-                        }
-                        Some(g) if g != recorded => {
-                            self.pending = Some(Item::Message {
-                                output,
-                                frame: recorded,
-                                log_time,
-                                data,
-                            });
-                            break;
-                        }
-                        Some(_) => {}
-                    }
-                    if let Some(port) = self.outputs.get_mut(output)
-                        && port.publish(rt, &stamp, &data)?
-                    {
-                        messages += 1;
-                    }
-                }
-                Item::End { notes, again } => {
-                    self.end_of_pass(notes);
-                    if !again {
-                        self.pending = Some(Item::End { notes: Vec::new(), again });
-                        break;
-                    }
-                    if group.is_some() {
-                        break; // a new pass starts a new frame
-                    }
-                }
+        for m in &group {
+            if let Some(port) = self.outputs.get_mut(m.output)
+                && port.publish(rt, &stamp, &m.data)?
+            {
+                messages += 1;
             }
         }
-        Ok(match group {
-            Some(_) => Frame::Published {
-                messages,
-                log_time: first_log,
-            },
-            None => Frame::End,
+        Ok(Frame::Published {
+            messages,
+            log_time: group.first().map_or(0, |m| m.log_time),
         })
+    }
+}
+
+/// The reader thread: passes over the file, queueing the wanted topics' messages.
+fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbeam_channel::Sender<Item>) {
+    let bytes = match std::fs::read(&options.path) {
+        Ok(b) => b,
+        Err(e) => {
+            let notes = vec![format!("cannot read {}: {e}", options.path.display())];
+            let _ = tx.send(Item::End { notes, again: false });
+            return;
+        }
+    };
+    for pass in 0.. {
+        let mut first_log = None;
+        let mut mismatched = std::collections::BTreeSet::new();
+        let mut receiver_gone = false;
+        let mut queued = 0u64;
+        let outcome = read_messages(&bytes, |m| {
+            let Some(output) = wanted.iter().position(|(t, _)| !t.is_empty() && *t == m.channel.topic) else {
+                return std::ops::ControlFlow::Continue(());
+            };
+            let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+            if schema != wanted[output].1 {
+                mismatched.insert(format!(
+                    "`{}` is recorded as `{schema}`, not `{}`: skipped",
+                    m.channel.topic, wanted[output].1
+                ));
+                return std::ops::ControlFlow::Continue(());
+            }
+            let first = *first_log.get_or_insert(m.log_time);
+            if m.log_time.saturating_sub(first) < options.start_offset_ns {
+                return std::ops::ControlFlow::Continue(());
+            }
+            // (an undecodable header still goes out, to be counted as malformed)
+            let frame = codec::decode_header(m.data).map_or(u64::MAX, |h| h.frame);
+            let message = Recorded {
+                output,
+                log_time: m.log_time,
+                data: m.data.to_vec(),
+            };
+            if tx.send(Item::Message { pass, frame, message }).is_err() {
+                receiver_gone = true;
+                return std::ops::ControlFlow::Break(());
+            }
+            queued += 1;
+            std::ops::ControlFlow::Continue(())
+        });
+        if receiver_gone {
+            return;
+        }
+        let mut notes: Vec<String> = mismatched.into_iter().collect();
+        if let Some(damage) = &outcome.damage {
+            notes.push(format!(
+                "{} is damaged at {damage}; replayed the {} messages before it",
+                options.path.display(),
+                outcome.messages
+            ));
+        }
+        notes.extend(outcome.bad_records.iter().map(|d| format!("{}: {d}", options.path.display())));
+        notes.extend(outcome.skipped.iter().cloned());
+        let again = options.looped && queued > 0;
+        if tx.send(Item::End { notes, again }).is_err() || !again {
+            return;
+        }
     }
 }
 

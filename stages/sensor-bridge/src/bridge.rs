@@ -9,7 +9,7 @@
 //! - `realtime`: frames at a fixed `rate_hz`; the latest action is applied before each frame.
 //!
 //! The episode ends (the stage exits 0) when an action says every target was found, or when
-//! the step budget is spent. The `replay` source is fed from an MCAP recording.
+//! the step budget is spent. The `replay` source ([`crate::replay`]) plays an MCAP recording.
 
 use std::time::{Duration, Instant};
 
@@ -79,6 +79,17 @@ pub struct Params {
     pub resolution_m: f64,
     /// The recording, for the replay source.
     pub recording: Option<String>,
+    /// Replay speed relative to the recording; 0: as fast as possible, lossless (see
+    /// [`crate::replay`]).
+    pub replay_rate: f64,
+    /// Start the recording over at its end.
+    pub replay_loop: bool,
+    /// Recorded topics to replay (default: all of this stage's outputs).
+    pub replay_topics: Vec<String>,
+    /// Seconds of the recording to skip.
+    pub start_offset_s: f64,
+    /// Wait for `sarex play`'s Enter (the pause file) before the first frame.
+    pub start_paused: bool,
 }
 
 impl Default for Params {
@@ -98,6 +109,11 @@ impl Default for Params {
             world_height: 64,
             resolution_m: 0.125,
             recording: None,
+            replay_rate: 0.0,
+            replay_loop: false,
+            replay_topics: Vec::new(),
+            start_offset_s: 0.0,
+            start_paused: false,
         }
     }
 }
@@ -282,9 +298,7 @@ impl Outputs {
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     if params.source == Source::Replay {
-        return Err(RuntimeError::Stage(
-            "the replay source needs an MCAP recording; it arrives with `sarex play` (record/replay)".into(),
-        ));
+        return crate::replay::run(config, &params);
     }
     let mut sim = Simulation::new(&params, config.seed).map_err(RuntimeError::Stage)?;
     let max_steps = config.max_steps;

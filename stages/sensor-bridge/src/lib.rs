@@ -9,4 +9,5 @@
 #![forbid(unsafe_code)]
 
 pub mod bridge;
+pub mod replay;
 pub mod sim;

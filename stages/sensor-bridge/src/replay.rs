@@ -1,0 +1,151 @@
+//! The `replay` source: publishes a recording's sensor topics in place of the simulator.
+//!
+//! The recorded topics `<stage>.depth`, `.segmentation`, `.pose` and `.map` (this stage's own
+//! outputs, under its own name; `replay_topics` narrows them) are published one recorded
+//! frame at a time, as frames 0, 1, 2, ... of this run, with fresh origin times.
+//!
+//! Pacing:
+//! - `replay_rate = 0`: as fast as possible, and lossless. With the `action` input connected
+//!   (the closed loop), frame k + 1 goes out only once the action for frame k has arrived, so
+//!   the slowest stage sets the pace and no queue overflows; this is what makes a replay
+//!   deterministic. Without it, frames go out back to back.
+//! - `replay_rate = R > 0`: at the recorded log times, R times as fast (1 = real time).
+//!
+//! `start_offset_s` skips the first seconds of the recording; `replay_loop` starts over at
+//! the end; `start_paused` waits while `<run-dir>/<stage>.paused` exists (the stage creates it;
+//! `sarex play` removes and re-creates it on Enter). The episode ends when an action says
+//! every target was found, at the end of the recording (after the last frame's action), or
+//! when the step budget is spent.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use sarex_ipc_types::{ActionCommand, DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame};
+use sarex_record::codec::Recordable;
+use sarex_record::player::{Frame, PlayOptions, Player};
+use sarex_stage_runtime::{Flow, Input, Runtime, RuntimeError, StageConfig};
+
+use crate::bridge::Params;
+
+/// How long to wait for the last frame's action at the end of a paced recording.
+const LAST_ACTION_WAIT: Duration = Duration::from_secs(2);
+
+/// The pause file of stage `stage`.
+pub fn pause_file(run_dir: &std::path::Path, stage: &str) -> PathBuf {
+    run_dir.join(format!("{stage}.paused"))
+}
+
+/// Runs the replay source.
+pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
+    let recording = params.recording.as_deref().ok_or_else(|| {
+        RuntimeError::Stage(format!(
+            "[stages.{}.params]: the replay source needs `recording` (an MCAP file)",
+            config.name
+        ))
+    })?;
+    let path = config.resolve(recording);
+    if !path.is_file() {
+        return Err(RuntimeError::Stage(format!(
+            "recording {} does not exist",
+            path.display()
+        )));
+    }
+    let max_steps = config.max_steps;
+    let pause = pause_file(&config.run_dir, &config.name);
+    if params.start_paused {
+        std::fs::write(&pause, b"").map_err(|e| RuntimeError::Stage(format!("{}: {e}", pause.display())))?;
+    }
+    let rate = params.replay_rate;
+    let mut rt = Runtime::new(config)?;
+    let mut action_in = Input::<ActionCommand>::open_optional(&mut rt, "action")?;
+    let outputs = [
+        ("depth", DepthFrame::TYPE_NAME),
+        ("segmentation", SegmentationFrame::TYPE_NAME),
+        ("pose", RobotPose::TYPE_NAME),
+        ("map", OccupancyMap::TYPE_NAME),
+    ];
+    let options = PlayOptions {
+        path: path.clone(),
+        start_offset_ns: (params.start_offset_s * 1e9) as u64,
+        looped: params.replay_loop,
+    };
+    let mut player =
+        Player::open(&mut rt, &outputs, &params.replay_topics, &options).map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    rt.set_summary("outcome", "interrupted".into());
+    rt.set_summary("recording", path.display().to_string().into());
+
+    let lockstep = rate == 0.0 && action_in.is_some();
+    let mut published = 0u64;
+    let mut acked = true; // the last published frame's action has arrived
+    let mut clock: Option<(Instant, u64)> = None; // wall time and log time of the pacing start
+    let mut ended: Option<Instant> = None;
+    let tick = if rate > 0.0 || action_in.is_none() {
+        Duration::from_millis(1)
+    } else {
+        Duration::from_millis(50)
+    };
+    rt.run(tick, |rt| {
+        if let Some(input) = action_in.as_mut() {
+            while let Some(a) = input.receive(rt)? {
+                if published > 0 && a.header().frame == published - 1 {
+                    acked = true;
+                    if a.payload().status == STATUS_DONE {
+                        finish(rt, &player, published, "all targets found");
+                        return Ok(Flow::Stop);
+                    }
+                }
+            }
+        }
+        if let Some(at) = ended {
+            if acked || action_in.is_none() || at.elapsed() >= LAST_ACTION_WAIT {
+                finish(rt, &player, published, "end of recording");
+                return Ok(Flow::Stop);
+            }
+            return Ok(Flow::Continue);
+        }
+        if lockstep && !acked {
+            return Ok(Flow::Continue);
+        }
+        if pause.exists() {
+            clock = None; // pacing starts over after a pause
+            return Ok(Flow::Continue);
+        }
+        if published >= max_steps {
+            finish(rt, &player, published, "step budget");
+            return Ok(Flow::Stop);
+        }
+        if rate > 0.0 {
+            let Some(log_time) = player.peek_log_time() else {
+                ended = Some(Instant::now());
+                return Ok(Flow::Continue);
+            };
+            let (start, log0) = *clock.get_or_insert((Instant::now(), log_time));
+            let due = start + Duration::from_secs_f64(log_time.saturating_sub(log0) as f64 / 1e9 / rate);
+            if Instant::now() < due {
+                return Ok(Flow::Continue);
+            }
+        }
+        match player.publish_frame(rt, published)? {
+            Frame::Published { .. } => {
+                published += 1;
+                acked = action_in.is_none();
+                finish(rt, &player, published, "interrupted");
+            }
+            Frame::End => ended = Some(Instant::now()),
+        }
+        // As fast as possible without feedback: go straight on to the next frame.
+        Ok(Flow::Continue)
+    })?;
+    let _ = std::fs::remove_file(&pause);
+    Ok(())
+}
+
+fn finish(rt: &mut Runtime, player: &Player, frames: u64, outcome: &str) {
+    rt.set_summary("outcome", outcome.into());
+    rt.set_summary("frames", frames.into());
+    rt.set_summary("steps", frames.into());
+    rt.set_summary("passes", player.passes().into());
+    if !player.notes.is_empty() {
+        rt.set_summary("recording_notes", serde_json::json!(player.notes));
+    }
+}
