@@ -43,6 +43,9 @@ pub enum Command {
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
+    /// The echoing side of `sarex bench hop` (started by it as a child process).
+    #[command(hide = true)]
+    BenchPeer(BenchPeerArgs),
 }
 
 /// `sarex gen ...`
@@ -341,6 +344,9 @@ pub enum BenchTarget {
     /// End-to-end pipeline latency (sensor frame to action) at 30 Hz, 320x240 frames, a
     /// 128x128 map, with the per-stage split.
     Pipeline,
+    /// One hop between two processes (bare iceoryx2, a sarex stage hop, a Unix socket with
+    /// bincode), 64 B to 4 MiB, busy-polling and event-driven; and the header stamping cost.
+    Hop,
     /// All of the above.
     All,
 }
@@ -354,6 +360,52 @@ pub struct BenchArgs {
     /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// `hop`: a few round trips per row only (checks the protocol; the figures mean nothing).
+    #[arg(long)]
+    pub quick: bool,
+    /// `hop`: also print the results as one JSON object on the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// How a `sarex bench hop` measurement moves its samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HopTransport {
+    /// A plain iceoryx2 publisher and subscriber, no user header.
+    Bare,
+    /// sarex-stage-runtime's `Output` and `Input` inside `Runtime::run`.
+    Sarex,
+    /// A Unix domain socket, length-prefixed bincode frames.
+    Uds,
+}
+
+/// How a `sarex bench hop` receiver waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HopMode {
+    /// Spin on the receive call.
+    Busy,
+    /// Sleep until woken (an iceoryx2 event service, or a blocking read).
+    Event,
+}
+
+/// `sarex bench-peer` (hidden): echoes every sample of one `sarex bench hop` measurement.
+#[derive(Debug, Args)]
+pub struct BenchPeerArgs {
+    /// The transport under test.
+    #[arg(long, value_enum)]
+    pub transport: HopTransport,
+    /// How to wait for the next sample.
+    #[arg(long, value_enum)]
+    pub mode: HopMode,
+    /// Payload size in bytes.
+    #[arg(long)]
+    pub size: usize,
+    /// The measurement's iceoryx2 prefix.
+    #[arg(long, default_value = "")]
+    pub prefix: String,
+    /// The socket to connect to (`uds`), or the run directory (`sarex`: pid and summary files).
+    #[arg(long)]
+    pub path: PathBuf,
 }
 
 /// `sarex demo`

@@ -104,13 +104,16 @@ impl SampleHeader {
 
 /// Loans a sample of `publisher` and initialises its payload in place with
 /// [`PlacementDefault`] (all zeros / defaults), without building the payload on the stack —
-/// the payloads here are up to several MiB.
-pub fn loan_default<S, P>(
-    publisher: &iceoryx2::port::publisher::Publisher<S, P, SampleHeader>,
-) -> Result<iceoryx2::sample_mut::SampleMut<S, P, SampleHeader>, iceoryx2::port::LoanError>
+/// the payloads here are up to several MiB. The user header `H` is [`SampleHeader`] on every
+/// pipeline topic; any other header works too (the transport benchmark's bare services use
+/// `()`).
+pub fn loan_default<S, P, H>(
+    publisher: &iceoryx2::port::publisher::Publisher<S, P, H>,
+) -> Result<iceoryx2::sample_mut::SampleMut<S, P, H>, iceoryx2::port::LoanError>
 where
     S: iceoryx2::service::Service,
     P: core::fmt::Debug + ZeroCopySend + PlacementDefault,
+    H: core::fmt::Debug + Default + ZeroCopySend,
 {
     let mut sample = publisher.loan_uninit()?;
     // SAFETY: `payload_mut` points to this sample's own, properly aligned and sized, not yet

@@ -10,6 +10,8 @@ use sarex_core::mdp::{Action, GridMdp, Threads, ValueIteration};
 
 use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 
+pub mod hop;
+
 /// Runs the chosen benchmarks and prints markdown tables.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.repeats > 0, "--repeats must be at least 1");
@@ -29,6 +31,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if all || args.target == BenchTarget::Pipeline {
         pipeline()?;
+    }
+    if all || args.target == BenchTarget::Hop {
+        hop::run(args.quick, args.json)?;
     }
     Ok(())
 }

@@ -30,6 +30,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Check(args) => check::check(&args),
         Command::Run(args) => run::run(&args),
         Command::Stage(args) => stage::run(&args),
+        Command::BenchPeer(args) => bench::hop::peer(&args),
     }
 }
 

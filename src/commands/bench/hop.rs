@@ -1,0 +1,529 @@
+//! `sarex bench hop`: the latency of one hop between two processes, for three transports side
+//! by side in one run, and the cost of the header stamping a sarex output adds to a send.
+//!
+//! Each measurement is a ping-pong between this process and a child (`sarex bench-peer`,
+//! started from [`std::env::current_exe`]) that echoes every sample; the one-way latency is
+//! half the round trip, timed here from before the ping's loan (or encode) to the receipt of
+//! its echo. The transports:
+//!
+//! - **bare**: an iceoryx2 publisher/subscriber pair per direction, no user header, and for
+//!   the event-driven mode an event service per direction whose listener sits in a WaitSet;
+//! - **sarex**: the same through [`sarex_stage_runtime`]: `Output::loan`/`send` (header
+//!   stamping, notify, counters) and `Input::receive` (sequence check, `Validate`), driven by
+//!   `Runtime::run` on both sides — the loop a stage runs;
+//! - **uds**: a Unix stream socket carrying length-prefixed bincode frames of
+//!   `{ sequence, data: Vec<u8> }`; the peer decodes and re-encodes each echo.
+//!
+//! Payloads are loaned in place and only their first and last 8 bytes (the sequence number,
+//! twice) are written and checked on each side: [`Blob`] leaves the rest of its memory
+//! uninitialised, as a stage that overwrites a frame would. A UDS frame is encoded and decoded
+//! whole, which is inherent to that route.
+//!
+//! Every iceoryx2 service of a run lives under one per-run prefix, removed at the end (also on
+//! error); each child is killed on every exit path.
+
+mod ipc;
+mod uds;
+
+use std::io::BufRead;
+use std::mem::MaybeUninit;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
+use sarex_ipc_types::{PayloadError, SampleHeader, TraceHop, Validate};
+
+use crate::cli::{BenchPeerArgs, HopMode, HopTransport};
+
+/// Payload sizes measured, bytes.
+pub const SIZES: [usize; 5] = [64, 4 << 10, 64 << 10, 1 << 20, 4 << 20];
+
+/// The sequence number that tells a peer to stop.
+const STOP: u64 = u64::MAX;
+
+/// How long a peer may take to answer (to start, or to echo) before the run fails.
+const PEER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A fixed-size payload of `N + 16` bytes: the sequence number at both ends and `N` bytes in
+/// between that nobody initialises (so loaning it in place costs the same at every size).
+#[derive(ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/bench/Blob/v1")]
+pub struct Blob<const N: usize> {
+    /// The sequence number (first 8 bytes).
+    pub sequence: u64,
+    /// The body, left as it is in the loaned memory.
+    pub data: [MaybeUninit<u8>; N],
+    /// The sequence number again (last 8 bytes), so both ends of the payload are touched.
+    pub last: u64,
+}
+
+impl<const N: usize> Blob<N> {
+    /// Writes `sequence` into the first and last 8 bytes.
+    pub fn fill(&mut self, sequence: u64) {
+        self.sequence = sequence;
+        self.last = sequence;
+    }
+}
+
+impl<const N: usize> std::fmt::Debug for Blob<N> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Blob<{}>#{}", N + 16, self.sequence)
+    }
+}
+
+impl<const N: usize> Validate for Blob<N> {
+    fn validate(&self) -> Result<(), PayloadError> {
+        if self.last != self.sequence {
+            return Err(PayloadError::Invalid {
+                field: "last",
+                what: "differs from `sequence` (a torn sample)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Calls the generic function `$f::<N>($args)` for the [`Blob`] of `$size` bytes.
+macro_rules! with_blob {
+    ($size:expr, $f:ident ( $($arg:expr),* $(,)? )) => {
+        match $size {
+            64 => $f::<{ 64 - 16 }>($($arg),*),
+            4096 => $f::<{ 4096 - 16 }>($($arg),*),
+            65536 => $f::<{ 65536 - 16 }>($($arg),*),
+            1048576 => $f::<{ 1048576 - 16 }>($($arg),*),
+            4194304 => $f::<{ 4194304 - 16 }>($($arg),*),
+            other => anyhow::bail!("no payload type of {other} bytes (sizes: {:?})", $crate::commands::bench::hop::SIZES),
+        }
+    };
+}
+
+/// Round trips, timed after a warm-up, into an HDR histogram of nanoseconds.
+pub struct Recorder {
+    histogram: Histogram<u64>,
+    warmup: u64,
+    seen: u64,
+}
+
+impl Recorder {
+    fn new(warmup: u64) -> Recorder {
+        Recorder {
+            histogram: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
+            warmup,
+            seen: 0,
+        }
+    }
+
+    /// Records one round trip (ignored during the warm-up).
+    pub fn record(&mut self, round_trip: Duration) {
+        self.seen += 1;
+        if self.seen > self.warmup {
+            self.histogram
+                .saturating_record(round_trip.as_nanos().max(1) as u64);
+        }
+    }
+
+    /// One-way latency (half the round trip) at quantile `q`, microseconds.
+    fn one_way_us(&self, q: f64) -> f64 {
+        self.histogram.value_at_quantile(q) as f64 / 2e3
+    }
+}
+
+/// How many round trips one measurement makes: warm-up, then timed.
+#[derive(Debug, Clone, Copy)]
+pub struct Rounds {
+    /// Untimed round trips first.
+    pub warmup: u64,
+    /// Timed round trips.
+    pub timed: u64,
+}
+
+impl Rounds {
+    fn total(self) -> u64 {
+        self.warmup + self.timed
+    }
+
+    fn recorder(self) -> Recorder {
+        Recorder::new(self.warmup)
+    }
+
+    /// Round trips for `transport` at `size`: iceoryx2 costs the same at every size, a UDS
+    /// round trip grows with it (bounded so a full run stays near a minute).
+    fn choose(transport: HopTransport, size: usize, quick: bool) -> Rounds {
+        if quick {
+            return Rounds { warmup: 5, timed: 20 };
+        }
+        let timed = match transport {
+            HopTransport::Bare | HopTransport::Sarex => 20_000,
+            HopTransport::Uds => (100_000_000 / size as u64).clamp(40, 20_000),
+        };
+        Rounds {
+            warmup: (timed / 10).max(10),
+            timed,
+        }
+    }
+}
+
+/// A peer process, killed (if still running) and reaped when dropped.
+pub struct Peer {
+    child: Child,
+    lines: std::sync::mpsc::Receiver<String>,
+}
+
+impl Peer {
+    /// Starts `sarex bench-peer` for one measurement; `path` is its socket or run directory.
+    fn spawn(
+        transport: HopTransport,
+        mode: HopMode,
+        size: usize,
+        prefix: &str,
+        path: &std::path::Path,
+    ) -> anyhow::Result<Peer> {
+        let transport = match transport {
+            HopTransport::Bare => "bare",
+            HopTransport::Sarex => "sarex",
+            HopTransport::Uds => "uds",
+        };
+        let mut child = Command::new(std::env::current_exe()?)
+            .arg("bench-peer")
+            .args(["--transport", transport, "--mode", mode_name(mode)])
+            .args(["--size", &size.to_string(), "--prefix", prefix])
+            .arg("--path")
+            .arg(path)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()?;
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (send, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if send.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Ok(Peer { child, lines })
+    }
+
+    /// Waits for the peer's `ready` line (its ports exist).
+    fn ready(&mut self) -> anyhow::Result<()> {
+        match self.lines.recv_timeout(PEER_TIMEOUT) {
+            Ok(line) if line == "ready" => Ok(()),
+            Ok(line) => anyhow::bail!("bench peer said `{line}` instead of `ready`"),
+            Err(_) => {
+                let status = self.child.try_wait()?;
+                anyhow::bail!("bench peer did not get ready (exit status: {status:?})")
+            }
+        }
+    }
+
+    /// Whether the peer has exited.
+    fn exited(&mut self) -> bool {
+        self.child.try_wait().ok().flatten().is_some()
+    }
+
+    /// Waits for the peer to exit by itself after the stop sample; an error if it fails.
+    fn finish(mut self) -> anyhow::Result<()> {
+        let deadline = Instant::now() + PEER_TIMEOUT;
+        loop {
+            if let Some(status) = self.child.try_wait()? {
+                anyhow::ensure!(status.success(), "bench peer failed: {status}");
+                return Ok(());
+            }
+            anyhow::ensure!(Instant::now() < deadline, "bench peer did not stop");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+/// Removes the run's iceoryx2 entries and its directory when dropped (also on error).
+struct RunResources {
+    prefix: String,
+    dir: PathBuf,
+}
+
+impl Drop for RunResources {
+    fn drop(&mut self) {
+        sarex_stage_runtime::remove_prefixed_entries(&self.prefix);
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Where one measurement happens.
+pub struct Setup<'a> {
+    /// The run's iceoryx2 prefix.
+    pub prefix: &'a str,
+    /// The run's directory (sockets, pid and summary files).
+    pub dir: &'a std::path::Path,
+    /// Busy-polling or event-driven.
+    pub mode: HopMode,
+    /// Round trips.
+    pub rounds: Rounds,
+}
+
+/// A name unique to one measurement of a run: `"{what}-{bytes}-{mode}"` (node, service,
+/// stage and socket names; both sides derive it from the same arguments).
+pub fn measurement_name(what: &str, size: usize, mode: HopMode) -> String {
+    format!("{what}-{size}-{}", mode_name(mode))
+}
+
+fn mode_name(mode: HopMode) -> &'static str {
+    match mode {
+        HopMode::Busy => "busy",
+        HopMode::Event => "event",
+    }
+}
+
+/// p50 and p99 of one-way latency, microseconds.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct Latency {
+    p50_us: f64,
+    p99_us: f64,
+}
+
+impl Latency {
+    fn of(recorder: &Recorder) -> Latency {
+        Latency {
+            p50_us: recorder.one_way_us(0.5),
+            p99_us: recorder.one_way_us(0.99),
+        }
+    }
+}
+
+#[derive(Debug, serde::Serialize)]
+struct Row {
+    size: usize,
+    mode: &'static str,
+    bare: Latency,
+    sarex: Latency,
+    uds: Latency,
+}
+
+/// One measurement: starts the peer, runs the round trips, stops the peer.
+fn measure(transport: HopTransport, size: usize, setup: &Setup) -> anyhow::Result<Recorder> {
+    match transport {
+        HopTransport::Bare => with_blob!(size, bare_initiator(size, setup)),
+        HopTransport::Sarex => with_blob!(size, sarex_initiator(size, setup)),
+        HopTransport::Uds => uds::initiator(size, setup),
+    }
+}
+
+fn bare_initiator<const N: usize>(size: usize, setup: &Setup) -> anyhow::Result<Recorder> {
+    ipc::bare_initiator::<N>(size, setup)
+}
+
+fn sarex_initiator<const N: usize>(size: usize, setup: &Setup) -> anyhow::Result<Recorder> {
+    ipc::sarex_initiator::<N>(size, setup)
+}
+
+/// `sarex bench-peer`: the echoing side of one measurement.
+pub fn peer(args: &BenchPeerArgs) -> anyhow::Result<()> {
+    match args.transport {
+        HopTransport::Bare => with_blob!(args.size, bare_peer(args)),
+        HopTransport::Sarex => with_blob!(args.size, sarex_peer(args)),
+        HopTransport::Uds => uds::peer(args),
+    }
+}
+
+fn bare_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
+    ipc::bare_peer::<N>(args)
+}
+
+fn sarex_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
+    ipc::sarex_peer::<N>(args)
+}
+
+/// Tells the parent the peer's ports exist.
+fn say_ready() {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "ready");
+    let _ = out.flush();
+}
+
+/// Runs the whole suite and prints its tables.
+pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
+    let prefix = sarex_pipeline::launch::unique_prefix();
+    let dir = std::env::temp_dir().join(format!("sarex-bench-hop-{prefix}"));
+    std::fs::create_dir_all(&dir)?;
+    let resources = RunResources {
+        prefix: prefix.clone(),
+        dir: dir.clone(),
+    };
+    let stamping = stamping(if quick { 10_000 } else { 5_000_000 })?;
+    println!("\n## Stamping: what `Output::send` adds to a send, per hop\n");
+    println!("| what | ns per hop |");
+    println!("|---|---|");
+    println!(
+        "| header copy + `push_hop` + one monotonic clock read (the stamping) | {:.1} |",
+        stamping.stamp_ns
+    );
+    println!("| of which the clock read alone | {:.1} |", stamping.clock_ns);
+    println!(
+        "| a stage's whole bookkeeping: the stamping + the receive and start clock reads | {:.1} |",
+        stamping.hop_ns
+    );
+
+    println!(
+        "\n## One hop between two processes: one-way latency = round trip / 2, p50 / p99 (µs){}\n",
+        if quick {
+            " — QUICK: too few round trips to mean anything"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "| size | mode | bare iceoryx2 p50 / p99 | sarex hop p50 / p99 | sarex/bare p50 / p99 | UDS+bincode p50 / p99 | UDS/sarex p50 / p99 | round trips (ipc / uds) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for size in SIZES {
+        for mode in [HopMode::Busy, HopMode::Event] {
+            let setup = |transport| Setup {
+                prefix: &prefix,
+                dir: &dir,
+                mode,
+                rounds: Rounds::choose(transport, size, quick),
+            };
+            let bare = Latency::of(&measure(HopTransport::Bare, size, &setup(HopTransport::Bare))?);
+            let sarex = Latency::of(&measure(HopTransport::Sarex, size, &setup(HopTransport::Sarex))?);
+            let uds = Latency::of(&measure(HopTransport::Uds, size, &setup(HopTransport::Uds))?);
+            let us = |l: Latency| format!("{:.2} / {:.2}", l.p50_us, l.p99_us);
+            let ratio =
+                |a: Latency, b: Latency| format!("{:.2}× / {:.2}×", a.p50_us / b.p50_us, a.p99_us / b.p99_us);
+            println!(
+                "| {} | {} | {} | {} | {} | {} | {} | {} / {} |",
+                size_name(size),
+                mode_name(mode),
+                us(bare),
+                us(sarex),
+                ratio(sarex, bare),
+                us(uds),
+                ratio(uds, sarex),
+                setup(HopTransport::Sarex).rounds.timed,
+                setup(HopTransport::Uds).rounds.timed,
+            );
+            rows.push(Row {
+                size,
+                mode: mode_name(mode),
+                bare,
+                sarex,
+                uds,
+            });
+        }
+    }
+    drop(resources);
+    let left = sarex_stage_runtime::prefixed_entries(&prefix);
+    if !left.is_empty() {
+        println!(
+            "\nwarning: {} entries with prefix {prefix} could not be removed",
+            left.len()
+        );
+    }
+    if json {
+        let doc = serde_json::json!({ "stamping_ns": stamping, "hop": rows, "prefix": prefix });
+        println!("{doc}");
+    }
+    Ok(())
+}
+
+fn size_name(size: usize) -> String {
+    match size {
+        s if s >= 1 << 20 => format!("{} MiB", s >> 20),
+        s if s >= 1 << 10 => format!("{} KiB", s >> 10),
+        s => format!("{s} B"),
+    }
+}
+
+/// Stamping costs, nanoseconds per hop.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct Stamping {
+    /// Header copy + `push_hop` + one clock read: what `Output::send` adds to a send.
+    stamp_ns: f64,
+    /// One `monotonic_ns` call.
+    clock_ns: f64,
+    /// The stamping plus the two more clock reads a stage takes per hop (receive, start).
+    hop_ns: f64,
+}
+
+/// Times the stamping code of `Output::send` in isolation: copy the input's header into the
+/// output header, set the sequence, read the clock, push a [`TraceHop`] — `n` times, the
+/// median of 5 runs.
+fn stamping(n: u64) -> anyhow::Result<Stamping> {
+    use sarex_stage_runtime::monotonic_ns;
+    use std::hint::black_box;
+    let mut input = SampleHeader {
+        frame: 7,
+        origin_ns: monotonic_ns(),
+        ..SampleHeader::default()
+    };
+    for stage in 0..3 {
+        input.push_hop(TraceHop {
+            stage,
+            ..TraceHop::default()
+        });
+    }
+    let mut out = Box::new(SampleHeader::default());
+    let time = |f: &mut dyn FnMut(u64)| {
+        let mut runs = Vec::new();
+        for _ in 0..5 {
+            let started = Instant::now();
+            for i in 0..n {
+                f(i);
+            }
+            runs.push(started.elapsed().as_secs_f64() * 1e9 / n as f64);
+        }
+        super::median(runs)
+    };
+    let stamp_ns = time(&mut |i| {
+        let header: &mut SampleHeader = black_box(&mut out);
+        *header = *black_box(&input);
+        header.sequence = i;
+        let publish_ns = monotonic_ns();
+        header.push_hop(TraceHop {
+            stage: 3,
+            _reserved: 0,
+            receive_ns: input.origin_ns,
+            start_ns: input.origin_ns,
+            publish_ns,
+        });
+        black_box(header);
+    });
+    let clock_ns = time(&mut |_| {
+        black_box(monotonic_ns());
+    });
+    let hop_ns = time(&mut |i| {
+        let receive_ns = monotonic_ns();
+        let start_ns = monotonic_ns();
+        let header: &mut SampleHeader = black_box(&mut out);
+        *header = *black_box(&input);
+        header.sequence = i;
+        let publish_ns = monotonic_ns();
+        header.push_hop(TraceHop {
+            stage: 3,
+            _reserved: 0,
+            receive_ns,
+            start_ns,
+            publish_ns,
+        });
+        black_box(header);
+    });
+    Ok(Stamping {
+        stamp_ns,
+        clock_ns,
+        hop_ns,
+    })
+}
