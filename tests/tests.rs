@@ -1,6 +1,7 @@
 //! Integration tests of the `sarex` command line: one binary, one module per topic. Each test
 //! runs the real binary on files in its own temporary directory.
 
+mod bench_hop;
 mod common;
 mod input_errors;
 mod pipeline_run;

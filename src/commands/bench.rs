@@ -95,8 +95,15 @@ impl SparseBaseline {
         })
     }
 
-    /// Sweeps until the same stopping rule as the stencil solver; returns (sweeps, backups).
-    fn solve(matrices: &[SparseBaseline; 4], mdp: &GridMdp, reward: &[f64], epsilon: f64) -> (usize, u64) {
+    /// Sweeps until the same stopping rule as the stencil solver, or `max_sweeps`; returns
+    /// (sweeps, backups).
+    fn solve(
+        matrices: &[SparseBaseline; 4],
+        mdp: &GridMdp,
+        reward: &[f64],
+        epsilon: f64,
+        max_sweeps: usize,
+    ) -> (usize, u64) {
         let gamma = mdp.gamma();
         let threshold = epsilon * (1.0 - gamma) / (2.0 * gamma);
         let n = mdp.num_cells();
@@ -124,7 +131,7 @@ impl SparseBaseline {
                 next[s] = best;
             }
             std::mem::swap(&mut v, &mut next);
-            if delta < threshold || sweeps >= 100_000 {
+            if delta < threshold || sweeps >= max_sweeps {
                 return (sweeps, sweeps as u64 * free * 4);
             }
         }
@@ -142,10 +149,13 @@ fn value_iteration(repeats: usize) -> anyhow::Result<()> {
     let double = super::thread_pool(Some(2))?;
     for side in [64usize, 128, 256, 512, 1024] {
         let (mdp, reward) = random_grid(side, side as u64)?;
+        // 1024² runs a fixed 40 sweeps (a fifth of convergence), stencil and baseline alike,
+        // so that the baseline fits the run time there too; a sweep costs the same either way.
+        let max_sweeps = if side >= 1024 { 40 } else { 100_000 };
         let measure = |threads: Threads, pool: &rayon::ThreadPool| -> anyhow::Result<(f64, usize)> {
             let solver = ValueIteration {
                 epsilon,
-                max_iterations: 100_000,
+                max_iterations: max_sweeps,
                 threads,
             };
             let mut rates = Vec::new();
@@ -160,26 +170,24 @@ fn value_iteration(repeats: usize) -> anyhow::Result<()> {
         };
         let (one, sweeps) = measure(Threads::Single, &single)?;
         let (two, _) = measure(Threads::Rayon, &double)?;
-        let baseline = if side <= 512 {
+        let baseline = {
             let matrices = SparseBaseline::build(&mdp);
             let mut rates = Vec::new();
             for _ in 0..repeats.min(3) {
                 let started = Instant::now();
-                let (_, backups) = SparseBaseline::solve(&matrices, &mdp, &reward, epsilon);
+                let (_, backups) = SparseBaseline::solve(&matrices, &mdp, &reward, epsilon, max_sweeps);
                 rates.push(backups as f64 / started.elapsed().as_secs_f64());
             }
-            Some(median(rates))
-        } else {
-            None
+            median(rates)
         };
         let g = |r: f64| format!("{:.3} G/s", r / 1e9);
         println!(
             "| {side}² | {} | {sweeps} | {} | {} | {} | {} | {:.2}× |",
             side * side,
-            baseline.map_or("—".to_owned(), g),
+            g(baseline),
             g(one),
             g(two),
-            baseline.map_or("—".to_owned(), |b| format!("{:.1}×", one / b)),
+            format!("{:.1}×", one / baseline),
             two / one
         );
     }

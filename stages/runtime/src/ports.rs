@@ -119,7 +119,8 @@ impl<T: Debug + ZeroCopySend + 'static> Received<T> {
     }
 }
 
-/// An input port: a subscriber and its paired listener (attached to the stage's WaitSet).
+/// An input port: a subscriber and its paired listener (attached to the stage's WaitSet; a
+/// busy-polling stage has none).
 pub struct Input<T: Debug + ZeroCopySend + 'static> {
     name: String,
     subscriber: Subscriber<ipc::Service, T, SampleHeader>,
@@ -161,11 +162,16 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
             .buffer_size(queue.clamp(1, MAX_BUFFER))
             .create()
             .map_err(ipc(service))?;
-        let listener = event(&rt.node, service)?
-            .listener_builder()
-            .create()
-            .map_err(ipc(service))?;
-        rt.listeners.push(listener);
+        // A busy-polling stage never waits, so it opens no listener: a listener nobody waits
+        // on would cost every notify a syscall to it, and the busy loop one to drain it per
+        // spin. Event-driven subscribers of the same topic still get their wake-ups.
+        if !rt.config.busy_poll {
+            let listener = event(&rt.node, service)?
+                .listener_builder()
+                .create()
+                .map_err(ipc(service))?;
+            rt.listeners.push(listener);
+        }
         Ok(Input {
             name: name.to_owned(),
             subscriber,

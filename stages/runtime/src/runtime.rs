@@ -171,12 +171,10 @@ impl Runtime {
         let mut last_report = Instant::now();
         self.publish_stats(1, 0.0);
         if self.config.busy_poll {
+            // No listeners to drain: a busy-polling stage's inputs open none.
             loop {
                 if step(self)? == Flow::Stop {
                     return Ok(());
-                }
-                for l in listeners {
-                    let _ = l.try_wait(|_| {});
                 }
                 if last_report.elapsed() >= period {
                     self.refresh_connections();

@@ -166,3 +166,73 @@ fn a_nan_pose_is_malformed_and_the_next_pose_is_taken() {
     }
     assert!(leftovers(&prefix).is_empty());
 }
+
+/// Listeners on the event service paired with `service`.
+fn listeners(rt: &Runtime, service: &str) -> usize {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::port_factory::PortFactory;
+    let name = ServiceName::new(&format!("{service}.event")).unwrap();
+    // A busy-polling input does not even create the event service.
+    rt.node()
+        .service_builder(&name)
+        .event()
+        .open()
+        .map_or(0, |event| event.dynamic_config().number_of_listeners())
+}
+
+/// Guards the busy-poll path of `sarex bench hop`: a busy-polling input must not open a
+/// listener (each notify to it would be a syscall, and the loop would drain it every spin),
+/// must still receive every sample in `Runtime::run`, and must not take the wake-ups of an
+/// event-driven subscriber of the same topic.
+#[test]
+fn a_busy_polling_input_opens_no_listener_and_still_receives_everything() {
+    let prefix = prefix("d");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut config =
+            StageConfig::new("busy", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
+        config.busy_poll = true;
+        let mut busy = Runtime::new(config).unwrap();
+        let mut input = Input::<Detections>::open(&mut busy, "in").unwrap();
+        assert_eq!(listeners(&busy, "src.detections"), 0);
+        let waiting =
+            StageConfig::new("waiting", 2, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
+        let mut waiting = Runtime::new(waiting).unwrap();
+        let _event_input = Input::<Detections>::open(&mut waiting, "in").unwrap();
+        assert_eq!(listeners(&busy, "src.detections"), 1);
+
+        let (p, run_dir) = (prefix.clone(), dir.path().to_path_buf());
+        let publisher = std::thread::spawn(move || {
+            let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
+            let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+            std::thread::sleep(Duration::from_millis(50));
+            for k in 0..5 {
+                out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
+                    d.set(&[detection(1, k as f32)])
+                })
+                .unwrap();
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        });
+        let mut seen = Vec::new();
+        let started = std::time::Instant::now();
+        busy.run(Duration::from_millis(100), |rt| {
+            while let Some(s) = input.receive(rt)? {
+                seen.push(s.header().frame);
+            }
+            // A bound on the wait, not a timing assertion: the test fails below if it hits.
+            Ok(
+                if seen.len() == 5 || started.elapsed() > Duration::from_secs(20) {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                },
+            )
+        })
+        .unwrap();
+        publisher.join().unwrap();
+        assert_eq!(seen, vec![0, 1, 2, 3, 4]);
+    }
+    assert!(leftovers(&prefix).is_empty());
+}
