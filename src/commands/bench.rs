@@ -182,12 +182,12 @@ fn value_iteration(repeats: usize) -> anyhow::Result<()> {
         };
         let g = |r: f64| format!("{:.3} G/s", r / 1e9);
         println!(
-            "| {side}² | {} | {sweeps} | {} | {} | {} | {} | {:.2}× |",
+            "| {side}² | {} | {sweeps} | {} | {} | {} | {:.1}× | {:.2}× |",
             side * side,
             g(baseline),
             g(one),
             g(two),
-            format!("{:.1}×", one / baseline),
+            one / baseline,
             two / one
         );
     }

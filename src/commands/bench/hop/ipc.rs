@@ -114,7 +114,7 @@ impl<const N: usize> BarePorts<N> {
                 _ => std::hint::spin_loop(),
             }
             spins = spins.wrapping_add(1);
-            if spins % 1024 == 0 && started.elapsed() > timeout {
+            if spins.is_multiple_of(1024) && started.elapsed() > timeout {
                 return Ok(None);
             }
         }
