@@ -156,8 +156,8 @@ impl Rounds {
             return Rounds { warmup: 5, timed: 20 };
         }
         let timed = match transport {
-            HopTransport::Bare | HopTransport::Sarex => 20_000,
-            HopTransport::Uds => (100_000_000 / size as u64).clamp(40, 20_000),
+            HopTransport::Bare | HopTransport::Sarex => 50_000,
+            HopTransport::Uds => (200_000_000 / size as u64).clamp(40, 50_000),
         };
         Rounds {
             warmup: (timed / 10).max(10),
