@@ -35,6 +35,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Record(args) => record::record(&args),
         Command::Info(args) => info::info(&args),
         Command::Stage(args) => stage::run(&args),
+        Command::BenchPeer(args) => bench::hop::peer(&args),
     }
 }
 
