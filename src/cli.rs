@@ -42,6 +42,8 @@ pub enum Command {
     Run(RunArgs),
     /// Record a running pipeline's topics into an MCAP file, until Ctrl-C or the run's end.
     Record(RecordArgs),
+    /// Play a recording into a pipeline in place of its source stage.
+    Play(PlayArgs),
     /// Describe an MCAP recording: channels, counts, rates, compression, attachments, damage.
     Info(InfoArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
@@ -472,6 +474,53 @@ pub struct RecordingArgs {
     /// Write uncompressed chunks (default: zstd).
     #[arg(long)]
     pub no_compression: bool,
+}
+
+/// `sarex play`
+#[derive(Debug, Args)]
+pub struct PlayArgs {
+    /// The recording.
+    pub file: PathBuf,
+    /// The pipeline to play it into: its source stage (a `sensor-bridge`) replays the file.
+    #[arg(long, default_value = "pipelines/replay.toml")]
+    pub pipeline: PathBuf,
+    /// Speed relative to the recording (1: as recorded).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "as_fast_as_possible")]
+    pub rate: f64,
+    /// As fast as the pipeline goes, losing nothing: each frame waits for the previous
+    /// frame's action.
+    #[arg(long)]
+    pub as_fast_as_possible: bool,
+    /// Start over at the end (until Ctrl-C or --wall-time).
+    #[arg(long = "loop")]
+    pub looped: bool,
+    /// Recorded topics to publish, comma-separated (default: all of the source's).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Skip this many seconds at the start of the recording.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub start_offset: f64,
+    /// Wait for Enter before the first frame (Enter again pauses and resumes).
+    #[arg(long)]
+    pub start_paused: bool,
+    /// Step budget (default: the pipeline file's).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Wall-time limit in seconds (default: the file's; none with --loop).
+    #[arg(long)]
+    pub wall_time: Option<f64>,
+    /// No live status area: status lines every 5 s.
+    #[arg(long)]
+    pub headless: bool,
+    /// Keep the stages' files in this directory.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// A stage parameter over the file's, `stage.key=value` (e.g. swap the policy).
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Record the replayed run into this MCAP file (all topics).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// `sarex record`

@@ -8,6 +8,7 @@ mod eval;
 mod generate;
 mod info;
 mod learn;
+mod play;
 mod query;
 mod record;
 mod reward;
@@ -33,6 +34,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Check(args) => check::check(&args),
         Command::Run(args) => run::run(&args),
         Command::Record(args) => record::record(&args),
+        Command::Play(args) => play::play(&args),
         Command::Info(args) => info::info(&args),
         Command::Stage(args) => stage::run(&args),
         Command::BenchPeer(args) => bench::hop::peer(&args),

@@ -12,6 +12,17 @@ use crate::commands::record::{RecordHook, check_report};
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let pipeline = load_or_report(&args.file)?;
+    run_loaded(&pipeline, args, Vec::new(), None)
+}
+
+/// [`run`] of a loaded pipeline, with parameter overrides and a progress bar from the caller
+/// (`sarex play`) on top of the arguments' own.
+pub fn run_loaded(
+    pipeline: &sarex_pipeline::Pipeline,
+    args: &RunArgs,
+    overrides: Vec<sarex_pipeline::ParamOverride>,
+    progress: Option<sarex_pipeline::Progress>,
+) -> anyhow::Result<()> {
     let wall_time = args
         .wall_time
         .map(|s| Duration::try_from_secs_f64(s).ok().filter(|d| !d.is_zero()))
@@ -30,18 +41,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         StatusMode::Live
     };
     options.handle_signals = true;
+    options.overrides = overrides;
+    options.progress = progress;
     for set in &args.set {
         let o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
-        o.check(&pipeline).map_err(anyhow::Error::msg)?;
+        o.check(pipeline).map_err(anyhow::Error::msg)?;
         options.overrides.push(o);
     }
     let (report, recording) = match &args.record {
         Some(path) => {
             let mut hook = RecordHook::new(&args.recording, path);
-            let report = sarex_pipeline::launch_with(&pipeline, &options, &mut hook)?;
+            let report = sarex_pipeline::launch_with(pipeline, &options, &mut hook)?;
             (report, hook.report)
         }
-        None => (sarex_pipeline::launch(&pipeline, &options)?, None),
+        None => (sarex_pipeline::launch(pipeline, &options)?, None),
     };
     print!("{report}");
     if let Some(recording) = recording {
