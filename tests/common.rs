@@ -1,7 +1,8 @@
 //! Helpers shared by the test modules.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
 
 /// A temporary directory removed when dropped.
 pub struct Scratch {
@@ -71,4 +72,46 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 
 pub fn p(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
+}
+
+/// Waits for `child` with a bound; kills it (and fails) past the bound.
+pub fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "sarex run did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "policy"];
+
+/// No stage process of the run is alive, and no shared-memory file of the launcher's prefix
+/// (`sx<launcher pid>_`) is left.
+pub fn assert_clean(run_dir: &Path, launcher_pid: u32) {
+    for stage in STAGES {
+        if let Ok(pid) = std::fs::read_to_string(run_dir.join(format!("{stage}.pid"))) {
+            let alive = Path::new(&format!("/proc/{}", pid.trim())).exists();
+            assert!(!alive, "stage {stage} (pid {pid}) is still running");
+        }
+    }
+    let prefix = format!("sx{launcher_pid}_");
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for entry in entries.flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                assert!(!name.starts_with(&prefix), "left behind: {dir}/{name}");
+            }
+        }
+    }
 }

@@ -1,10 +1,10 @@
 //! `sarex run` and `sarex check` on the bundled pipeline files, with real stage processes.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::Scratch;
+use crate::common::{STAGES, Scratch, assert_clean, wait_bounded};
 
 fn pipeline(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name)
@@ -22,52 +22,10 @@ fn run_command(file: &Path, run_dir: &Path) -> Command {
     command
 }
 
-/// Waits for `child` with a bound; kills it (and fails) past the bound.
-fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if start.elapsed() > timeout {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "sarex run did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn summary(run_dir: &Path, stage: &str) -> serde_json::Value {
     let text = std::fs::read_to_string(run_dir.join(format!("{stage}.summary.json")))
         .unwrap_or_else(|e| panic!("{stage}.summary.json: {e}"));
     serde_json::from_str(&text).unwrap()
-}
-
-const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "policy"];
-
-/// No stage process of the run is alive, and no shared-memory file of the launcher's prefix
-/// (`sx<launcher pid>_`) is left.
-fn assert_clean(run_dir: &Path, launcher_pid: u32) {
-    for stage in STAGES {
-        if let Ok(pid) = std::fs::read_to_string(run_dir.join(format!("{stage}.pid"))) {
-            let alive = Path::new(&format!("/proc/{}", pid.trim())).exists();
-            assert!(!alive, "stage {stage} (pid {pid}) is still running");
-        }
-    }
-    let prefix = format!("sx{launcher_pid}_");
-    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
-        if let Ok(entries) = std::fs::read_dir(dir) {
-            for entry in entries.flatten() {
-                let name = entry.file_name().to_string_lossy().into_owned();
-                assert!(!name.starts_with(&prefix), "left behind: {dir}/{name}");
-            }
-        }
-    }
 }
 
 #[test]

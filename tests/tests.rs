@@ -6,6 +6,7 @@ mod common;
 mod info_cli;
 mod input_errors;
 mod pipeline_run;
+mod replay;
 mod reward_cli;
 mod semantics_cli;
 mod solve_cli;

@@ -547,7 +547,9 @@ pub fn launch_with(
     };
     let manifest = RunManifest::new(pipeline, &prefix, &run_dir, seed);
     if let Err(e) = manifest.publish() {
-        out.note(&format!("cannot register the run for `sarex record`/`sarex profile`: {e}"));
+        out.note(&format!(
+            "cannot register the run for `sarex record`/`sarex profile`: {e}"
+        ));
     }
     let _registered = Registered(&manifest);
     if let Err(e) = hooks.before_stages(&manifest) {
@@ -1135,7 +1137,10 @@ impl Output {
         let progress = progress.map(|p| {
             let bar = multi.as_ref().map(|(multi, _)| {
                 let bar = multi.add(ProgressBar::new(p.total));
-                let template = format!("{} [{{bar:40}}] {{pos}}/{{len}} ({{percent}}%, eta {{eta}})", p.label);
+                let template = format!(
+                    "{} [{{bar:40}}] {{pos}}/{{len}} ({{percent}}%, eta {{eta}})",
+                    p.label
+                );
                 if let Ok(style) = ProgressStyle::with_template(&template) {
                     bar.set_style(style.progress_chars("=> "));
                 }
@@ -1143,7 +1148,11 @@ impl Output {
             });
             (p.clone(), bar)
         });
-        Output { mode, multi, progress }
+        Output {
+            mode,
+            multi,
+            progress,
+        }
     }
 
     /// Updates the progress bar (or line) from the stage's published count.
@@ -1154,7 +1163,7 @@ impl Output {
             bar.set_position(done);
             return None;
         }
-        let percent = if p.total == 0 { 100 } else { done * 100 / p.total };
+        let percent = (done * 100).checked_div(p.total).unwrap_or(100);
         Some(format!("{} {done}/{} ({percent}%)", p.label, p.total))
     }
 
@@ -1213,7 +1222,10 @@ impl Output {
     /// Removes the status area.
     fn finish(&self) {
         if let Some((multi, bars)) = &self.multi {
-            for bar in bars.iter().chain(self.progress.iter().filter_map(|(_, b)| b.as_ref())) {
+            for bar in bars
+                .iter()
+                .chain(self.progress.iter().filter_map(|(_, b)| b.as_ref()))
+            {
                 bar.finish_and_clear();
             }
             let _ = multi.clear();

@@ -282,7 +282,10 @@ fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbea
         let mut receiver_gone = false;
         let mut queued = 0u64;
         let outcome = read_messages(&bytes, |m| {
-            let Some(output) = wanted.iter().position(|(t, _)| !t.is_empty() && *t == m.channel.topic) else {
+            let Some(output) = wanted
+                .iter()
+                .position(|(t, _)| !t.is_empty() && *t == m.channel.topic)
+            else {
                 return std::ops::ControlFlow::Continue(());
             };
             let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
@@ -322,7 +325,12 @@ fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbea
                 outcome.messages
             ));
         }
-        notes.extend(outcome.bad_records.iter().map(|d| format!("{}: {d}", options.path.display())));
+        notes.extend(
+            outcome
+                .bad_records
+                .iter()
+                .map(|d| format!("{}: {d}", options.path.display())),
+        );
         notes.extend(outcome.skipped.iter().cloned());
         let again = options.looped && queued > 0;
         if tx.send(Item::End { notes, again }).is_err() || !again {

@@ -104,8 +104,18 @@ impl std::fmt::Display for RecordReport {
             self.file_bytes as f64 / 1e6,
             self.duration_s
         )?;
-        let width = self.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
-        writeln!(f, "  {:width$}  {:>9}  {:>10}  {:>6}", "topic", "messages", "MB", "lost")?;
+        let width = self
+            .topics
+            .iter()
+            .map(|t| t.topic.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        writeln!(
+            f,
+            "  {:width$}  {:>9}  {:>10}  {:>6}",
+            "topic", "messages", "MB", "lost"
+        )?;
         for t in &self.topics {
             writeln!(
                 f,
@@ -124,7 +134,11 @@ impl std::fmt::Display for RecordReport {
             )?;
         }
         for t in self.topics.iter().filter(|t| t.encode_errors > 0) {
-            writeln!(f, "warning: {} samples of `{}` could not be encoded", t.encode_errors, t.topic)?;
+            writeln!(
+                f,
+                "warning: {} samples of `{}` could not be encoded",
+                t.encode_errors, t.topic
+            )?;
         }
         Ok(())
     }
@@ -138,11 +152,14 @@ struct Message {
     data: Vec<u8>,
 }
 
+/// What the tap thread counted: lost and unencodable samples per topic, the deepest backlog.
+type Tapped = (Vec<u64>, Vec<u64>, usize);
+
 /// A recording in progress.
 pub struct Recorder {
     stop: Arc<AtomicBool>,
     messages: Arc<AtomicU64>,
-    tap: JoinHandle<Result<(Vec<u64>, Vec<u64>, usize), RecordError>>,
+    tap: JoinHandle<Result<Tapped, RecordError>>,
     writer: JoinHandle<Result<Vec<(u64, u64)>, WriteError>>,
     path: PathBuf,
     topics: Vec<Topic>,
@@ -216,7 +233,11 @@ impl Recorder {
                                 encode_errors[s.topic] += 1;
                                 return;
                             }
-                            let published = s.header.trace().last().map_or(s.header.origin_ns, |h| h.publish_ns);
+                            let published = s
+                                .header
+                                .trace()
+                                .last()
+                                .map_or(s.header.origin_ns, |h| h.publish_ns);
                             let message = Message {
                                 topic: s.topic,
                                 sequence: s.header.sequence,

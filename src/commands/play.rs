@@ -77,21 +77,23 @@ fn replayed_topics(pipeline: &Pipeline, source: &str, wanted: &[String]) -> anyh
 
 /// Toggles the pause file on every line read from stdin (Enter), until stdin closes.
 fn pause_control(pause: PathBuf) {
-    let _ = std::thread::Builder::new().name("play-pause".into()).spawn(move || {
-        eprintln!("[sarex] paused: press Enter to start, Enter again to pause and resume");
-        for line in std::io::stdin().lock().lines() {
-            if line.is_err() {
-                return;
+    let _ = std::thread::Builder::new()
+        .name("play-pause".into())
+        .spawn(move || {
+            eprintln!("[sarex] paused: press Enter to start, Enter again to pause and resume");
+            for line in std::io::stdin().lock().lines() {
+                if line.is_err() {
+                    return;
+                }
+                if pause.exists() {
+                    let _ = std::fs::remove_file(&pause);
+                    eprintln!("[sarex] playing");
+                } else {
+                    let _ = std::fs::write(&pause, b"");
+                    eprintln!("[sarex] paused");
+                }
             }
-            if pause.exists() {
-                let _ = std::fs::remove_file(&pause);
-                eprintln!("[sarex] playing");
-            } else {
-                let _ = std::fs::write(&pause, b"");
-                eprintln!("[sarex] paused");
-            }
-        }
-    });
+        });
 }
 
 /// Plays the recording.
@@ -104,12 +106,15 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         args.start_offset.is_finite() && args.start_offset >= 0.0,
         "--start-offset must be a non-negative number of seconds"
     );
-    let file = std::fs::canonicalize(&args.file).with_context(|| format!("cannot read {}", args.file.display()))?;
+    let file =
+        std::fs::canonicalize(&args.file).with_context(|| format!("cannot read {}", args.file.display()))?;
     let pipeline = load_or_report(&args.pipeline)?;
-    let source = pipeline
-        .source()
-        .map(|s| s.name.clone())
-        .with_context(|| format!("{}: no sensor-bridge stage to replay into", args.pipeline.display()))?;
+    let source = pipeline.source().map(|s| s.name.clone()).with_context(|| {
+        format!(
+            "{}: no sensor-bridge stage to replay into",
+            args.pipeline.display()
+        )
+    })?;
     let topics = replayed_topics(&pipeline, &source, &args.topics)?;
     let (total, present, problems) = count_messages(&file, &topics)?;
     for p in &problems {
@@ -150,9 +155,17 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
     let progress = (!args.looped).then(|| Progress {
         stage: pipeline.stage(&source).map_or(0, |s| s.index),
         total,
-        label: format!("{}", file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned())),
+        label: file.file_name().map_or_else(
+            || file.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
     });
-    let result = super::run::run_loaded(&pipeline, &run, overrides(&source, &file, args, &topics), progress);
+    let result = super::run::run_loaded(
+        &pipeline,
+        &run,
+        overrides(&source, &file, args, &topics),
+        progress,
+    );
     if let Some(dir) = own_run_dir {
         let _ = std::fs::remove_dir_all(dir);
     }

@@ -69,8 +69,8 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
         start_offset_ns: (params.start_offset_s * 1e9) as u64,
         looped: params.replay_loop,
     };
-    let mut player =
-        Player::open(&mut rt, &outputs, &params.replay_topics, &options).map_err(|e| RuntimeError::Stage(e.to_string()))?;
+    let mut player = Player::open(&mut rt, &outputs, &params.replay_topics, &options)
+        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
     rt.set_summary("outcome", "interrupted".into());
     rt.set_summary("recording", path.display().to_string().into());
 
