@@ -884,6 +884,10 @@ impl Children {
                 if stage.busy_poll {
                     argv.push("--busy-poll".into());
                 }
+                if stage.debug_delay_ms > 0 {
+                    argv.push("--debug-delay-ms".into());
+                    argv.push(stage.debug_delay_ms.to_string().into());
+                }
                 for o in options.overrides.iter().filter(|o| o.stage == stage.name) {
                     argv.push("--set".into());
                     argv.push(format!("{}={}", o.key, o.value).into());

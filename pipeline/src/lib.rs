@@ -22,6 +22,7 @@
 //! max_restarts = 3                 # 0..=100, default 3 (restarts over the whole run)
 //! backoff_ms = 200                 # 0..=5000, default 200; doubles per consecutive restart, capped at 5 s
 //! busy_poll = false                # true: spin on the inputs instead of waiting on events (lowest latency, one busy core)
+//! debug_delay_ms = 0               # 0..=10000: a synthetic delay slept in the processing of every input (profiler checks)
 //! [stages.sensor.params]           # kind-specific, checked against the kind's parameter list
 //! clock = "lockstep"
 //! [stages.sensor.inputs]           # input name -> "stage.output" or { from = "stage.output", queue = 4 }
@@ -58,7 +59,8 @@
 //! [`launch()`] starts every stage as a child process in its own process group: a built-in
 //! kind runs `<sarex> stage <kind> ARGS`, a `binary` runs `<binary> ARGS`, where ARGS are
 //! `--pipeline <abs file> --stage <name> --index <i> --prefix <iceoryx2 prefix> --run-dir <dir>
-//! --seed <s> --max-steps <n>`. A stage reads its own section with [`load`] and
+//! --seed <s> --max-steps <n>`, plus `--busy-poll` and `--debug-delay-ms <n>` when the file sets
+//! them. A stage reads its own section with [`load`] and
 //! [`Pipeline::stage`], and builds its iceoryx2 config with [`launch::iceoryx_config`].
 //! See the [`launch`](mod@launch) module for supervision, stopping and cleanup.
 
@@ -78,7 +80,7 @@ pub use launch::{
 };
 pub use model::{
     DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,
-    MAX_BACKOFF, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output, Pipeline, Restart, RestartPolicy, Stage,
+    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output, Pipeline, Restart, RestartPolicy, Stage,
 };
 
 /// Reads and validates the pipeline file at `path`: the typed pipeline, or every problem

@@ -22,6 +22,8 @@ pub const MAX_RESTARTS_LIMIT: u32 = 100;
 pub const MAX_BACKOFF: Duration = Duration::from_secs(5);
 /// Largest input queue (samples buffered by the subscriber).
 pub const MAX_QUEUE: u32 = 256;
+/// Largest `debug_delay_ms` of a stage: 10 s.
+pub const MAX_DEBUG_DELAY_MS: u64 = 10_000;
 
 /// A validated pipeline: what [`crate::load`] returns.
 #[derive(Debug, Clone)]
@@ -86,6 +88,10 @@ pub struct Stage {
     /// `busy_poll = true`: the stage spins on its inputs instead of waiting on events
     /// (lowest latency; it keeps one core busy).
     pub busy_poll: bool,
+    /// `debug_delay_ms = N`: the stage's runtime sleeps N ms in the processing of every input
+    /// (before its first publish from it), a synthetic delay for checking where the profiler
+    /// attributes latency; 0 (the default): none. At most [`MAX_DEBUG_DELAY_MS`].
+    pub debug_delay_ms: u64,
 }
 
 impl Stage {

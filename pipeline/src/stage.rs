@@ -40,6 +40,9 @@ pub struct StageArgs {
     /// Spin on the inputs instead of waiting on events (lowest latency, a busy core).
     #[arg(long)]
     pub busy_poll: bool,
+    /// A synthetic delay (ms) slept in the processing of every input, for profiling.
+    #[arg(long, default_value_t = 0)]
+    pub debug_delay_ms: u64,
     /// A parameter over the file's: `key=value`, the value in TOML (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -90,6 +93,7 @@ pub fn config(args: &StageArgs, kind: Option<&str>) -> Result<StageConfig, Strin
         seed: args.seed.unwrap_or(pipeline.seed),
         max_steps: args.max_steps.unwrap_or(pipeline.max_steps),
         busy_poll: args.busy_poll,
+        debug_delay_ms: args.debug_delay_ms,
         base_dir: pipeline.dir().to_path_buf(),
     })
 }

@@ -34,6 +34,7 @@ const STAGE_KEYS: &[&str] = &[
     "max_restarts",
     "backoff_ms",
     "busy_poll",
+    "debug_delay_ms",
     "params",
     "inputs",
     "outputs",
@@ -112,6 +113,7 @@ struct RawStage {
     binary: Option<PathBuf>,
     restart: RestartPolicy,
     busy_poll: bool,
+    debug_delay_ms: u64,
     params: toml::Table,
     inputs: Vec<RawInput>,
     /// Input names given in the file, whether or not they could be read.
@@ -338,6 +340,7 @@ impl Validator {
             binary: None,
             restart: RestartPolicy::default(),
             busy_poll: false,
+            debug_delay_ms: 0,
             params: toml::Table::new(),
             inputs: Vec::new(),
             mentioned_inputs: HashSet::new(),
@@ -429,6 +432,12 @@ impl Validator {
                     DeValue::Boolean(b) => s.busy_poll = *b,
                     _ => self.wrong_type(k, place, value, "boolean"),
                 },
+                "debug_delay_ms" => {
+                    let max = crate::model::MAX_DEBUG_DELAY_MS as i64;
+                    if let Some(n) = self.int_in(k, place, value, 0, max) {
+                        s.debug_delay_ms = n as u64;
+                    }
+                }
                 "params" => {
                     let params_place = format!("[stages.{name}.params]");
                     if let Some(table) = self.table(key, value, place) {
@@ -1126,5 +1135,6 @@ fn finish_stage(index: usize, s: RawStage) -> Stage {
         outputs: s.outputs.unwrap_or_default(),
         restart: s.restart,
         busy_poll: s.busy_poll,
+        debug_delay_ms: s.debug_delay_ms,
     }
 }

@@ -35,6 +35,10 @@ pub struct StageConfig {
     pub max_steps: u64,
     /// Spin on the inputs instead of waiting on events (lowest latency, one busy core).
     pub busy_poll: bool,
+    /// A synthetic delay (ms) added to the processing of every input, for profiling: the
+    /// stage sleeps this long before the first publish derived from each [`crate::Stamp`], so
+    /// it lands in the stage's processing time (publish − start). 0: none.
+    pub debug_delay_ms: u64,
     /// Directory the pipeline file lives in: relative paths in params resolve against it.
     pub base_dir: PathBuf,
 }
@@ -73,6 +77,7 @@ impl StageConfig {
             seed: 0,
             max_steps: u64::MAX,
             busy_poll: false,
+            debug_delay_ms: 0,
             base_dir: PathBuf::from("."),
         }
     }

@@ -313,7 +313,10 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
 
     /// Stamps the header — sequence, frame and origin from `stamp`, the trace so far plus
     /// this stage's hop — sends the loaned sample and notifies the subscribers' listeners.
+    /// With a [`StageConfig::debug_delay_ms`](crate::StageConfig::debug_delay_ms), the first
+    /// send of each stamp first sleeps that long (before the publish time is taken).
     pub fn send(&mut self, rt: &mut Runtime, stamp: &Stamp, loaned: Loaned<T>) -> Result<(), RuntimeError> {
+        rt.debug_delay(stamp.header.frame, stamp.start_ns);
         let mut sample = loaned.sample;
         let header = sample.user_header_mut();
         *header = stamp.header;

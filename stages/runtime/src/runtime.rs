@@ -95,6 +95,8 @@ pub struct Runtime {
     stats: Publisher<ipc::Service, StageStats, SampleHeader>,
     stats_sequence: u64,
     summary: serde_json::Map<String, serde_json::Value>,
+    /// The stamp (frame, start time) the debug delay was last slept for.
+    delayed_stamp: Option<(u64, u64)>,
 }
 
 impl Runtime {
@@ -125,6 +127,7 @@ impl Runtime {
             stats,
             stats_sequence: 0,
             summary: serde_json::Map::new(),
+            delayed_stamp: None,
         })
     }
 
@@ -136,6 +139,18 @@ impl Runtime {
     /// Adds (or replaces) a key of the stage's summary file.
     pub fn set_summary(&mut self, key: &str, value: serde_json::Value) {
         self.summary.insert(key.to_owned(), value);
+    }
+
+    /// Sleeps [`StageConfig::debug_delay_ms`] once per stamp (`frame`, `start_ns`): called by
+    /// [`crate::Output::send`] before it takes the publish time, so the delay is counted in
+    /// the stage's processing time and a stage publishing several outputs from one input (the
+    /// sensor's depth, segmentation, pose and map) is delayed once, not once per output.
+    pub(crate) fn debug_delay(&mut self, frame: u64, start_ns: u64) {
+        if self.config.debug_delay_ms == 0 || self.delayed_stamp == Some((frame, start_ns)) {
+            return;
+        }
+        self.delayed_stamp = Some((frame, start_ns));
+        std::thread::sleep(Duration::from_millis(self.config.debug_delay_ms));
     }
 
     fn publish_stats(&mut self, state: u32, period_s: f64) {
