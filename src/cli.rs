@@ -44,6 +44,8 @@ pub enum Command {
     Record(RecordArgs),
     /// Describe an MCAP recording: channels, counts, rates, compression, attachments, damage.
     Info(InfoArgs),
+    /// Latency profile (per stage, per hop, end to end) of a running pipeline or a recording.
+    Profile(ProfileArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -408,6 +410,31 @@ pub struct RunArgs {
     /// What to record (with --record).
     #[command(flatten)]
     pub recording: RecordingArgs,
+    /// Profile the run's latency from its start; print the table after the run report.
+    #[command(flatten)]
+    pub profiling: RunProfileArgs,
+}
+
+/// `sarex run --profile ...`
+#[derive(Debug, Args)]
+pub struct RunProfileArgs {
+    /// Profile the run's latency from its start (every data topic's sample headers) and print
+    /// the table after the run report.
+    #[arg(long)]
+    pub profile: bool,
+    /// Also write the profile as JSON to this file (implies --profile).
+    #[arg(long, value_name = "FILE.json")]
+    pub profile_json: Option<PathBuf>,
+    /// Also plot the profile's distributions to this file, `.svg` or `.png` (implies --profile).
+    #[arg(long, value_name = "FILE")]
+    pub profile_plot: Option<PathBuf>,
+}
+
+impl RunProfileArgs {
+    /// Whether the run is profiled.
+    pub fn enabled(&self) -> bool {
+        self.profile || self.profile_json.is_some() || self.profile_plot.is_some()
+    }
 }
 
 /// Which topics to record, and how.
@@ -454,4 +481,26 @@ pub struct InfoArgs {
     /// Print the report as JSON instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `sarex profile`
+#[derive(Debug, Args)]
+pub struct ProfileArgs {
+    /// A recording to profile; without it, attach to a running pipeline until Ctrl-C or the
+    /// run's end.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: Option<PathBuf>,
+    /// The run to attach to (see the error listing when several run; default: the only one).
+    #[arg(long, value_name = "ID", conflicts_with = "file")]
+    pub pipeline_run: Option<String>,
+    /// Print the final report as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Plot the distributions to this file at the end, `.svg` or `.png`.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// End-to-end deadline in ms: later samples count as late (default: the period of a
+    /// realtime sensor, else none).
+    #[arg(long, value_name = "MS")]
+    pub deadline_ms: Option<f64>,
 }

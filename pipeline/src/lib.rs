@@ -68,6 +68,7 @@ pub mod diagnostics;
 pub mod kinds;
 pub mod launch;
 mod model;
+mod outline;
 pub mod stage;
 mod validate;
 
@@ -75,13 +76,15 @@ use std::path::Path;
 
 pub use diagnostics::{Diagnostics, Location, Problem, ProblemKind};
 pub use launch::{
-    LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, RunHooks, RunManifest, RunReport, StageReport,
-    StageState, StatusMode, find_running, launch, launch_with, running_pipelines,
+    LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, RunHooks, RunManifest, RunReport,
+    StageReport, StageState, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{
     DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,
-    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output, Pipeline, Restart, RestartPolicy, Stage,
+    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output, Pipeline, Restart, RestartPolicy,
+    Stage,
 };
+pub use outline::{StageOutline, outline};
 
 /// Reads and validates the pipeline file at `path`: the typed pipeline, or every problem
 /// found, each located (`file:line:column`, as `path` is written) at the key or value.

@@ -878,7 +878,10 @@ fn the_repository_pipelines_have_no_problems_but_missing_model_files() {
 #[test]
 fn debug_delay_ms_is_a_stage_key_of_any_stage_checked_for_range_and_type() {
     let dir = Dir::new();
-    let text = edit(&[("restart = \"on-failure\"", "restart = \"on-failure\"\ndebug_delay_ms = 20")]);
+    let text = edit(&[(
+        "restart = \"on-failure\"",
+        "restart = \"on-failure\"\ndebug_delay_ms = 20",
+    )]);
     let pipeline = load_text(&dir, &text).unwrap_or_else(|d| panic!("{d}"));
     let delays: Vec<(&str, u64)> = pipeline
         .stages
@@ -887,14 +890,26 @@ fn debug_delay_ms_is_a_stage_key_of_any_stage_checked_for_range_and_type() {
         .collect();
     assert_eq!(
         delays,
-        [("sensor", 0), ("segmentation", 0), ("semantic", 20), ("valuemap", 0), ("policy", 0)]
+        [
+            ("sensor", 0),
+            ("segmentation", 0),
+            ("semantic", 20),
+            ("valuemap", 0),
+            ("policy", 0)
+        ]
     );
 
     // (line 26 of VALID is semantic's `restart = "on-failure"`; the key goes on line 27)
-    let out_of_range = edit(&[("restart = \"on-failure\"", "restart = \"on-failure\"\ndebug_delay_ms = 10001")]);
+    let out_of_range = edit(&[(
+        "restart = \"on-failure\"",
+        "restart = \"on-failure\"\ndebug_delay_ms = 10001",
+    )]);
     let p = only_problem(&out_of_range, ProblemKind::OutOfRange, 27, 18);
     assert_eq!(hint(&p), "allowed: 0 to 10000", "{p}");
-    let wrong_type = edit(&[("restart = \"on-failure\"", "restart = \"on-failure\"\ndebug_delay_ms = \"20\"")]);
+    let wrong_type = edit(&[(
+        "restart = \"on-failure\"",
+        "restart = \"on-failure\"\ndebug_delay_ms = \"20\"",
+    )]);
     let found = problems(&wrong_type);
     assert_eq!(found.len(), 1, "{found:?}");
     assert!(found[0].to_string().contains("debug_delay_ms"), "{}", found[0]);

@@ -8,6 +8,7 @@ mod eval;
 mod generate;
 mod info;
 mod learn;
+mod profile;
 mod query;
 mod record;
 mod reward;
@@ -34,6 +35,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args),
         Command::Record(args) => record::record(&args),
         Command::Info(args) => info::info(&args),
+        Command::Profile(args) => profile::profile(&args),
         Command::Stage(args) => stage::run(&args),
     }
 }

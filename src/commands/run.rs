@@ -7,6 +7,7 @@ use sarex_pipeline::{LaunchOptions, StatusMode};
 
 use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
+use crate::commands::profile::{Hooks, ProfileHook};
 use crate::commands::record::{RecordHook, check_report};
 
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
@@ -35,20 +36,33 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         o.check(&pipeline).map_err(anyhow::Error::msg)?;
         options.overrides.push(o);
     }
-    let (report, recording) = match &args.record {
-        Some(path) => {
-            let mut hook = RecordHook::new(&args.recording, path);
-            let report = sarex_pipeline::launch_with(&pipeline, &options, &mut hook)?;
-            (report, hook.report)
-        }
-        None => (sarex_pipeline::launch(&pipeline, &options)?, None),
+    let mut record = args
+        .record
+        .as_ref()
+        .map(|path| RecordHook::new(&args.recording, path));
+    let mut profile = match args.profiling.enabled() {
+        true => Some(ProfileHook::new(&args.profiling)?),
+        false => None,
     };
+    let mut hooks = Hooks(Vec::new());
+    if let Some(hook) = record.as_mut() {
+        hooks.0.push(hook);
+    }
+    if let Some(hook) = profile.as_mut() {
+        hooks.0.push(hook);
+    }
+    let report = sarex_pipeline::launch_with(&pipeline, &options, &mut hooks)?;
+    drop(hooks);
     print!("{report}");
-    if let Some(recording) = recording {
-        let recording = recording?;
+    let recording = record.and_then(|hook| hook.report).transpose();
+    if let Ok(Some(recording)) = &recording {
         print!("{recording}");
+    }
+    let profiled = profile.map(|hook| hook.finish(&report)).transpose();
+    if let Some(recording) = recording? {
         check_report(&recording)?;
     }
+    profiled?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
 }

@@ -1,0 +1,502 @@
+//! `sarex profile` (attached to a running pipeline, or over a recording) and the profiler
+//! behind `sarex run --profile`: sample headers into a [`Profiler`], the table (or JSON) and
+//! plot out.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::{IsTerminal, Write};
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use sarex_pipeline::{RunHooks, RunManifest, RunReport, StageOutline};
+use sarex_profile::{Profiler, ProfilerConfig, Report};
+use sarex_record::codec::{MESSAGE_ENCODING, decode_header};
+use sarex_record::read::{Channel, DamageKind, read_attachments_and_metadata, read_messages};
+use sarex_record::tap::Taps;
+use sarex_record::write::Topic;
+use sarex_sensor_bridge::bridge::{Clock, Params as SensorParams};
+
+use crate::cli::{ProfileArgs, RunProfileArgs};
+
+/// The policy's action: the payload type whose topic gives the end-to-end row.
+const ACTION_TYPE: &str = "sarex/ActionCommand/v1";
+/// Stage statistics: not a data topic (no trace), skipped in recordings.
+const STATS_TYPE: &str = "sarex/StageStats/v1";
+/// The sensor-bridge kind, whose realtime clock gives the default deadline.
+const SENSOR_KIND: &str = "sensor-bridge";
+/// How often the live table is redrawn.
+const REDRAW: Duration = Duration::from_secs(1);
+
+/// `sarex profile`: a recording's report, or a running pipeline's until Ctrl-C or its end.
+pub fn profile(args: &ProfileArgs) -> anyhow::Result<()> {
+    let deadline_ns = deadline_arg(args.deadline_ms)?;
+    if let Some(plot) = &args.plot {
+        check_plot_path(plot)?;
+    }
+    match &args.file {
+        Some(file) => from_file(args, file, deadline_ns),
+        None => live(args, deadline_ns),
+    }
+}
+
+/// `--deadline-ms` in ns: a positive, finite number of ms.
+fn deadline_arg(ms: Option<f64>) -> anyhow::Result<Option<u64>> {
+    ms.map(|ms| {
+        anyhow::ensure!(
+            ms.is_finite() && ms > 0.0 && ms * 1e6 < u64::MAX as f64,
+            "--deadline-ms must be a positive number of milliseconds"
+        );
+        Ok((ms * 1e6).round() as u64)
+    })
+    .transpose()
+}
+
+/// Fails early (before a run) on a plot file whose extension the plotter cannot write.
+fn check_plot_path(path: &Path) -> anyhow::Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    anyhow::ensure!(
+        matches!(ext.as_deref(), Some("svg" | "png")),
+        "{}: the plot file must end in .svg or .png",
+        path.display()
+    );
+    Ok(())
+}
+
+/// The frame period (ns) of the first sensor-bridge stage with the realtime clock, with its
+/// rate in Hz; `None` for a lockstep sensor (frames wait for actions: no period to meet).
+fn realtime_period(stages: &[StageOutline]) -> Option<(u64, f64)> {
+    let sensor = stages.iter().find(|s| s.kind.as_deref() == Some(SENSOR_KIND))?;
+    // (the stage's own parameter type, so an omitted rate_hz takes the stage's default)
+    let params: SensorParams = sensor.params.clone().try_into().ok()?;
+    (params.clock == Clock::Realtime && params.rate_hz > 0.0)
+        .then(|| ((1e9 / params.rate_hz).round() as u64, params.rate_hz))
+}
+
+/// The deadline: the one asked for, else a realtime sensor's period (said on stderr).
+fn choose_deadline(asked_ns: Option<u64>, stages: &[StageOutline]) -> Option<u64> {
+    if asked_ns.is_some() {
+        return asked_ns;
+    }
+    let (period_ns, rate_hz) = realtime_period(stages)?;
+    eprintln!(
+        "deadline: {:.3} ms, the realtime sensor's frame period ({rate_hz} Hz); set another with --deadline-ms",
+        period_ns as f64 / 1e6
+    );
+    Some(period_ns)
+}
+
+/// The profiler's configuration for a run described by `manifest`.
+fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> ProfilerConfig {
+    // (the pipeline file only for the sensor's clock: a file that no longer parses just
+    // means no default deadline)
+    let stages = std::fs::read_to_string(&manifest.pipeline_path)
+        .ok()
+        .and_then(|text| sarex_pipeline::outline(&text).ok())
+        .unwrap_or_default();
+    ProfilerConfig {
+        stage_names: manifest.stages.clone(),
+        end_to_end_topics: manifest
+            .topics
+            .iter()
+            .filter(|t| t.type_name == ACTION_TYPE)
+            .map(|t| t.topic.clone())
+            .collect(),
+        deadline_ns: choose_deadline(deadline_ns, &stages),
+        ..ProfilerConfig::default()
+    }
+}
+
+/// The table on stdout, or the JSON with `json`; the plot to `plot`.
+fn emit(profiler: &Profiler, json: bool, plot: Option<&Path>) -> anyhow::Result<()> {
+    let report = profiler.report();
+    let text = match json {
+        true => format!("{}\n", serde_json::to_string_pretty(&report.to_json())?),
+        false => report.to_string(),
+    };
+    std::io::stdout()
+        .lock()
+        .write_all(text.as_bytes())
+        .context("stdout")?;
+    if let Some(path) = plot {
+        profiler.plot(path).context("plot")?;
+        eprintln!("plot written to {}", path.display());
+    }
+    Ok(())
+}
+
+/// Taps on every data topic of a run, feeding a profiler on their own thread.
+pub struct LiveProfile {
+    stop: Arc<AtomicBool>,
+    profiler: Arc<Mutex<Profiler>>,
+    thread: JoinHandle<Result<(), String>>,
+}
+
+impl LiveProfile {
+    /// Subscribes to every topic of `run` (returns once the subscribers exist) and starts
+    /// feeding their samples' headers to a profiler made with `config`.
+    pub fn start(run: &RunManifest, config: ProfilerConfig) -> anyhow::Result<LiveProfile> {
+        let topics: Vec<Topic> = run
+            .topics
+            .iter()
+            .map(|t| Topic {
+                name: t.topic.clone(),
+                type_name: t.type_name.clone(),
+            })
+            .collect();
+        let stop = Arc::new(AtomicBool::new(false));
+        let profiler = Arc::new(Mutex::new(Profiler::new(config)));
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+        let prefix = run.prefix.clone();
+        let thread = {
+            let stop = stop.clone();
+            let profiler = profiler.clone();
+            std::thread::Builder::new()
+                .name("profiler-tap".into())
+                .spawn(move || {
+                    let node_name = format!("profiler{}", std::process::id());
+                    let mut taps = match Taps::open(&prefix, &node_name, &topics) {
+                        Ok(taps) => {
+                            let _ = ready_tx.send(Ok(()));
+                            taps
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e.to_string()));
+                            return Ok(());
+                        }
+                    };
+                    let names: Vec<String> = taps.topics().iter().map(|t| t.name.clone()).collect();
+                    taps.run(
+                        Duration::from_millis(50),
+                        Duration::from_millis(200),
+                        &|| stop.load(Ordering::SeqCst),
+                        &mut |s| {
+                            if let Some(topic) = names.get(s.topic) {
+                                lock(&profiler).observe(topic, s.header);
+                            }
+                        },
+                    )
+                    .map_err(|e| e.to_string())
+                })
+                .context("cannot start the profiler's thread")?
+        };
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => bail!("profiler: {e}"),
+            Err(_) => bail!("profiler: its thread ended before subscribing"),
+        }
+        Ok(LiveProfile {
+            stop,
+            profiler,
+            thread,
+        })
+    }
+
+    /// What was measured so far.
+    pub fn report(&self) -> Report {
+        lock(&self.profiler).report()
+    }
+
+    /// Stops: takes what is still queued on the topics, then hands over the profiler.
+    pub fn stop(self) -> anyhow::Result<Profiler> {
+        self.stop.store(true, Ordering::SeqCst);
+        let tapped = self
+            .thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the profiler's thread panicked"))?;
+        tapped.map_err(|e| anyhow::anyhow!("profiler: {e}"))?;
+        let profiler = Arc::try_unwrap(self.profiler)
+            .map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner))
+            .unwrap_or_else(|shared| lock(&shared).clone());
+        Ok(profiler)
+    }
+}
+
+fn lock(profiler: &Mutex<Profiler>) -> std::sync::MutexGuard<'_, Profiler> {
+    // (a panic while observing leaves a usable profiler: observe never leaves it half-updated
+    // in a way that matters for a report)
+    profiler.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// `sarex profile` attached to a running pipeline.
+fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
+    let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
+    // Installs iceoryx2's SIGINT/SIGTERM handler, which records Ctrl-C for the loop below.
+    let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns))?;
+    eprintln!(
+        "profiling {} topics of `{}` (run {}); Ctrl-C to stop",
+        manifest.topics.len(),
+        manifest.pipeline,
+        manifest.id
+    );
+    let redraw = std::io::stderr().is_terminal();
+    let mut drawn = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(100));
+        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+            break;
+        }
+        if !sarex_pipeline::running_pipelines()
+            .iter()
+            .any(|r| r.id == manifest.id)
+        {
+            eprintln!("the run has ended");
+            break;
+        }
+        if redraw && drawn.elapsed() >= REDRAW {
+            // Home, clear to the end of the screen, the table so far.
+            eprint!(
+                "\x1b[H\x1b[J`{}` (run {}), Ctrl-C to stop\n{}",
+                manifest.pipeline,
+                manifest.id,
+                live.report()
+            );
+            drawn = Instant::now();
+        }
+    }
+    let profiler = live.stop()?;
+    emit(&profiler, args.json, args.plot.as_deref())
+}
+
+/// The stage names of a recording, by index: from its `pipeline.toml` attachment, else the
+/// pipeline file its `sarex.run` record names (if it is still there); empty if neither.
+fn recording_stages(bytes: &[u8]) -> Vec<StageOutline> {
+    let extras = read_attachments_and_metadata(bytes);
+    let attached = extras
+        .attachments
+        .iter()
+        .find(|a| a.name == "pipeline.toml")
+        .and_then(|a| std::str::from_utf8(a.data).ok())
+        .map(str::to_owned);
+    let named = || {
+        let run = extras.metadata.iter().find(|m| m.name == "sarex.run")?;
+        std::fs::read_to_string(run.entries.get("pipeline_path")?).ok()
+    };
+    attached
+        .or_else(named)
+        .and_then(|text| sarex_pipeline::outline(&text).ok())
+        .unwrap_or_default()
+}
+
+/// Whether messages of `channel` are sarex samples with a trace (bincode, a `sarex/...`
+/// schema, not stage statistics).
+fn profiled(channel: &Channel) -> bool {
+    channel.message_encoding == MESSAGE_ENCODING
+        && channel
+            .schema
+            .as_ref()
+            .is_some_and(|s| s.name.starts_with("sarex/") && s.name != STATS_TYPE)
+}
+
+/// What the first pass over a recording learns: the action topics, and each topic's stage
+/// index (the stage of its samples' last hop).
+#[derive(Default)]
+struct Survey {
+    action_topics: BTreeSet<String>,
+    stage_of_topic: BTreeMap<u32, String>,
+}
+
+fn survey(bytes: &[u8]) -> Survey {
+    let mut survey = Survey::default();
+    read_messages(bytes, |m| {
+        if profiled(m.channel) {
+            if m.channel.schema.as_ref().is_some_and(|s| s.name == ACTION_TYPE) {
+                survey.action_topics.insert(m.channel.topic.clone());
+            }
+            if let Ok(header) = decode_header(m.data)
+                && let Some(last) = header.trace().last()
+                && let Some((stage, _)) = m.channel.topic.split_once('.')
+            {
+                survey
+                    .stage_of_topic
+                    .entry(last.stage)
+                    .or_insert_with(|| stage.to_owned());
+            }
+        }
+        ControlFlow::Continue(())
+    });
+    survey
+}
+
+/// `sarex profile FILE.mcap`: two passes over the file (the first finds the action topics,
+/// so the second can feed a profiler configured with them).
+fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyhow::Result<()> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let stages = recording_stages(&bytes);
+    let survey = survey(&bytes);
+    let mut stage_names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+    if stage_names.is_empty() {
+        // No pipeline file: a topic `stage.output` names the stage of its samples' last hop.
+        let count = survey
+            .stage_of_topic
+            .keys()
+            .next_back()
+            .map_or(0, |&i| i as usize + 1);
+        stage_names = (0..count as u32)
+            .map(|i| {
+                survey
+                    .stage_of_topic
+                    .get(&i)
+                    .cloned()
+                    .unwrap_or_else(|| format!("stage {i}"))
+            })
+            .collect();
+    }
+    let mut profiler = Profiler::new(ProfilerConfig {
+        stage_names,
+        end_to_end_topics: survey.action_topics.into_iter().collect(),
+        deadline_ns: choose_deadline(deadline_ns, &stages),
+        // A file is read in log-time order, but nothing needs bounding here: remember every
+        // hop, so that no amount of reordering in the file makes one stale.
+        dedup_window_ns: None,
+    });
+    let mut skipped: BTreeSet<String> = BTreeSet::new();
+    let mut undecodable: BTreeMap<String, u64> = BTreeMap::new();
+    let outcome = read_messages(&bytes, |m| {
+        if !profiled(m.channel) {
+            skipped.insert(m.channel.topic.clone());
+        } else {
+            match decode_header(m.data) {
+                Ok(header) => profiler.observe(&m.channel.topic, &header),
+                Err(_) => *undecodable.entry(m.channel.topic.clone()).or_default() += 1,
+            }
+        }
+        ControlFlow::Continue(())
+    });
+    if let Some(damage) = &outcome.damage
+        && damage.kind == DamageKind::NotMcap
+    {
+        bail!("{}: {}", path.display(), damage.message);
+    }
+    emit(&profiler, args.json, args.plot.as_deref())?;
+    if !skipped.is_empty() {
+        let list: Vec<&str> = skipped.iter().map(String::as_str).collect();
+        eprintln!(
+            "not profiled (not sarex samples with a trace): {}",
+            list.join(", ")
+        );
+    }
+    for (topic, n) in &undecodable {
+        eprintln!("warning: {n} messages on `{topic}` have no readable sample header (not profiled)");
+    }
+    for note in &outcome.skipped {
+        eprintln!("note: {note}");
+    }
+    if let Some(damage) = &outcome.damage {
+        bail!(
+            "{}: damaged at byte {}: {}; the profile covers what was readable before it",
+            path.display(),
+            damage.offset,
+            damage.message
+        );
+    }
+    if let Some(first) = outcome.bad_records.first() {
+        let n = outcome.bad_records.len();
+        bail!(
+            "{}: {n} unreadable record{} (the profile covers the rest), the first at byte {}: {}",
+            path.display(),
+            if n == 1 { "" } else { "s" },
+            first.offset,
+            first.message
+        );
+    }
+    Ok(())
+}
+
+/// The profiler as launcher hooks, for `sarex run --profile`: subscribes before the first
+/// stage starts, stops after the last has exited.
+pub struct ProfileHook<'a> {
+    args: &'a RunProfileArgs,
+    live: Option<LiveProfile>,
+    /// The profiler, once the run is over (or why profiling failed).
+    profiler: Option<anyhow::Result<Profiler>>,
+}
+
+impl<'a> ProfileHook<'a> {
+    /// A hook profiling as `args` say; fails on a plot file it cannot write.
+    pub fn new(args: &'a RunProfileArgs) -> anyhow::Result<Self> {
+        if let Some(plot) = &args.profile_plot {
+            check_plot_path(plot)?;
+        }
+        Ok(ProfileHook {
+            args,
+            live: None,
+            profiler: None,
+        })
+    }
+
+    /// After the run: adds the stages' own input drops from their last stats, prints the
+    /// table, writes `--profile-json` and `--profile-plot`.
+    ///
+    /// A stage counts the samples it lost on all its inputs together (sequence gaps of its
+    /// subscribers), so they are added under the pseudo-topic `"<stage> (inputs)"`: the
+    /// report's topic rows then show, next to the profiler's own gaps per topic, what each
+    /// stage lost.
+    pub fn finish(self, run: &RunReport) -> anyhow::Result<()> {
+        let mut profiler = match self.profiler {
+            Some(profiler) => profiler?,
+            None => bail!("the profiler did not run"),
+        };
+        for stage in &run.stages {
+            if let Some(stats) = &stage.last_stats
+                && stats.dropped > 0
+            {
+                profiler.add_dropped(&format!("{} (inputs)", stage.name), stats.dropped);
+            }
+        }
+        let report = profiler.report();
+        print!("{report}");
+        if let Some(path) = &self.args.profile_json {
+            crate::files::write_json(path, &report.to_json())?;
+        }
+        if let Some(path) = &self.args.profile_plot {
+            profiler.plot(path).context("plot")?;
+        }
+        Ok(())
+    }
+}
+
+impl RunHooks for ProfileHook<'_> {
+    fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
+        let live = LiveProfile::start(run, manifest_config(run, None)).map_err(|e| format!("{e:#}"))?;
+        self.live = Some(live);
+        Ok(())
+    }
+
+    fn after_stages(&mut self) {
+        if let Some(live) = self.live.take() {
+            self.profiler = Some(live.stop());
+        }
+    }
+}
+
+/// Hooks run in order (before the stages) and in reverse (after them): `sarex run --record
+/// --profile` runs both. If one refuses to start, those already started are stopped again.
+pub struct Hooks<'h>(pub Vec<&'h mut dyn RunHooks>);
+
+impl RunHooks for Hooks<'_> {
+    fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
+        for i in 0..self.0.len() {
+            if let Err(e) = self.0[i].before_stages(run) {
+                for started in self.0[..i].iter_mut().rev() {
+                    started.after_stages();
+                }
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    fn after_stages(&mut self) {
+        for hook in self.0.iter_mut().rev() {
+            hook.after_stages();
+        }
+    }
+}
