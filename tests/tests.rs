@@ -5,6 +5,7 @@ mod common;
 mod info_cli;
 mod input_errors;
 mod pipeline_run;
+mod profile_cli;
 mod reward_cli;
 mod semantics_cli;
 mod solve_cli;
