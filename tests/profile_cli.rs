@@ -99,7 +99,7 @@ fn processing_p50_ms(report: &Value, name: &str) -> f64 {
     stage(report, name)["processing"]["p50_ns"].as_u64().unwrap() as f64 / 1e6
 }
 
-fn end_to_end<'a>(report: &'a Value) -> &'a Value {
+fn end_to_end(report: &Value) -> &Value {
     let rows = report["end_to_end"].as_array().unwrap();
     assert_eq!(rows.len(), 1, "{report:#}");
     assert_eq!(rows[0]["topic"], "policy.action");
