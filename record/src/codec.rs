@@ -16,9 +16,9 @@ use std::fmt::Debug;
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS, MAX_MAP_CELLS,
-    MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame, SemanticState,
-    StageStats, TargetEstimate, TargetEstimates, Validate,
+    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS,
+    MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose,
+    SampleHeader, SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, Validate,
 };
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -82,11 +82,7 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
 }
 
 /// Appends the encoding of `header` and `payload` to `out`.
-pub fn encode<P: Recordable>(
-    header: &SampleHeader,
-    payload: &P,
-    out: &mut Vec<u8>,
-) -> Result<(), CodecError> {
+pub fn encode<P: Recordable>(header: &SampleHeader, payload: &P, out: &mut Vec<u8>) -> Result<(), CodecError> {
     bincode::serde::encode_into_std_write(header, out, config())?;
     bincode::serde::encode_into_std_write(payload.wire(), out, config())?;
     Ok(())
@@ -201,6 +197,7 @@ impl Decoded {
         serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
     }
 }
+
 
 /// The used prefix of `data` for encoding: a size field beyond capacity (a malformed sample
 /// being recorded as it was) is clamped, so the recording stays decodable.
@@ -581,13 +578,7 @@ impl Recordable for BasisMaps {
         let features = if cells == MAX_MAP_CELLS || rows <= 1 {
             Cow::Borrowed(prefix(features, rows.saturating_sub(1) * MAX_MAP_CELLS + cells))
         } else {
-            Cow::Owned(
-                self.features[..rows]
-                    .iter()
-                    .flat_map(|row| &row[..cells])
-                    .copied()
-                    .collect(),
-            )
+            Cow::Owned(self.features[..rows].iter().flat_map(|row| &row[..cells]).copied().collect())
         };
         BasisWire {
             width: self.width,
@@ -738,9 +729,7 @@ mod tests {
         m.height = 5;
         m.resolution_m = 0.25;
         m.cells[..20].copy_from_slice(&[0, 1, 255, 0, 1].repeat(4));
-        round_trip(&*m, |a, b| {
-            a.resolution_m == b.resolution_m && a.cells[..20] == b.cells[..20]
-        });
+        round_trip(&*m, |a, b| a.resolution_m == b.resolution_m && a.cells[..20] == b.cells[..20]);
 
         let mut basis = boxed_default::<BasisMaps>();
         basis.width = 6;
@@ -830,17 +819,11 @@ mod tests {
         // trailing bytes
         let mut long = bytes.clone();
         long.push(0);
-        assert!(matches!(
-            decode_into(&long, &mut *into),
-            Err(CodecError::Trailing(1))
-        ));
+        assert!(matches!(decode_into(&long, &mut *into), Err(CodecError::Trailing(1))));
         // a size field that disagrees with the data: width 9 claims 72 pixels, 64 are there
         let mut wrong = bytes.clone();
         wrong[288] = 9;
-        assert!(matches!(
-            decode_into(&wrong, &mut *into),
-            Err(CodecError::Length { .. })
-        ));
+        assert!(matches!(decode_into(&wrong, &mut *into), Err(CodecError::Length { .. })));
         // a length beyond capacity
         let mut st = boxed_default::<SemanticState>();
         let mut bytes = Vec::new();
@@ -848,10 +831,7 @@ mod tests {
         bytes[288..296].copy_from_slice(&(MAX_CONCEPTS as u64 + 1).to_le_bytes());
         bytes.extend(std::iter::repeat_n(0u8, 4 * (MAX_CONCEPTS + 1)));
         assert!(decode_into(&bytes, &mut *st).is_err());
-        assert!(matches!(
-            decode("sarex/Nope/v1", &bytes),
-            Err(CodecError::UnknownType(_))
-        ));
+        assert!(matches!(decode("sarex/Nope/v1", &bytes), Err(CodecError::UnknownType(_))));
     }
 
     #[test]
