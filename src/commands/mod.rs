@@ -9,6 +9,7 @@ mod generate;
 mod info;
 mod learn;
 mod play;
+mod profile;
 mod query;
 mod record;
 mod reward;
@@ -36,6 +37,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Record(args) => record::record(&args),
         Command::Play(args) => play::play(&args),
         Command::Info(args) => info::info(&args),
+        Command::Profile(args) => profile::profile(&args),
         Command::Stage(args) => stage::run(&args),
         Command::BenchPeer(args) => bench::hop::peer(&args),
     }

@@ -151,6 +151,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
             topics: Vec::new(),
             no_compression: false,
         },
+        profiling: args.profiling.clone(),
     };
     let progress = (!args.looped).then(|| Progress {
         stage: pipeline.stage(&source).map_or(0, |s| s.index),
