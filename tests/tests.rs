@@ -7,6 +7,7 @@ mod info_cli;
 mod input_errors;
 mod pipeline_run;
 mod profile_cli;
+mod record_cli;
 mod replay;
 mod reward_cli;
 mod semantics_cli;

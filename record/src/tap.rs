@@ -167,7 +167,8 @@ impl Taps {
 
     /// Drains every topic into `sink` whenever a publisher notifies, and at least every
     /// `tick`, until `stop()` says so; then drains until the topics stay empty for `settle`
-    /// (samples already queued, e.g. the last ones of stages that have exited, are taken).
+    /// (samples already queued, e.g. the last ones of stages that have exited, are taken), but
+    /// for no longer than `4 · settle`.
     pub fn run(
         &mut self,
         tick: Duration,
@@ -199,8 +200,11 @@ impl Taps {
                 })
                 .map_err(|e| RuntimeError::Ipc(format!("wait: {e:?}")))?;
         }
-        let mut quiet_since = std::time::Instant::now();
-        while quiet_since.elapsed() < settle {
+        // Take what is still queued: until the topics stay empty for `settle`, and for at most
+        // four times that (publishers that are still running never go quiet).
+        let stopped = std::time::Instant::now();
+        let mut quiet_since = stopped;
+        while quiet_since.elapsed() < settle && stopped.elapsed() < 4 * settle {
             if drain(&mut self.taps, sink)? > 0 {
                 quiet_since = std::time::Instant::now();
             } else {

@@ -143,7 +143,8 @@ impl RecordingWriter {
                 Compression::Zstd => Some(mcap::Compression::Zstd),
                 Compression::None => None,
             })
-            .chunk_size(Some(4 << 20))
+            // 1 MiB chunks (before compression): a truncated file loses at most about that much.
+            .chunk_size(Some(1 << 20))
             // Compress on the writer's own thread: the machine's other cores run the pipeline.
             .compression_threads(0);
         let mut writer = options

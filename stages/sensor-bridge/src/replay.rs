@@ -8,7 +8,9 @@
 //! - `replay_rate = 0`: as fast as possible, and lossless. With the `action` input connected
 //!   (the closed loop), frame k + 1 goes out only once the action for frame k has arrived, so
 //!   the slowest stage sets the pace and no queue overflows; this is what makes a replay
-//!   deterministic. Without it, frames go out back to back.
+//!   deterministic (a frame whose action does not come within [`ACK_TIMEOUT`], e.g. one cut
+//!   short by damage to the file, is given up on with a warning). Without it, frames go out
+//!   back to back.
 //! - `replay_rate = R > 0`: at the recorded log times, R times as fast (1 = real time).
 //!
 //! `start_offset_s` skips the first seconds of the recording; `replay_loop` starts over at
@@ -29,6 +31,9 @@ use crate::bridge::Params;
 
 /// How long to wait for the last frame's action at the end of a paced recording.
 const LAST_ACTION_WAIT: Duration = Duration::from_secs(2);
+/// How long lockstep replay waits for a frame's action before it goes on without it (a frame
+/// cut short by damage to the file never gets one).
+pub const ACK_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The pause file of stage `stage`.
 pub fn pause_file(run_dir: &std::path::Path, stage: &str) -> PathBuf {
@@ -79,6 +84,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
     let mut acked = true; // the last published frame's action has arrived
     let mut clock: Option<(Instant, u64)> = None; // wall time and log time of the pacing start
     let mut ended: Option<Instant> = None;
+    let mut sent_at = Instant::now();
     let tick = if rate > 0.0 || action_in.is_none() {
         Duration::from_millis(1)
     } else {
@@ -104,7 +110,14 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
             return Ok(Flow::Continue);
         }
         if lockstep && !acked {
-            return Ok(Flow::Continue);
+            if sent_at.elapsed() < ACK_TIMEOUT {
+                return Ok(Flow::Continue);
+            }
+            eprintln!(
+                "replay: no action for frame {} after {ACK_TIMEOUT:?}: going on without it",
+                published - 1
+            );
+            acked = true;
         }
         if pause.exists() {
             clock = None; // pacing starts over after a pause
@@ -128,6 +141,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
         match player.publish_frame(rt, published)? {
             Frame::Published { .. } => {
                 published += 1;
+                sent_at = Instant::now();
                 acked = action_in.is_none();
                 finish(rt, &player, published, "interrupted");
             }
