@@ -368,10 +368,11 @@ pub struct BenchArgs {
     /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
-    /// `hop`: a few round trips per row only (checks the protocol; the figures mean nothing).
+    /// `hop`: a few round trips per row only; `pipeline`: 20-step runs and two search trials
+    /// (both check the machinery; the figures mean nothing).
     #[arg(long)]
     pub quick: bool,
-    /// `hop`: also print the results as one JSON object on the last line.
+    /// `hop`, `pipeline`: also print the results as one JSON object on one line.
     #[arg(long)]
     pub json: bool,
 }

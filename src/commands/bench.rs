@@ -11,6 +11,7 @@ use sarex_core::mdp::{Action, GridMdp, Threads, ValueIteration};
 use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 
 pub mod hop;
+pub mod pipeline;
 
 /// Runs the chosen benchmarks and prints markdown tables.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
@@ -30,7 +31,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         irl(args.repeats)?;
     }
     if all || args.target == BenchTarget::Pipeline {
-        pipeline()?;
+        pipeline::run(args.quick, args.json)?;
     }
     if all || args.target == BenchTarget::Hop {
         hop::run(args.quick, args.json)?;
@@ -308,67 +309,4 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// `pipelines/realtime.toml`: the default loop with the realtime clock at 30 Hz, 320 x 240
-/// frames, a 128 x 128 map (16 m at 0.125 m), 900 frames (30 s), seed 2 (an episode that runs
-/// to its step budget, so every frame is measured). Every stage's histograms come from its
-/// summary file.
-fn pipeline() -> anyhow::Result<()> {
-    println!("\n## Pipeline latency: sensor frame to action, 30 Hz, 320x240, 128x128 map\n");
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let file = root.join("pipelines/realtime.toml");
-    let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let result = (|| -> anyhow::Result<()> {
-        let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
-        let mut options = sarex_pipeline::LaunchOptions::new(std::env::current_exe()?);
-        options.status = sarex_pipeline::StatusMode::Quiet;
-        options.run_dir = Some(dir.join("run"));
-        let report = sarex_pipeline::launch(&pipeline, &options)?;
-        anyhow::ensure!(report.outcome.is_success(), "the run ended: {}", report.outcome);
-        let read = |stage: &str| -> anyhow::Result<serde_json::Value> {
-            Ok(serde_json::from_str(&std::fs::read_to_string(
-                dir.join("run").join(format!("{stage}.summary.json")),
-            )?)?)
-        };
-        let sensor = read("sensor")?;
-        println!(
-            "frames: {}, steps: {}, outcome: {}",
-            sensor["frames"], sensor["steps"], sensor["outcome"]
-        );
-        println!();
-        println!(
-            "| stage | processing p50 | processing p99 | frame → publish p50 | frame → publish p99 | max | received | published | dropped |"
-        );
-        println!("|---|---|---|---|---|---|---|---|---|");
-        let mut dropped = 0;
-        for stage in ["sensor", "adapter", "semantic", "valuemap", "policy"] {
-            let s = read(stage)?;
-            let c = &s["counters"];
-            let ms = |v: &serde_json::Value| v.as_f64().map_or("—".to_owned(), |x| format!("{x:.3} ms"));
-            dropped += c["dropped"].as_u64().unwrap_or(0);
-            println!(
-                "| {stage} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                ms(&c["process_ms"]["p50"]),
-                ms(&c["process_ms"]["p99"]),
-                ms(&c["latency_ms"]["p50"]),
-                ms(&c["latency_ms"]["p99"]),
-                ms(&c["latency_ms"]["max"]),
-                c["received"],
-                c["published"],
-                c["dropped"]
-            );
-        }
-        let policy = read("policy")?;
-        println!(
-            "\nend to end (sensor frame → action published): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; dropped samples: {dropped}",
-            policy["latency_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
-            policy["latency_ms"]["p99"].as_f64().unwrap_or(f64::NAN),
-            policy["latency_ms"]["max"].as_f64().unwrap_or(f64::NAN)
-        );
-        Ok(())
-    })();
-    let _ = std::fs::remove_dir_all(&dir);
-    result
 }

@@ -12,7 +12,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use sarex_pipeline::{RunHooks, RunManifest, RunReport, StageOutline};
+use sarex_pipeline::{ParamOverride, RunHooks, RunManifest, RunReport, StageOutline};
 use sarex_profile::{Profiler, ProfilerConfig, Report};
 use sarex_record::codec::{MESSAGE_ENCODING, decode_header};
 use sarex_record::read::{Channel, DamageKind, read_attachments_and_metadata, read_messages};
@@ -92,14 +92,21 @@ fn choose_deadline(asked_ns: Option<u64>, stages: &[StageOutline]) -> Option<u64
     Some(period_ns)
 }
 
-/// The profiler's configuration for a run described by `manifest`.
-fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> ProfilerConfig {
+/// The profiler's configuration for a run described by `manifest`, whose stages got
+/// `overrides` over the file's parameters (so that `--set sensor.rate_hz=60` moves the default
+/// deadline with the rate).
+fn manifest_config(
+    manifest: &RunManifest,
+    deadline_ns: Option<u64>,
+    overrides: &[ParamOverride],
+) -> ProfilerConfig {
     // (the pipeline file only for the sensor's clock: a file that no longer parses just
     // means no default deadline)
-    let stages = std::fs::read_to_string(&manifest.pipeline_path)
+    let mut stages = std::fs::read_to_string(&manifest.pipeline_path)
         .ok()
         .and_then(|text| sarex_pipeline::outline(&text).ok())
         .unwrap_or_default();
+    apply_overrides(&mut stages, overrides);
     ProfilerConfig {
         stage_names: manifest.stages.clone(),
         end_to_end_topics: manifest
@@ -110,6 +117,16 @@ fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> Profiler
             .collect(),
         deadline_ns: choose_deadline(deadline_ns, &stages),
         ..ProfilerConfig::default()
+    }
+}
+
+/// Sets each override's parameter in its stage's outline (as the launcher gives it to the
+/// stage); an override naming no stage of the outline changes nothing.
+fn apply_overrides(stages: &mut [StageOutline], overrides: &[ParamOverride]) {
+    for o in overrides {
+        if let Some(stage) = stages.iter_mut().find(|s| s.name == o.stage) {
+            stage.params.insert(o.key.clone(), o.value.clone());
+        }
     }
 }
 
@@ -229,7 +246,7 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
     // Installs iceoryx2's SIGINT/SIGTERM handler, which records Ctrl-C for the loop below.
     let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
-    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns))?;
+    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns, &[]))?;
     eprintln!(
         "profiling {} topics of `{}` (run {}); Ctrl-C to stop",
         manifest.topics.len(),
@@ -414,6 +431,8 @@ fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyho
 /// stage starts, stops after the last has exited.
 pub struct ProfileHook<'a> {
     args: &'a RunProfileArgs,
+    /// The run's parameter overrides (for the default deadline).
+    overrides: Vec<ParamOverride>,
     live: Option<LiveProfile>,
     /// The profiler, once the run is over (or why profiling failed).
     profiler: Option<anyhow::Result<Profiler>>,
@@ -427,19 +446,27 @@ impl<'a> ProfileHook<'a> {
         }
         Ok(ProfileHook {
             args,
+            overrides: Vec::new(),
             live: None,
             profiler: None,
         })
     }
 
-    /// After the run: adds the stages' own input drops from their last stats, prints the
-    /// table, writes `--profile-json` and `--profile-plot`.
+    /// The hook for a run whose stages get `overrides` (`sarex run --set`): a realtime
+    /// sensor's `rate_hz` set there gives the default deadline instead of the file's.
+    pub fn with_overrides(mut self, overrides: Vec<ParamOverride>) -> Self {
+        self.overrides = overrides;
+        self
+    }
+
+    /// After the run: the report, with the stages' own input drops from their last stats
+    /// added. Prints and writes nothing (see [`ProfileHook::finish`]).
     ///
     /// A stage counts the samples it lost on all its inputs together (sequence gaps of its
     /// subscribers), so they are added under the pseudo-topic `"<stage> (inputs)"`: the
     /// report's topic rows then show, next to the profiler's own gaps per topic, what each
     /// stage lost.
-    pub fn finish(self, run: &RunReport) -> anyhow::Result<()> {
+    pub fn into_profiler(self, run: &RunReport) -> anyhow::Result<Profiler> {
         let mut profiler = match self.profiler {
             Some(profiler) => profiler?,
             None => bail!("the profiler did not run"),
@@ -451,21 +478,30 @@ impl<'a> ProfileHook<'a> {
                 profiler.add_dropped(&format!("{} (inputs)", stage.name), stats.dropped);
             }
         }
+        Ok(profiler)
+    }
+
+    /// After the run: [`ProfileHook::into_profiler`], then prints the table and writes
+    /// `--profile-json` and `--profile-plot`; returns the report.
+    pub fn finish(self, run: &RunReport) -> anyhow::Result<Report> {
+        let args = self.args;
+        let profiler = self.into_profiler(run)?;
         let report = profiler.report();
         print!("{report}");
-        if let Some(path) = &self.args.profile_json {
+        if let Some(path) = &args.profile_json {
             crate::files::write_json(path, &report.to_json())?;
         }
-        if let Some(path) = &self.args.profile_plot {
+        if let Some(path) = &args.profile_plot {
             profiler.plot(path).context("plot")?;
         }
-        Ok(())
+        Ok(report)
     }
 }
 
 impl RunHooks for ProfileHook<'_> {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
-        let live = LiveProfile::start(run, manifest_config(run, None)).map_err(|e| format!("{e:#}"))?;
+        let config = manifest_config(run, None, &self.overrides);
+        let live = LiveProfile::start(run, config).map_err(|e| format!("{e:#}"))?;
         self.live = Some(live);
         Ok(())
     }
@@ -498,5 +534,37 @@ impl RunHooks for Hooks<'_> {
         for hook in self.0.iter_mut().rev() {
             hook.after_stages();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sensor(rate_hz: f64) -> Vec<StageOutline> {
+        let text = format!(
+            "[stages.sensor]\nkind = \"sensor-bridge\"\n[stages.sensor.params]\nclock = \"realtime\"\nrate_hz = {rate_hz:?}\n[stages.policy]\nkind = \"policy\"\n"
+        );
+        sarex_pipeline::outline(&text).expect("an outline")
+    }
+
+    #[test]
+    fn a_rate_override_moves_the_realtime_deadline() {
+        let mut stages = sensor(30.0);
+        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(33_333_333));
+        let set = ParamOverride::parse("sensor.rate_hz=120.0").expect("an override");
+        apply_overrides(&mut stages, &[set]);
+        assert_eq!(realtime_period(&stages), Some((8_333_333, 120.0)));
+    }
+
+    #[test]
+    fn an_override_of_another_stage_or_parameter_leaves_the_deadline() {
+        let mut stages = sensor(30.0);
+        let sets = [
+            ParamOverride::parse("policy.method=\"greedy\"").expect("an override"),
+            ParamOverride::parse("nosuch.rate_hz=5.0").expect("an override"),
+        ];
+        apply_overrides(&mut stages, &sets);
+        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(33_333_333));
     }
 }

@@ -54,7 +54,7 @@ pub fn run_loaded(
         .as_ref()
         .map(|path| RecordHook::new(&args.recording, path));
     let mut profile = match args.profiling.enabled() {
-        true => Some(ProfileHook::new(&args.profiling)?),
+        true => Some(ProfileHook::new(&args.profiling)?.with_overrides(options.overrides.clone())),
         false => None,
     };
     let mut hooks = Hooks(Vec::new());

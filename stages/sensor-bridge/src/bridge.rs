@@ -7,6 +7,12 @@
 //!   closed-loop episode is deterministic for a given seed and runs as fast as the stages
 //!   allow;
 //! - `realtime`: frames at a fixed `rate_hz`; the latest action is applied before each frame.
+//!   Frame k is due at k / `rate_hz` after frame 0 and published at the first wake-up (an
+//!   action's event or the stage's tick of one period) at or after that time. A late frame is
+//!   never skipped: the schedule does not move, so after a stall the due frames follow one
+//!   per wake-up until the clock has caught up. The summary's `frame_span_s` (frame 0 to the
+//!   last frame) and `max_frame_lag_ms` (the most a frame was published after it was due)
+//!   show whether the rate was kept.
 //!
 //! The episode ends (the stage exits 0) when an action says every target was found, or when
 //! the step budget is spent. The `replay` source ([`crate::replay`]) plays an MCAP recording.
@@ -328,7 +334,10 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         serde_json::json!({"x_m": start.x_m, "y_m": start.y_m, "cell": start.cell}),
     );
     let period = Duration::from_secs_f64(1.0 / params.rate_hz.max(0.1));
-    let mut next_frame = Instant::now();
+    let first_frame = Instant::now();
+    // (frame 0 goes now, frame 1 one period later)
+    let mut next_frame = first_frame + period;
+    let mut max_lag = Duration::ZERO;
     let mut latest_action: Option<ActionCommand> = None;
     outputs.publish_frame(&mut rt, &mut sim, frame)?;
     rt.run(period.min(Duration::from_millis(100)), |rt| {
@@ -357,9 +366,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 if acted.is_some() {
                     latest_action = acted;
                 }
-                if Instant::now() < next_frame {
+                let now = Instant::now();
+                if now < next_frame {
                     return Ok(Flow::Continue);
                 }
+                max_lag = max_lag.max(now - next_frame);
                 next_frame += period;
                 if let Some(action) = latest_action.take() {
                     if action.status == STATUS_DONE {
@@ -377,6 +388,10 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             return Ok(Flow::Stop);
         }
         frame += 1;
+        if params.clock == Clock::Realtime {
+            rt.set_summary("frame_span_s", first_frame.elapsed().as_secs_f64().into());
+            rt.set_summary("max_frame_lag_ms", (max_lag.as_secs_f64() * 1e3).into());
+        }
         outputs.publish_frame(rt, &mut sim, frame)?;
         finish(rt, &sim, frame, "interrupted");
         Ok(Flow::Continue)
