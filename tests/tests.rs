@@ -2,6 +2,7 @@
 //! runs the real binary on files in its own temporary directory.
 
 mod bench_hop;
+mod bench_pipeline;
 mod common;
 mod info_cli;
 mod input_errors;

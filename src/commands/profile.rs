@@ -555,6 +555,10 @@ mod tests {
         let set = ParamOverride::parse("sensor.rate_hz=120.0").expect("an override");
         apply_overrides(&mut stages, &[set]);
         assert_eq!(realtime_period(&stages), Some((8_333_333, 120.0)));
+        // (`--set sensor.rate_hz=60`: a TOML integer)
+        let set = ParamOverride::parse("sensor.rate_hz=60").expect("an override");
+        apply_overrides(&mut stages, &[set]);
+        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(16_666_667));
     }
 
     #[test]

@@ -344,7 +344,10 @@ fn trial(
         rate_hz: rate_hz.unwrap_or(file_rate_hz),
         frames: sensor.get("frames").and_then(|v| v.as_u64()).unwrap_or(0),
         span_s: sensor.get("frame_span_s").and_then(|v| v.as_f64()).unwrap_or(0.0),
-        max_lag_ms: sensor.get("max_frame_lag_ms").and_then(|v| v.as_f64()).unwrap_or(0.0),
+        max_lag_ms: sensor
+            .get("max_frame_lag_ms")
+            .and_then(|v| v.as_f64())
+            .unwrap_or(0.0),
         end_to_end: end_to_end.latency,
         late: end_to_end.late,
         stage_dropped,
@@ -420,7 +423,11 @@ fn print_stages(run: &RunReport) {
     println!("|---|---|---|---|---|---|---|---|---|");
     let null = serde_json::Value::Null;
     for stage in &run.stages {
-        let c = stage.summary.as_ref().and_then(|s| s.get("counters")).unwrap_or(&null);
+        let c = stage
+            .summary
+            .as_ref()
+            .and_then(|s| s.get("counters"))
+            .unwrap_or(&null);
         let ms = |v: &serde_json::Value| v.as_f64().map_or("—".to_owned(), |x| format!("{x:.3} ms"));
         println!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -459,17 +466,29 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
     result
 }
 
-fn measure(pipeline: &Pipeline, file_rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
+fn measure(
+    pipeline: &Pipeline,
+    file_rate_hz: f64,
+    quick: bool,
+    json: bool,
+    dir: &Path,
+) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let base_steps = quick.then_some(QUICK_STEPS);
     let trial_steps = if quick { QUICK_STEPS } else { TRIAL_STEPS };
     println!(
         "\n## Pipeline latency: sensor frame to action, {file_rate_hz} Hz, 320x240, 128x128 map{}\n",
-        if quick { " (--quick: the figures mean nothing)" } else { "" }
+        if quick {
+            " (--quick: the figures mean nothing)"
+        } else {
+            ""
+        }
     );
     let base = trial(pipeline, file_rate_hz, None, base_steps, &dir.join("run-base"))?;
     let sensor = base.run.stages.iter().find(|s| s.name == "sensor");
-    let steps = sensor.and_then(|s| s.summary.as_ref()).and_then(|s| s.get("steps").cloned());
+    let steps = sensor
+        .and_then(|s| s.summary.as_ref())
+        .and_then(|s| s.get("steps").cloned());
     println!(
         "frames: {}, steps: {}, outcome: {}\n",
         base.figures.frames,
@@ -534,7 +553,11 @@ fn measure(pipeline: &Pipeline, file_rate_hz: f64, quick: bool, json: bool, dir:
         ),
         None => println!("no rate failed up to {MAX_RATE_HZ} Hz"),
     }
-    println!("({} runs in {:.0} s)", trials.len(), started.elapsed().as_secs_f64());
+    println!(
+        "({} runs in {:.0} s)",
+        trials.len(),
+        started.elapsed().as_secs_f64()
+    );
     if json {
         let doc = serde_json::json!({
             "pipeline": {
@@ -633,7 +656,14 @@ mod tests {
         t.end_to_end.count = 250; // 51 frames never acted on, no drop counted anywhere
         let failures = judge(&t, &Criterion::default());
         assert!(
-            matches!(failures[..], [Failure::Missed { unanswered: 50, late: 0, .. }]),
+            matches!(
+                failures[..],
+                [Failure::Missed {
+                    unanswered: 50,
+                    late: 0,
+                    ..
+                }]
+            ),
             "{failures:?}"
         );
     }
