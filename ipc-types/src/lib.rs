@@ -52,7 +52,9 @@ pub const MAX_TRACE_HOPS: usize = 8;
 pub const NO_CLASS: u16 = u16::MAX;
 
 /// Times one stage recorded for a sample, monotonic clock, nanoseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize,
+)]
 #[repr(C)]
 #[type_name("sarex/TraceHop/v1")]
 pub struct TraceHop {
@@ -69,7 +71,9 @@ pub struct TraceHop {
 }
 
 /// The user header every SAREx sample carries.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, PlacementDefault, Serialize, Deserialize,
+)]
 #[repr(C)]
 #[type_name("sarex/SampleHeader/v1")]
 pub struct SampleHeader {

@@ -244,6 +244,27 @@ pub struct ActionCommand {
     pub sweeps: u32,
 }
 
+/// [`ValueGrid::policy`] entry of a cell with no action (blocked, or no way to the goal).
+pub const NO_ACTION: u8 = u8::MAX;
+
+/// The policy's view of the grid after a decision (method.md §4): V(s) of value iteration and
+/// the greedy action per cell, row-major over the basis grid (index = row · width + col).
+/// The `greedy` baseline has no V: it gives −(shortest-path steps to its goal) instead.
+#[derive(Debug, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/ValueGrid/v1")]
+pub struct ValueGrid {
+    /// Width (cells), at most [`crate::MAX_MAP_SIDE`].
+    pub width: u32,
+    /// Height (cells), at most [`crate::MAX_MAP_SIDE`].
+    pub height: u32,
+    /// V(s) per cell (0 at blocked cells), `width · height` used entries.
+    pub values: [f32; MAX_MAP_CELLS],
+    /// Greedy action index per cell (0 forward, 1 backward, 2 left, 3 right), or
+    /// [`NO_ACTION`]; `width · height` used entries.
+    pub policy: [u8; MAX_MAP_CELLS],
+}
+
 /// A stage's counters, published twice a second for `sarex run`'s status line.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]

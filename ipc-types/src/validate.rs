@@ -301,6 +301,29 @@ impl Validate for ActionCommand {
     }
 }
 
+impl ValueGrid {
+    /// Used cells.
+    pub fn cells(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+}
+
+impl Validate for ValueGrid {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("width", self.width as usize, MAX_MAP_SIDE)?;
+        capacity("height", self.height as usize, MAX_MAP_SIDE)?;
+        let cells = self.cells();
+        finite("values", self.values[..cells].iter().map(|&v| f64::from(v)))?;
+        if self.policy[..cells].iter().any(|&a| a > 3 && a != NO_ACTION) {
+            return Err(PayloadError::Invalid {
+                field: "policy",
+                what: "an entry is neither an action 0..=3 nor NO_ACTION",
+            });
+        }
+        Ok(())
+    }
+}
+
 impl Validate for StageStats {
     fn validate(&self) -> Result<(), PayloadError> {
         finite("rate_hz", [self.rate_hz])
@@ -336,6 +359,26 @@ mod tests {
         ));
         d.count = 1000;
         assert!(matches!(d.validate(), Err(PayloadError::OverCapacity { .. })));
+    }
+
+    #[test]
+    fn a_value_grid_with_a_bad_action_or_a_nan_is_malformed() {
+        let mut g = crate::boxed_default::<ValueGrid>();
+        g.width = 3;
+        g.height = 2;
+        g.policy[..6].copy_from_slice(&[0, 1, 2, 3, NO_ACTION, 0]);
+        assert!(g.validate().is_ok());
+        g.policy[5] = 4;
+        assert!(matches!(
+            g.validate(),
+            Err(PayloadError::Invalid { field: "policy", .. })
+        ));
+        g.policy[5] = 0;
+        g.values[2] = f32::NAN;
+        assert!(matches!(g.validate(), Err(PayloadError::NonFinite { .. })));
+        g.values[2] = 0.0;
+        g.width = 513;
+        assert!(matches!(g.validate(), Err(PayloadError::OverCapacity { .. })));
     }
 
     #[test]

@@ -26,6 +26,8 @@ pub const BASIS_MAPS: &str = "sarex/BasisMaps/v1";
 pub const TARGET_ESTIMATES: &str = "sarex/TargetEstimates/v1";
 /// `sarex/ActionCommand/v1`
 pub const ACTION_COMMAND: &str = "sarex/ActionCommand/v1";
+/// `sarex/ValueGrid/v1`
+pub const VALUE_GRID: &str = "sarex/ValueGrid/v1";
 /// `sarex/StageStats/v1`
 pub const STAGE_STATS: &str = "sarex/StageStats/v1";
 
@@ -316,7 +318,7 @@ pub const KINDS: &[KindSpec] = &[
         name: "policy",
         summary: "basis maps and pose to an action: reward, value iteration, greedy step (method.md §4)",
         inputs: &[input("basis", BASIS_MAPS, true), input("pose", ROBOT_POSE, true)],
-        outputs: &[output("action", ACTION_COMMAND)],
+        outputs: &[output("action", ACTION_COMMAND), output("values", VALUE_GRID)],
         params: &[
             p(
                 "method",

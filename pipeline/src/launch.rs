@@ -532,7 +532,9 @@ pub fn launch_with(
     };
     let manifest = RunManifest::new(pipeline, &prefix, &run_dir, seed);
     if let Err(e) = manifest.publish() {
-        out.note(&format!("cannot register the run for `sarex record`/`sarex profile`: {e}"));
+        out.note(&format!(
+            "cannot register the run for `sarex record`/`sarex profile`: {e}"
+        ));
     }
     let _registered = Registered(&manifest);
     if let Err(e) = hooks.before_stages(&manifest) {

@@ -65,7 +65,10 @@ pub fn config(args: &StageArgs, kind: Option<&str>) -> Result<StageConfig, Strin
         let (key, value) = set
             .split_once('=')
             .ok_or_else(|| format!("--set `{set}`: expected key=value"))?;
-        params.insert(key.trim().to_owned(), crate::launch::parse_toml_value(value.trim()));
+        params.insert(
+            key.trim().to_owned(),
+            crate::launch::parse_toml_value(value.trim()),
+        );
     }
     Ok(StageConfig {
         name: stage.name.clone(),

@@ -16,9 +16,9 @@ use std::fmt::Debug;
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS,
-    MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose,
-    SampleHeader, SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, Validate,
+    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS, MAX_MAP_CELLS,
+    MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame, SemanticState,
+    StageStats, TargetEstimate, TargetEstimates, Validate, ValueGrid,
 };
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -82,7 +82,11 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
 }
 
 /// Appends the encoding of `header` and `payload` to `out`.
-pub fn encode<P: Recordable>(header: &SampleHeader, payload: &P, out: &mut Vec<u8>) -> Result<(), CodecError> {
+pub fn encode<P: Recordable>(
+    header: &SampleHeader,
+    payload: &P,
+    out: &mut Vec<u8>,
+) -> Result<(), CodecError> {
     bincode::serde::encode_into_std_write(header, out, config())?;
     bincode::serde::encode_into_std_write(payload.wire(), out, config())?;
     Ok(())
@@ -145,6 +149,7 @@ pub const TYPE_NAMES: &[&str] = &[
     <BasisMaps as Recordable>::TYPE_NAME,
     <TargetEstimates as Recordable>::TYPE_NAME,
     <ActionCommand as Recordable>::TYPE_NAME,
+    <ValueGrid as Recordable>::TYPE_NAME,
     <StageStats as Recordable>::TYPE_NAME,
 ];
 
@@ -160,6 +165,7 @@ pub fn visit_type<V: PayloadVisitor>(type_name: &str, visitor: V) -> Option<V::O
         n if n == BasisMaps::TYPE_NAME => visitor.visit::<BasisMaps>(),
         n if n == TargetEstimates::TYPE_NAME => visitor.visit::<TargetEstimates>(),
         n if n == ActionCommand::TYPE_NAME => visitor.visit::<ActionCommand>(),
+        n if n == ValueGrid::TYPE_NAME => visitor.visit::<ValueGrid>(),
         n if n == StageStats::TYPE_NAME => visitor.visit::<StageStats>(),
         _ => return None,
     })
@@ -187,6 +193,8 @@ pub enum Decoded {
     Targets(TargetsWire<'static>),
     /// `sarex/ActionCommand/v1`
     Action(ActionCommand),
+    /// `sarex/ValueGrid/v1`
+    Values(ValueGridWire<'static>),
     /// `sarex/StageStats/v1`
     Stats(StageStats),
 }
@@ -197,7 +205,6 @@ impl Decoded {
         serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
     }
 }
-
 
 /// The used prefix of `data` for encoding: a size field beyond capacity (a malformed sample
 /// being recorded as it was) is clamped, so the recording stays decodable.
@@ -578,7 +585,13 @@ impl Recordable for BasisMaps {
         let features = if cells == MAX_MAP_CELLS || rows <= 1 {
             Cow::Borrowed(prefix(features, rows.saturating_sub(1) * MAX_MAP_CELLS + cells))
         } else {
-            Cow::Owned(self.features[..rows].iter().flat_map(|row| &row[..cells]).copied().collect())
+            Cow::Owned(
+                self.features[..rows]
+                    .iter()
+                    .flat_map(|row| &row[..cells])
+                    .copied()
+                    .collect(),
+            )
         };
         BasisWire {
             width: self.width,
@@ -647,6 +660,53 @@ impl Recordable for TargetEstimates {
     fn fill(&mut self, wire: TargetsWire<'_>) -> Result<(), CodecError> {
         copy_into("items", &mut self.items, &wire.items)?;
         self.count = wire.items.len() as u32;
+        Ok(())
+    }
+}
+
+/// [`ValueGrid`] on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValueGridWire<'a> {
+    /// Width (cells).
+    pub width: u32,
+    /// Height (cells).
+    pub height: u32,
+    /// `width · height` values V(s).
+    pub values: Cow<'a, [f32]>,
+    /// `width · height` greedy action indices (255: none).
+    #[serde(with = "bytes")]
+    pub policy: Cow<'a, [u8]>,
+}
+
+impl Recordable for ValueGrid {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Values(wire)
+    }
+
+    const TYPE_NAME: &'static str = "sarex/ValueGrid/v1";
+    const LAYOUT: &'static str = "width u32, height u32\n\
+         values: u64 length, then f32 × (width · height) (row-major)\n\
+         policy: u64 length, then u8 × (width · height) (0 forward, 1 backward, 2 left, 3 right, 255 none)\n";
+    type Wire<'a> = ValueGridWire<'a>;
+
+    fn wire(&self) -> ValueGridWire<'_> {
+        let n = pixels(self.width, self.height);
+        ValueGridWire {
+            width: self.width,
+            height: self.height,
+            values: Cow::Borrowed(prefix(&self.values, n)),
+            policy: Cow::Borrowed(prefix(&self.policy, n)),
+        }
+    }
+
+    fn fill(&mut self, wire: ValueGridWire<'_>) -> Result<(), CodecError> {
+        let n = pixels(wire.width, wire.height).min(MAX_MAP_CELLS);
+        expect_len("values", wire.values.len(), n)?;
+        expect_len("policy", wire.policy.len(), n)?;
+        copy_into("values", &mut self.values, &wire.values)?;
+        copy_into("policy", &mut self.policy, &wire.policy)?;
+        self.width = wire.width;
+        self.height = wire.height;
         Ok(())
     }
 }
@@ -729,7 +789,9 @@ mod tests {
         m.height = 5;
         m.resolution_m = 0.25;
         m.cells[..20].copy_from_slice(&[0, 1, 255, 0, 1].repeat(4));
-        round_trip(&*m, |a, b| a.resolution_m == b.resolution_m && a.cells[..20] == b.cells[..20]);
+        round_trip(&*m, |a, b| {
+            a.resolution_m == b.resolution_m && a.cells[..20] == b.cells[..20]
+        });
 
         let mut basis = boxed_default::<BasisMaps>();
         basis.width = 6;
@@ -805,6 +867,38 @@ mod tests {
     }
 
     #[test]
+    fn value_grid_round_trips_and_encodes_only_the_used_cells() {
+        let mut g = boxed_default::<ValueGrid>();
+        g.width = 5;
+        g.height = 3;
+        for i in 0..15 {
+            g.values[i] = i as f32 * 0.5 - 2.0;
+            g.policy[i] = if i == 7 { 255 } else { (i % 4) as u8 };
+        }
+        g.values[15] = 9.0; // beyond the used part: not recorded
+        let bytes = round_trip(&*g, |a, b| {
+            a.width == b.width
+                && a.height == b.height
+                && a.values[..15] == b.values[..15]
+                && a.policy[..15] == b.policy[..15]
+        });
+        // header 288 + width, height 8 + (length 8 + 15 · 4) + (length 8 + 15)
+        assert_eq!(bytes.len(), 288 + 8 + 8 + 60 + 8 + 15);
+        let (_, Decoded::Values(wire)) = decode(ValueGrid::TYPE_NAME, &bytes).unwrap() else {
+            panic!("not a value grid")
+        };
+        assert_eq!(wire.values.len(), 15);
+        assert_eq!(wire.policy[7], 255);
+        // a grid claiming more cells than it carries is refused
+        let mut wrong = bytes.clone();
+        wrong[288] = 6;
+        assert!(matches!(
+            decode_into(&wrong, &mut *g),
+            Err(CodecError::Length { .. })
+        ));
+    }
+
+    #[test]
     fn corrupt_messages_give_errors_not_panics() {
         let mut d = boxed_default::<DepthFrame>();
         d.intrinsics.width = 8;
@@ -819,11 +913,17 @@ mod tests {
         // trailing bytes
         let mut long = bytes.clone();
         long.push(0);
-        assert!(matches!(decode_into(&long, &mut *into), Err(CodecError::Trailing(1))));
+        assert!(matches!(
+            decode_into(&long, &mut *into),
+            Err(CodecError::Trailing(1))
+        ));
         // a size field that disagrees with the data: width 9 claims 72 pixels, 64 are there
         let mut wrong = bytes.clone();
         wrong[288] = 9;
-        assert!(matches!(decode_into(&wrong, &mut *into), Err(CodecError::Length { .. })));
+        assert!(matches!(
+            decode_into(&wrong, &mut *into),
+            Err(CodecError::Length { .. })
+        ));
         // a length beyond capacity
         let mut st = boxed_default::<SemanticState>();
         let mut bytes = Vec::new();
@@ -831,7 +931,10 @@ mod tests {
         bytes[288..296].copy_from_slice(&(MAX_CONCEPTS as u64 + 1).to_le_bytes());
         bytes.extend(std::iter::repeat_n(0u8, 4 * (MAX_CONCEPTS + 1)));
         assert!(decode_into(&bytes, &mut *st).is_err());
-        assert!(matches!(decode("sarex/Nope/v1", &bytes), Err(CodecError::UnknownType(_))));
+        assert!(matches!(
+            decode("sarex/Nope/v1", &bytes),
+            Err(CodecError::UnknownType(_))
+        ));
     }
 
     #[test]

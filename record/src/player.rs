@@ -173,7 +173,9 @@ impl Player {
                     let mut mismatched = std::collections::BTreeSet::new();
                     let mut receiver_gone = false;
                     let outcome = read_messages(&bytes, |m| {
-                        let Some(output) = wanted.iter().position(|(t, _)| !t.is_empty() && *t == m.channel.topic)
+                        let Some(output) = wanted
+                            .iter()
+                            .position(|(t, _)| !t.is_empty() && *t == m.channel.topic)
                         else {
                             return std::ops::ControlFlow::Continue(());
                         };
@@ -257,7 +259,10 @@ impl Player {
                 Item::End { notes, again } => {
                     self.end_of_pass(notes);
                     if !again {
-                        self.pending = Some(Item::End { notes: Vec::new(), again });
+                        self.pending = Some(Item::End {
+                            notes: Vec::new(),
+                            again,
+                        });
                         return None;
                     }
                 }
@@ -322,7 +327,10 @@ impl Player {
                 Item::End { notes, again } => {
                     self.end_of_pass(notes);
                     if !again {
-                        self.pending = Some(Item::End { notes: Vec::new(), again });
+                        self.pending = Some(Item::End {
+                            notes: Vec::new(),
+                            again,
+                        });
                         break;
                     }
                     if group.is_some() {

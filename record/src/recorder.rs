@@ -104,8 +104,18 @@ impl std::fmt::Display for RecordReport {
             self.file_bytes as f64 / 1e6,
             self.duration_s
         )?;
-        let width = self.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
-        writeln!(f, "  {:width$}  {:>9}  {:>10}  {:>6}", "topic", "messages", "MB", "lost")?;
+        let width = self
+            .topics
+            .iter()
+            .map(|t| t.topic.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        writeln!(
+            f,
+            "  {:width$}  {:>9}  {:>10}  {:>6}",
+            "topic", "messages", "MB", "lost"
+        )?;
         for t in &self.topics {
             writeln!(
                 f,
@@ -124,7 +134,11 @@ impl std::fmt::Display for RecordReport {
             )?;
         }
         for t in self.topics.iter().filter(|t| t.encode_errors > 0) {
-            writeln!(f, "warning: {} samples of `{}` could not be encoded", t.encode_errors, t.topic)?;
+            writeln!(
+                f,
+                "warning: {} samples of `{}` could not be encoded",
+                t.encode_errors, t.topic
+            )?;
         }
         Ok(())
     }
@@ -216,7 +230,11 @@ impl Recorder {
                                 encode_errors[s.topic] += 1;
                                 return;
                             }
-                            let published = s.header.trace().last().map_or(s.header.origin_ns, |h| h.publish_ns);
+                            let published = s
+                                .header
+                                .trace()
+                                .last()
+                                .map_or(s.header.origin_ns, |h| h.publish_ns);
                             let message = Message {
                                 topic: s.topic,
                                 sequence: s.header.sequence,

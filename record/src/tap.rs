@@ -139,10 +139,11 @@ impl Taps {
                 node: &node,
                 service: &topic.name,
             };
-            let (tap, listener) = visit_type(&topic.type_name, open).ok_or_else(|| TapError::UnknownType {
-                topic: topic.name.clone(),
-                type_name: topic.type_name.clone(),
-            })??;
+            let (tap, listener) =
+                visit_type(&topic.type_name, open).ok_or_else(|| TapError::UnknownType {
+                    topic: topic.name.clone(),
+                    type_name: topic.type_name.clone(),
+                })??;
             taps.push(tap);
             listeners.push(listener);
         }
@@ -174,8 +175,8 @@ impl Taps {
         stop: &dyn Fn() -> bool,
         sink: &mut dyn FnMut(&Tapped<'_>),
     ) -> Result<(), RuntimeError> {
-        let ipc = |what: &'static str| move |e: iceoryx2::waitset::WaitSetAttachmentError| {
-            RuntimeError::Ipc(format!("{what}: {e:?}"))
+        let ipc = |what: &'static str| {
+            move |e: iceoryx2::waitset::WaitSetAttachmentError| RuntimeError::Ipc(format!("{what}: {e:?}"))
         };
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)

@@ -146,7 +146,9 @@ impl RecordingWriter {
             .chunk_size(Some(4 << 20))
             // Compress on the writer's own thread: the machine's other cores run the pipeline.
             .compression_threads(0);
-        let mut writer = options.create(BufWriter::with_capacity(1 << 20, file)).map_err(mcap_err)?;
+        let mut writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(mcap_err)?;
         let capacities = capacities_json();
         let mut schemas = BTreeMap::new();
         let mut channels = Vec::with_capacity(topics.len());
@@ -205,7 +207,10 @@ impl RecordingWriter {
         if let Some(seed) = provenance.seed {
             run.insert("seed".to_owned(), seed.to_string());
         }
-        run.insert("recorder".to_owned(), format!("sarex {}", env!("CARGO_PKG_VERSION")));
+        run.insert(
+            "recorder".to_owned(),
+            format!("sarex {}", env!("CARGO_PKG_VERSION")),
+        );
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "sarex.run".to_owned(),

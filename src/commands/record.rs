@@ -132,7 +132,10 @@ pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
         if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
             break;
         }
-        if !sarex_pipeline::running_pipelines().iter().any(|r| r.id == manifest.id) {
+        if !sarex_pipeline::running_pipelines()
+            .iter()
+            .any(|r| r.id == manifest.id)
+        {
             eprintln!("the run has ended");
             break;
         }

@@ -15,7 +15,8 @@ use std::time::Duration;
 
 use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Threads, ValueIteration};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, MAX_TARGETS, RobotPose, STATUS_DONE, STATUS_IDLE, STATUS_MOVING,
+    ActionCommand, BasisMaps, MAX_TARGETS, NO_ACTION, RobotPose, STATUS_DONE, STATUS_IDLE, STATUS_MOVING,
+    ValueGrid,
 };
 use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
@@ -123,7 +124,23 @@ pub struct Policy {
     gamma: f64,
     slip: f64,
     solver: ValueIteration,
-    warm: Option<(u32, u32, Vec<f64>)>,
+    last: Option<Solved>,
+}
+
+/// V and the greedy policy over the whole grid, as of the last decision (what the stage
+/// publishes on its `values` output).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solved {
+    /// Width (cells).
+    pub width: u32,
+    /// Height (cells).
+    pub height: u32,
+    /// V(s) per cell, row-major (0 at blocked cells); for `greedy`, −(shortest-path steps to
+    /// the goal), 0 where the goal cannot be reached.
+    pub values: Vec<f64>,
+    /// The greedy action index per cell, −1 at blocked cells (and, for `greedy`, where the
+    /// goal cannot be reached).
+    pub policy: Vec<i8>,
 }
 
 /// One decision.
@@ -153,8 +170,13 @@ impl Policy {
                 max_iterations: 100_000,
                 threads: Threads::Auto,
             },
-            warm: None,
+            last: None,
         })
+    }
+
+    /// V and the greedy policy of the last decision, if there was one.
+    pub fn last_solution(&self) -> Option<&Solved> {
+        self.last.as_ref()
     }
 
     /// Decides the action at `cell` given the basis.
@@ -167,7 +189,9 @@ impl Policy {
         let blocked: Vec<bool> = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
         let mdp = GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?;
         if self.method == Method::Greedy {
-            return Ok(greedy(&mdp, basis, cell));
+            let (decision, solved) = greedy(&mdp, basis, cell);
+            self.last = solved;
+            return Ok(decision);
         }
         let k = usize::from(basis.num_values);
         let weights = self
@@ -182,10 +206,10 @@ impl Policy {
             }
         }
         let warm = self
-            .warm
+            .last
             .as_ref()
-            .filter(|(ww, hh, _)| *ww == basis.width && *hh == basis.height)
-            .map(|(_, _, v)| v.as_slice());
+            .filter(|s| s.width == basis.width && s.height == basis.height)
+            .map(|s| s.values.as_slice());
         let solution = self
             .solver
             .solve(&mdp, &reward, warm)
@@ -199,14 +223,20 @@ impl Policy {
             expected_value: solution.values[cell],
             sweeps: solution.iterations,
         };
-        self.warm = Some((basis.width, basis.height, solution.values));
+        self.last = Some(Solved {
+            width: basis.width,
+            height: basis.height,
+            values: solution.values,
+            policy: solution.policy,
+        });
         Ok(decision)
     }
 }
 
 /// Shortest path (4-connected, free cells) towards the arg-max of the first value map; the
-/// action whose intended neighbour is closest to the goal, ties to the lowest index.
-fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Decision {
+/// action whose intended neighbour is closest to the goal, ties to the lowest index. Also
+/// that rule's action and −(steps to the goal) for every cell.
+fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<Solved>) {
     let cells = mdp.num_cells();
     let goal = if basis.num_values > 0 {
         (0..cells).filter(|&s| !mdp.is_blocked(s)).max_by(|&a, &b| {
@@ -218,11 +248,12 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Decision {
         None
     };
     let Some(goal) = goal else {
-        return Decision {
+        let decision = Decision {
             action: Action::Forward,
             expected_value: 0.0,
             sweeps: 0,
         };
+        return (decision, None);
     };
     let mut distance = vec![usize::MAX; cells];
     let mut queue = VecDeque::from([goal]);
@@ -236,14 +267,43 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Decision {
             }
         }
     }
-    let action = (0..NUM_ACTIONS)
-        .filter_map(Action::from_index)
-        .min_by_key(|&a| (distance[mdp.successor(cell, a)], a.index()))
-        .unwrap_or(Action::Forward);
-    Decision {
+    let step = |s: usize| {
+        (0..NUM_ACTIONS)
+            .filter_map(Action::from_index)
+            .min_by_key(|&a| (distance[mdp.successor(s, a)], a.index()))
+    };
+    let action = step(cell).unwrap_or(Action::Forward);
+    let reachable = |s: usize| !mdp.is_blocked(s) && distance[s] != usize::MAX;
+    let solved = Solved {
+        width: basis.width,
+        height: basis.height,
+        values: (0..cells)
+            .map(|s| if reachable(s) { -(distance[s] as f64) } else { 0.0 })
+            .collect(),
+        policy: (0..cells)
+            .map(|s| match step(s) {
+                Some(a) if reachable(s) => a.index() as i8,
+                _ => -1,
+            })
+            .collect(),
+    };
+    let decision = Decision {
         action,
         expected_value: f64::from(basis.features[0][goal]),
         sweeps: 0,
+    };
+    (decision, Some(solved))
+}
+
+/// Writes `solved` into a loaned [`ValueGrid`] (only the used cells).
+fn fill_values(grid: &mut ValueGrid, solved: &Solved) {
+    grid.width = solved.width;
+    grid.height = solved.height;
+    for (dst, &v) in grid.values.iter_mut().zip(&solved.values) {
+        *dst = v as f32;
+    }
+    for (dst, &a) in grid.policy.iter_mut().zip(&solved.policy) {
+        *dst = u8::try_from(a).unwrap_or(NO_ACTION);
     }
 }
 
@@ -267,6 +327,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut basis_in = Input::<BasisMaps>::open(&mut rt, "basis")?;
     let mut pose_in = Input::<RobotPose>::open(&mut rt, "pose")?;
     let mut out = Output::<ActionCommand>::create(&mut rt, "action")?;
+    let mut values_out = Output::<ValueGrid>::create(&mut rt, "values")?;
     let mut poses: VecDeque<(u64, RobotPose)> = VecDeque::new();
     let mut pending = None;
     let mut decisions = 0u64;
@@ -326,6 +387,15 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             cmd.sweeps = decision.sweeps as u32;
             Ok(())
         })?;
+        // The values go out after the action, so the loop waits on nothing here (and
+        // unmetered: the stage's latency stays that of its action).
+        if status == STATUS_MOVING
+            && let Some(solved) = policy.last_solution()
+        {
+            let mut loaned = values_out.loan()?;
+            fill_values(loaned.payload_mut(), solved);
+            values_out.send_unmetered(rt, &stamp, loaned)?;
+        }
         decisions += 1;
         rt.set_summary("decisions", decisions.into());
         pending = None;

@@ -314,6 +314,34 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     /// Stamps the header — sequence, frame and origin from `stamp`, the trace so far plus
     /// this stage's hop — sends the loaned sample and notifies the subscribers' listeners.
     pub fn send(&mut self, rt: &mut Runtime, stamp: &Stamp, loaned: Loaned<T>) -> Result<(), RuntimeError> {
+        let publish_ns = self.stamp_and_send(rt, stamp, loaned)?;
+        rt.counters.record_publish(
+            publish_ns.saturating_sub(stamp.start_ns),
+            publish_ns.saturating_sub(stamp.header.origin_ns),
+        );
+        Ok(())
+    }
+
+    /// [`Output::send`] without counting the sample in the stage's counters and latency
+    /// histograms: for a secondary output sent after the stage's main one (the policy's
+    /// values after its action), whose later publish time is not the stage's latency and
+    /// whose samples would otherwise double its rate.
+    pub fn send_unmetered(
+        &mut self,
+        rt: &mut Runtime,
+        stamp: &Stamp,
+        loaned: Loaned<T>,
+    ) -> Result<(), RuntimeError> {
+        self.stamp_and_send(rt, stamp, loaned).map(|_| ())
+    }
+
+    /// Stamps, sends and notifies; returns the publish time.
+    fn stamp_and_send(
+        &mut self,
+        rt: &Runtime,
+        stamp: &Stamp,
+        loaned: Loaned<T>,
+    ) -> Result<u64, RuntimeError> {
         let mut sample = loaned.sample;
         let header = sample.user_header_mut();
         *header = stamp.header;
@@ -329,11 +357,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         sample.send().map_err(ipc("send"))?;
         self.sequence += 1;
         let _ = self.notifier.notify();
-        rt.counters.record_publish(
-            publish_ns.saturating_sub(stamp.start_ns),
-            publish_ns.saturating_sub(stamp.header.origin_ns),
-        );
-        Ok(())
+        Ok(publish_ns)
     }
 
     /// [`Output::loan`], `fill`, [`Output::send`].
