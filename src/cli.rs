@@ -44,6 +44,9 @@ pub enum Command {
     Record(RecordArgs),
     /// Describe an MCAP recording: channels, counts, rates, compression, attachments, damage.
     Info(InfoArgs),
+    /// Export a recording: viewable in Foxglove (its channels plus derived JSON ones), or as
+    /// JSON lines.
+    Export(ExportArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -420,6 +423,10 @@ pub struct RecordingArgs {
     /// Write uncompressed chunks (default: zstd).
     #[arg(long)]
     pub no_compression: bool,
+    /// Also write Foxglove-viewable JSON channels (`<topic>/foxglove`, ...) next to the
+    /// bincode ones, as `sarex export` would add them.
+    #[arg(long)]
+    pub foxglove: bool,
 }
 
 /// `sarex record`
@@ -454,4 +461,27 @@ pub struct InfoArgs {
     /// Print the report as JSON instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `sarex export`
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The MCAP recording to read.
+    pub file: PathBuf,
+    /// The file to write: an MCAP file, or JSON lines with --jsonl.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Topics to export, comma-separated: `stage.output`, or `stage.*` (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Write one JSON object per message instead of an MCAP file.
+    #[arg(long)]
+    pub jsonl: bool,
+    /// With --jsonl: add each message's `log_time_ns` (off by default, so two runs of one
+    /// seed export the same lines).
+    #[arg(long, requires = "jsonl")]
+    pub times: bool,
+    /// Write uncompressed chunks (default: zstd).
+    #[arg(long, conflicts_with = "jsonl")]
+    pub no_compression: bool,
 }

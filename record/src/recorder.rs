@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use sarex_stage_runtime::{RuntimeError, monotonic_ns};
 
+use crate::foxglove::{FoxgloveChannels, FoxgloveError};
 use crate::tap::{TapError, Taps};
 use crate::write::{Compression, Provenance, RecordingWriter, Topic, WriteError, realtime_ns};
 
@@ -31,6 +32,9 @@ pub struct RecordOptions {
     pub compression: Compression,
     /// Where the run comes from.
     pub provenance: Provenance,
+    /// Also write the Foxglove-viewable channels derived from each topic
+    /// ([`crate::foxglove`]); the writer thread converts, the tap thread is unchanged.
+    pub foxglove: bool,
 }
 
 /// Why recording failed.
@@ -63,6 +67,9 @@ pub struct TopicReport {
     pub lost: u64,
     /// Samples that could not be encoded (not written).
     pub encode_errors: u64,
+    /// Samples whose derived Foxglove messages could not be made (with `foxglove`; the
+    /// sample itself was written).
+    pub foxglove_errors: u64,
 }
 
 /// What a recording holds when it is finished.
@@ -140,6 +147,13 @@ impl std::fmt::Display for RecordReport {
                 t.encode_errors, t.topic
             )?;
         }
+        for t in self.topics.iter().filter(|t| t.foxglove_errors > 0) {
+            writeln!(
+                f,
+                "warning: {} samples of `{}` have no Foxglove messages: they did not convert",
+                t.foxglove_errors, t.topic
+            )?;
+        }
         Ok(())
     }
 }
@@ -157,7 +171,7 @@ pub struct Recorder {
     stop: Arc<AtomicBool>,
     messages: Arc<AtomicU64>,
     tap: JoinHandle<Result<(Vec<u64>, Vec<u64>, usize), RecordError>>,
-    writer: JoinHandle<Result<Vec<(u64, u64)>, WriteError>>,
+    writer: JoinHandle<Result<Vec<(u64, u64, u64)>, WriteError>>,
     path: PathBuf,
     topics: Vec<Topic>,
     started: Instant,
@@ -176,17 +190,45 @@ impl Recorder {
             &options.topics,
             &options.provenance,
         )?;
+        let mut foxglove = None;
+        if options.foxglove {
+            let mut derived = FoxgloveChannels::new();
+            for (i, topic) in options.topics.iter().enumerate() {
+                derived.add_source(&mut writer, i, &topic.name, &topic.type_name)?;
+            }
+            foxglove = Some(derived);
+        }
         let (tx, rx) = crossbeam_channel::bounded::<Message>(BACKLOG);
         let topics_n = options.topics.len();
         let writer_thread = std::thread::Builder::new()
             .name("recorder-writer".into())
             .spawn(move || {
-                let mut per_topic = vec![(0u64, 0u64); topics_n];
+                // (messages, bytes, Foxglove conversion failures) per topic
+                let mut per_topic = vec![(0u64, 0u64, 0u64); topics_n];
                 for m in rx {
                     writer.write(m.topic, m.sequence, m.log_time, m.publish_time, &m.data)?;
+                    let converted = match foxglove.as_mut() {
+                        Some(derived) => {
+                            let sequence = m.sequence as u32;
+                            match derived.write(
+                                &mut writer,
+                                m.topic,
+                                sequence,
+                                m.log_time,
+                                m.publish_time,
+                                &m.data,
+                            ) {
+                                Ok(()) => true,
+                                Err(FoxgloveError::Write(e)) => return Err(e),
+                                Err(FoxgloveError::Decode(_)) => false,
+                            }
+                        }
+                        None => true,
+                    };
                     if let Some(t) = per_topic.get_mut(m.topic) {
                         t.0 += 1;
                         t.1 += m.data.len() as u64;
+                        t.2 += u64::from(!converted);
                     }
                 }
                 writer.finish()?;
@@ -291,6 +333,7 @@ impl Recorder {
                 bytes: written.get(i).map_or(0, |w| w.1),
                 lost: lost.get(i).copied().unwrap_or(0),
                 encode_errors: encode_errors.get(i).copied().unwrap_or(0),
+                foxglove_errors: written.get(i).map_or(0, |w| w.2),
             })
             .collect();
         Ok(RecordReport {

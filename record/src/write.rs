@@ -108,6 +108,7 @@ pub struct RecordingWriter {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
     channels: Vec<u16>,
+    schemas: BTreeMap<(String, String, Vec<u8>), u16>,
     bytes: u64,
     messages: u64,
 }
@@ -128,45 +129,14 @@ impl RecordingWriter {
         topics: &[Topic],
         provenance: &Provenance,
     ) -> Result<RecordingWriter, WriteError> {
-        let file = File::create(path).map_err(|source| WriteError::Create {
-            path: path.to_owned(),
-            source,
-        })?;
-        let mcap_err = |source| WriteError::Mcap {
-            path: path.to_owned(),
-            source,
-        };
-        let options = mcap::WriteOptions::new()
-            .profile("sarex")
-            .library(format!("sarex {} (mcap 0.26)", env!("CARGO_PKG_VERSION")))
-            .compression(match compression {
-                Compression::Zstd => Some(mcap::Compression::Zstd),
-                Compression::None => None,
-            })
-            .chunk_size(Some(4 << 20))
-            // Compress on the writer's own thread: the machine's other cores run the pipeline.
-            .compression_threads(0);
-        let mut writer = options
-            .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(mcap_err)?;
+        let mut writer = RecordingWriter::open(path, compression, "sarex")?;
         let capacities = capacities_json();
-        let mut schemas = BTreeMap::new();
-        let mut channels = Vec::with_capacity(topics.len());
         for topic in topics {
             let layout = visit_type(&topic.type_name, Layout).ok_or_else(|| WriteError::UnknownType {
                 topic: topic.name.clone(),
                 type_name: topic.type_name.clone(),
             })?;
-            let schema = match schemas.get(&topic.type_name) {
-                Some(&id) => id,
-                None => {
-                    let id = writer
-                        .add_schema(&topic.type_name, SCHEMA_ENCODING, layout.as_bytes())
-                        .map_err(mcap_err)?;
-                    schemas.insert(topic.type_name.clone(), id);
-                    id
-                }
-            };
+            let schema = writer.add_schema(&topic.type_name, SCHEMA_ENCODING, layout.as_bytes())?;
             let (stage, output) = topic.name.split_once('.').unwrap_or((&topic.name, ""));
             let mut metadata = BTreeMap::from([
                 ("sarex.type".to_owned(), topic.type_name.clone()),
@@ -181,23 +151,12 @@ impl RecordingWriter {
             if let Some(p) = &provenance.pipeline_path {
                 metadata.insert("sarex.pipeline".to_owned(), p.display().to_string());
             }
-            channels.push(
-                writer
-                    .add_channel(schema, &topic.name, MESSAGE_ENCODING, &metadata)
-                    .map_err(mcap_err)?,
-            );
+            let channel = writer.add_channel(schema, &topic.name, MESSAGE_ENCODING, &metadata)?;
+            writer.channels.push(channel);
         }
         let now = realtime_ns();
         if let Some(text) = &provenance.pipeline_text {
-            writer
-                .attach(&mcap::Attachment {
-                    log_time: now,
-                    create_time: now,
-                    name: "pipeline.toml".to_owned(),
-                    media_type: "application/toml".to_owned(),
-                    data: std::borrow::Cow::Borrowed(text.as_bytes()),
-                })
-                .map_err(mcap_err)?;
+            writer.attach("pipeline.toml", "application/toml", now, now, text.as_bytes())?;
         }
         let mut run = provenance.extra.clone();
         run.insert("pipeline".to_owned(), provenance.pipeline_name.clone());
@@ -211,19 +170,136 @@ impl RecordingWriter {
             "recorder".to_owned(),
             format!("sarex {}", env!("CARGO_PKG_VERSION")),
         );
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: "sarex.run".to_owned(),
-                metadata: run,
+        writer.write_metadata("sarex.run", run)?;
+        Ok(writer)
+    }
+
+    /// Creates `path` with an MCAP header of profile `profile` and nothing else yet: the
+    /// caller adds schemas, channels, messages, attachments and metadata (what `sarex export`
+    /// does to copy a file's channels as they are). [`RecordingWriter::write`] has no topics
+    /// to write to on such a writer; use [`RecordingWriter::write_to_channel`].
+    pub fn open(path: &Path, compression: Compression, profile: &str) -> Result<RecordingWriter, WriteError> {
+        let file = File::create(path).map_err(|source| WriteError::Create {
+            path: path.to_owned(),
+            source,
+        })?;
+        let options = mcap::WriteOptions::new()
+            .profile(profile)
+            .library(format!("sarex {} (mcap 0.26)", env!("CARGO_PKG_VERSION")))
+            .compression(match compression {
+                Compression::Zstd => Some(mcap::Compression::Zstd),
+                Compression::None => None,
             })
-            .map_err(mcap_err)?;
+            .chunk_size(Some(4 << 20))
+            // Compress on the writer's own thread: the machine's other cores run the pipeline.
+            .compression_threads(0);
+        let writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| WriteError::Mcap {
+                path: path.to_owned(),
+                source,
+            })?;
         Ok(RecordingWriter {
             path: path.to_owned(),
             writer,
-            channels,
+            channels: Vec::new(),
+            schemas: BTreeMap::new(),
             bytes: 0,
             messages: 0,
         })
+    }
+
+    fn mcap_err(&self) -> impl FnOnce(mcap::McapError) -> WriteError + use<> {
+        let path = self.path.clone();
+        move |source| WriteError::Mcap { path, source }
+    }
+
+    /// Adds a schema (once: the same name, encoding and data give the same id) and returns
+    /// its id.
+    pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> Result<u16, WriteError> {
+        let key = (name.to_owned(), encoding.to_owned(), data.to_vec());
+        if let Some(&id) = self.schemas.get(&key) {
+            return Ok(id);
+        }
+        let id = self
+            .writer
+            .add_schema(name, encoding, data)
+            .map_err(self.mcap_err())?;
+        self.schemas.insert(key, id);
+        Ok(id)
+    }
+
+    /// Adds a channel on `topic` (schema id 0: no schema) and returns its id.
+    pub fn add_channel(
+        &mut self,
+        schema: u16,
+        topic: &str,
+        message_encoding: &str,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<u16, WriteError> {
+        self.writer
+            .add_channel(schema, topic, message_encoding, metadata)
+            .map_err(self.mcap_err())
+    }
+
+    /// Writes an attachment record.
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        log_time: u64,
+        create_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        self.writer
+            .attach(&mcap::Attachment {
+                log_time,
+                create_time,
+                name: name.to_owned(),
+                media_type: media_type.to_owned(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(self.mcap_err())
+    }
+
+    /// Writes a metadata record.
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), WriteError> {
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_owned(),
+                metadata: entries,
+            })
+            .map_err(self.mcap_err())
+    }
+
+    /// Writes one message on a channel added with [`RecordingWriter::add_channel`] (counted
+    /// in [`RecordingWriter::written`] like any other).
+    pub fn write_to_channel(
+        &mut self,
+        channel_id: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        self.writer
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence,
+                    log_time,
+                    publish_time,
+                },
+                data,
+            )
+            .map_err(self.mcap_err())?;
+        self.bytes += data.len() as u64;
+        self.messages += 1;
+        Ok(())
     }
 
     /// Writes one message on topic `topic` (an index into the topics it was created with).
@@ -238,23 +314,7 @@ impl RecordingWriter {
         let Some(&channel_id) = self.channels.get(topic) else {
             return Ok(());
         };
-        self.writer
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id,
-                    sequence: sequence as u32,
-                    log_time,
-                    publish_time,
-                },
-                data,
-            )
-            .map_err(|source| WriteError::Mcap {
-                path: self.path.clone(),
-                source,
-            })?;
-        self.bytes += data.len() as u64;
-        self.messages += 1;
-        Ok(())
+        self.write_to_channel(channel_id, sequence as u32, log_time, publish_time, data)
     }
 
     /// Messages and payload bytes written so far.

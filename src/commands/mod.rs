@@ -5,6 +5,7 @@ mod bench;
 mod check;
 mod demo;
 mod eval;
+mod export;
 mod generate;
 mod info;
 mod learn;
@@ -34,6 +35,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Run(args) => run::run(&args),
         Command::Record(args) => record::record(&args),
         Command::Info(args) => info::info(&args),
+        Command::Export(args) => export::export(&args),
         Command::Stage(args) => stage::run(&args),
     }
 }

@@ -64,6 +64,7 @@ fn options(manifest: &RunManifest, args: &RecordingArgs, path: &Path) -> anyhow:
             seed: Some(manifest.seed),
             extra: [("run".to_owned(), manifest.id.clone())].into(),
         },
+        foxglove: args.foxglove,
     })
 }
 

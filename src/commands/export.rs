@@ -1,0 +1,136 @@
+//! `sarex export`: a recording viewable in Foxglove, or as JSON lines.
+
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use sarex_record::export::{self, ExportOptions, ExportReport};
+use sarex_record::read::DamageKind;
+use sarex_record::write::Compression;
+
+use crate::cli::ExportArgs;
+
+/// A temporary file next to `path`, renamed into place by the caller.
+fn temporary(path: &Path) -> PathBuf {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dir.join(format!(".{name}.{}.tmp", std::process::id()))
+}
+
+/// Reads `args.file`, writes `args.output` (through a temporary file), prints what was
+/// exported. A damaged input still gives an output with everything readable, and then fails
+/// naming the byte offset of the damage.
+pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    let path = &args.file;
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let options = ExportOptions {
+        topics: args
+            .topics
+            .iter()
+            .map(|t| t.trim().to_owned())
+            .filter(|t| !t.is_empty())
+            .collect(),
+        compression: Some(if args.no_compression {
+            Compression::None
+        } else {
+            Compression::Zstd
+        }),
+        times: args.times,
+    };
+    let tmp = temporary(&args.output);
+    let result = (|| -> anyhow::Result<ExportReport> {
+        if args.jsonl {
+            let file =
+                std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+            let mut out = BufWriter::new(file);
+            Ok(export::export_jsonl(&bytes, &mut out, &options)?)
+        } else {
+            Ok(export::export_mcap(&bytes, &tmp, &options)?)
+        }
+    })();
+    let report = match result {
+        Ok(report)
+            if report
+                .outcome
+                .damage
+                .as_ref()
+                .is_some_and(|d| d.kind == DamageKind::NotMcap) =>
+        {
+            let _ = std::fs::remove_file(&tmp);
+            bail!(
+                "{}: {}",
+                path.display(),
+                report.outcome.damage.as_ref().map_or("", |d| &d.message)
+            );
+        }
+        Ok(report) if !report.unmatched.is_empty() => {
+            let _ = std::fs::remove_file(&tmp);
+            bail!(
+                "--topics: {} matched no channel of {}",
+                report.unmatched.join(", "),
+                path.display()
+            );
+        }
+        Ok(report) => report,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e.context(format!("exporting {}", path.display())));
+        }
+    };
+    std::fs::rename(&tmp, &args.output)
+        .with_context(|| format!("cannot move the export into place at {}", args.output.display()))?;
+    if args.jsonl {
+        println!(
+            "exported {} messages to {}",
+            report.messages,
+            args.output.display()
+        );
+    } else {
+        println!(
+            "exported {} messages and {} derived Foxglove messages to {}",
+            report.messages,
+            report.derived,
+            args.output.display()
+        );
+    }
+    if report.undecoded > 0 {
+        eprintln!(
+            "warning: {} messages could not be decoded by sarex ({})",
+            report.undecoded,
+            if args.jsonl {
+                "left out of the JSON lines"
+            } else {
+                "copied, without Foxglove messages"
+            }
+        );
+    }
+    for skipped in &report.outcome.skipped {
+        eprintln!("note: {skipped}");
+    }
+    if let Some(damage) = &report.outcome.damage {
+        bail!(
+            "{}: damaged at byte {}: {}; {} exported what was readable before it",
+            path.display(),
+            damage.offset,
+            damage.message,
+            args.output.display()
+        );
+    }
+    if let Some(first) = report.outcome.bad_records.first() {
+        let n = report.outcome.bad_records.len();
+        bail!(
+            "{}: {n} unreadable record{} (the rest was exported), the first at byte {}: {}",
+            path.display(),
+            if n == 1 { "" } else { "s" },
+            first.offset,
+            first.message
+        );
+    }
+    Ok(())
+}
