@@ -6,11 +6,11 @@ use std::time::{Duration, Instant};
 
 use crate::common::Scratch;
 
-fn pipeline(name: &str) -> PathBuf {
+pub(crate) fn pipeline(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name)
 }
 
-fn run_command(file: &Path, run_dir: &Path) -> Command {
+pub(crate) fn run_command(file: &Path, run_dir: &Path) -> Command {
     let mut command = Command::new(env!("CARGO_BIN_EXE_sarex"));
     command
         .arg("run")
@@ -23,7 +23,7 @@ fn run_command(file: &Path, run_dir: &Path) -> Command {
 }
 
 /// Waits for `child` with a bound; kills it (and fails) past the bound.
-fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
+pub(crate) fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
     let start = Instant::now();
     loop {
         if child.try_wait().unwrap().is_some() {
@@ -52,7 +52,7 @@ const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "policy"
 
 /// No stage process of the run is alive, and no shared-memory file of the launcher's prefix
 /// (`sx<launcher pid>_`) is left.
-fn assert_clean(run_dir: &Path, launcher_pid: u32) {
+pub(crate) fn assert_clean(run_dir: &Path, launcher_pid: u32) {
     for stage in STAGES {
         if let Ok(pid) = std::fs::read_to_string(run_dir.join(format!("{stage}.pid"))) {
             let alive = Path::new(&format!("/proc/{}", pid.trim())).exists();

@@ -2,6 +2,7 @@
 //! runs the real binary on files in its own temporary directory.
 
 mod common;
+mod export_cli;
 mod info_cli;
 mod input_errors;
 mod pipeline_run;

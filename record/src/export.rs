@@ -3,7 +3,9 @@
 //! [`export_mcap`] copies a file's channels as they are — schema and channel records, every
 //! message byte for byte with its sequence, log time and publish time, the attachments and
 //! metadata records — and adds, for each sarex channel, the Foxglove channels derived from it
-//! ([`crate::foxglove`]), so the output both replays and shows in Foxglove. [`export_jsonl`]
+//! ([`crate::foxglove`]), so the output both replays and shows in Foxglove. Channels that a
+//! `--foxglove` recording already derived are not copied but derived again (one channel per
+//! topic). [`export_jsonl`]
 //! writes one JSON object per decodable sarex message, without times by default (two runs of a
 //! lockstep episode export the same lines).
 //!
@@ -17,7 +19,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::codec::{self, Decoded, MESSAGE_ENCODING, SCHEMA_ENCODING};
-use crate::foxglove::{FoxgloveChannels, FoxgloveError, Geometry};
+use crate::foxglove::{DERIVED_FROM, FoxgloveChannels, FoxgloveError, Geometry};
 use crate::read::{self, Attachment, Channel, Message, Metadata, ReadOutcome, Visitor};
 use crate::write::{Compression, RecordingWriter, WriteError};
 
@@ -171,7 +173,9 @@ impl Copy<'_> {
 impl<'a> Visitor<'a> for Copy<'_> {
     fn channel(&mut self, channel: &Arc<Channel>) {
         self.seen_topics.push(channel.topic.clone());
-        if self.error.is_none() && self.options.selects(&channel.topic) {
+        // Channels a sarex recorder derived (`--foxglove`) are made again from their sources.
+        let derived = channel.metadata.contains_key(DERIVED_FROM);
+        if self.error.is_none() && !derived && self.options.selects(&channel.topic) {
             let result = self.add_channel(channel);
             self.keep(result);
         }

@@ -52,6 +52,9 @@ pub const MAP_FRAME: &str = "map";
 /// `frame_id` of images.
 pub const CAMERA_FRAME: &str = "camera";
 
+/// The channel metadata key naming a derived channel's source topic.
+pub const DERIVED_FROM: &str = "sarex.derived_from";
+
 /// `foxglove.NumericType` UINT8.
 pub const UINT8: u32 = 1;
 /// `foxglove.NumericType` UINT16.
@@ -660,7 +663,7 @@ impl FoxgloveChannels {
                 }
             };
             let metadata = [
-                ("sarex.derived_from".to_owned(), topic.to_owned()),
+                (DERIVED_FROM.to_owned(), topic.to_owned()),
                 ("sarex.type".to_owned(), type_name.to_owned()),
             ]
             .into();
