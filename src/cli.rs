@@ -350,6 +350,9 @@ pub enum BenchTarget {
     Pipeline,
     /// All of the above.
     All,
+    /// Recorder throughput (100 B, 10 KiB, 1 MiB samples, zstd on and off) and the
+    /// recorder's effect on end-to-end pipeline latency (not part of `all`).
+    Record,
 }
 
 /// `sarex bench`

@@ -177,6 +177,10 @@ pub struct Recorder {
     started: Instant,
 }
 
+/// How long [`Recorder::stop`] keeps draining after the topics go quiet (samples already
+/// queued, e.g. the last ones of stages that have exited, are taken).
+pub const SETTLE: Duration = Duration::from_millis(200);
+
 /// Messages the tap thread may queue for the writer before it blocks.
 const BACKLOG: usize = 1024;
 
@@ -264,7 +268,7 @@ impl Recorder {
                     let mut writer_gone = false;
                     taps.run(
                         Duration::from_millis(50),
-                        Duration::from_millis(200),
+                        SETTLE,
                         &|| stop.load(Ordering::SeqCst),
                         &mut |s| {
                             let mut data = Vec::new();

@@ -17,6 +17,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     if cfg!(debug_assertions) {
         println!("warning: a debug build; run `cargo run --release -- bench` for figures worth keeping");
     }
+    if args.target == BenchTarget::Record {
+        return super::bench_record::run(args);
+    }
     let all = args.target == BenchTarget::All;
     if all || args.target == BenchTarget::Vi {
         value_iteration(args.repeats)?;

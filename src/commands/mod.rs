@@ -2,6 +2,7 @@
 //! recordings, `sarex-record`).
 
 mod bench;
+mod bench_record;
 mod check;
 mod demo;
 mod eval;
