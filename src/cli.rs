@@ -48,6 +48,9 @@ pub enum Command {
     Info(InfoArgs),
     /// Latency profile (per stage, per hop, end to end) of a running pipeline or a recording.
     Profile(ProfileArgs),
+    /// Export a recording: viewable in Foxglove (its channels plus derived JSON ones), or as
+    /// JSON lines.
+    Export(ExportArgs),
     /// Run one built-in stage (what `sarex run` starts, one process per stage).
     #[command(hide = true)]
     Stage(StageCommand),
@@ -357,6 +360,9 @@ pub enum BenchTarget {
     Hop,
     /// All of the above.
     All,
+    /// Recorder throughput (100 B, 10 KiB, 1 MiB samples, zstd on and off) and the
+    /// recorder's effect on end-to-end pipeline latency (not part of `all`).
+    Record,
 }
 
 /// `sarex bench`
@@ -502,6 +508,10 @@ pub struct RecordingArgs {
     /// Write uncompressed chunks (default: zstd).
     #[arg(long)]
     pub no_compression: bool,
+    /// Also write Foxglove-viewable JSON channels (`<topic>/foxglove`, ...) next to the
+    /// bincode ones, as `sarex export` would add them.
+    #[arg(long)]
+    pub foxglove: bool,
 }
 
 /// `sarex play`
@@ -608,4 +618,27 @@ pub struct ProfileArgs {
     /// realtime sensor, else none).
     #[arg(long, value_name = "MS")]
     pub deadline_ms: Option<f64>,
+}
+
+/// `sarex export`
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The MCAP recording to read.
+    pub file: PathBuf,
+    /// The file to write: an MCAP file, or JSON lines with --jsonl.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Topics to export, comma-separated: `stage.output`, or `stage.*` (default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// Write one JSON object per message instead of an MCAP file.
+    #[arg(long)]
+    pub jsonl: bool,
+    /// With --jsonl: add each message's `log_time_ns` (off by default, so two runs of one
+    /// seed export the same lines).
+    #[arg(long, requires = "jsonl")]
+    pub times: bool,
+    /// Write uncompressed chunks (default: zstd).
+    #[arg(long, conflicts_with = "jsonl")]
+    pub no_compression: bool,
 }

@@ -6,11 +6,11 @@ use std::time::{Duration, Instant};
 
 use crate::common::{STAGES, Scratch, assert_clean, wait_bounded};
 
-fn pipeline(name: &str) -> PathBuf {
+pub(crate) fn pipeline(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name)
 }
 
-fn run_command(file: &Path, run_dir: &Path) -> Command {
+pub(crate) fn run_command(file: &Path, run_dir: &Path) -> Command {
     let mut command = Command::new(env!("CARGO_BIN_EXE_sarex"));
     command
         .arg("run")

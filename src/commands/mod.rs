@@ -2,9 +2,11 @@
 //! recordings, `sarex-record`).
 
 mod bench;
+mod bench_record;
 mod check;
 mod demo;
 mod eval;
+mod export;
 mod generate;
 mod info;
 mod learn;
@@ -38,6 +40,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Play(args) => play::play(&args),
         Command::Info(args) => info::info(&args),
         Command::Profile(args) => profile::profile(&args),
+        Command::Export(args) => export::export(&args),
         Command::Stage(args) => stage::run(&args),
         Command::BenchPeer(args) => bench::hop::peer(&args),
     }

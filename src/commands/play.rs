@@ -150,6 +150,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         recording: RecordingArgs {
             topics: Vec::new(),
             no_compression: false,
+            foxglove: false,
         },
         profiling: args.profiling.clone(),
     };

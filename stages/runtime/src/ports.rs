@@ -326,6 +326,34 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     /// send of each stamp first sleeps that long (before the publish time is taken).
     pub fn send(&mut self, rt: &mut Runtime, stamp: &Stamp, loaned: Loaned<T>) -> Result<(), RuntimeError> {
         rt.debug_delay(stamp.header.frame, stamp.start_ns);
+        let publish_ns = self.stamp_and_send(rt, stamp, loaned)?;
+        rt.counters.record_publish(
+            publish_ns.saturating_sub(stamp.start_ns),
+            publish_ns.saturating_sub(stamp.header.origin_ns),
+        );
+        Ok(())
+    }
+
+    /// [`Output::send`] without counting the sample in the stage's counters and latency
+    /// histograms: for a secondary output sent after the stage's main one (the policy's
+    /// values after its action), whose later publish time is not the stage's latency and
+    /// whose samples would otherwise double its rate.
+    pub fn send_unmetered(
+        &mut self,
+        rt: &mut Runtime,
+        stamp: &Stamp,
+        loaned: Loaned<T>,
+    ) -> Result<(), RuntimeError> {
+        self.stamp_and_send(rt, stamp, loaned).map(|_| ())
+    }
+
+    /// Stamps, sends and notifies; returns the publish time.
+    fn stamp_and_send(
+        &mut self,
+        rt: &Runtime,
+        stamp: &Stamp,
+        loaned: Loaned<T>,
+    ) -> Result<u64, RuntimeError> {
         let mut sample = loaned.sample;
         let header = sample.user_header_mut();
         *header = stamp.header;
@@ -341,11 +369,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         sample.send().map_err(ipc("send"))?;
         self.sequence += 1;
         let _ = self.notifier.notify();
-        rt.counters.record_publish(
-            publish_ns.saturating_sub(stamp.start_ns),
-            publish_ns.saturating_sub(stamp.header.origin_ns),
-        );
-        Ok(())
+        Ok(publish_ns)
     }
 
     /// [`Output::loan`], `fill`, [`Output::send`].
