@@ -24,7 +24,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 /// The message encoding of every channel sarex records (not an MCAP-registered encoding:
-/// viewers cannot decode it; `sarex export --foxglove` adds channels they can).
+/// viewers cannot decode it; `sarex export` and `--foxglove` recordings add channels they can).
 pub const MESSAGE_ENCODING: &str = "bincode";
 /// The schema encoding of those channels: the schema data is the layout text of the payload.
 pub const SCHEMA_ENCODING: &str = "sarex-wire";

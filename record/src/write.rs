@@ -10,6 +10,8 @@
 //!   file) and `sarex.stage` / `sarex.output`;
 //! - the pipeline file as an attachment (`pipeline.toml`) and a metadata record `sarex.run`
 //!   (pipeline name and path, seed, recorder);
+//! - with `--foxglove` (or in a `sarex export` output) also the JSON channels derived from
+//!   each topic ([`crate::foxglove`]), metadata `sarex.derived_from` naming their source;
 //! - zstd chunks (or none), message and chunk indexes, statistics and the summary.
 //!
 //! Message times: `log_time` is when the recorder took the sample (CLOCK_REALTIME, ns since

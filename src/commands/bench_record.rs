@@ -7,7 +7,8 @@
 //! node's publisher, the tap's subscriber and listener, the writer thread) is the same, and
 //! on a two-core machine the three threads compete for the same cores either way. The first
 //! attempt publishes as fast as the publisher can; while the recorder reports lost samples
-//! (sequence gaps) the next attempt is paced at 80 % of the rate the recorder achieved, so
+//! (sequence gaps) the next attempt is paced at 80 % of the rate the recorder achieved, then at
+//! half the previous pace, so
 //! every reported figure is a loss-free one (`RecordReport::lost() == 0`). The rate is
 //! messages (and encoded bytes) over the time from the first publish until the file is
 //! finished, less the recorder's fixed [`SETTLE`] wait.
@@ -45,7 +46,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 struct Case {
     /// What it is, for the table.
     label: &'static str,
-    /// Samples per attempt.
+    /// Samples of an unpaced attempt (a paced one publishes about 2 s worth, at least 300).
     count: usize,
     /// The publisher thread's body (see [`publish_with`]).
     publish: fn(&Publish) -> anyhow::Result<()>,
@@ -218,6 +219,8 @@ fn attempt(
     rate: Option<f64>,
     n: usize,
 ) -> anyhow::Result<(u64, u64, u64, f64, u64)> {
+    // a paced attempt lasts about 2 s
+    let count = rate.map_or(case.count, |r| case.count.min(((2.0 * r) as usize).max(300)));
     let output = format!("out{n}");
     let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
     let (go_tx, go_rx) = crossbeam_channel::bounded(1);
@@ -225,7 +228,7 @@ fn attempt(
         prefix: prefix.to_owned(),
         run_dir: dir.to_owned(),
         output: output.clone(),
-        count: case.count,
+        count,
         rate,
         ready: ready_tx,
         go: go_rx,
@@ -265,9 +268,14 @@ fn attempt(
     let published = publisher
         .join()
         .map_err(|_| anyhow::anyhow!("the publisher panicked"))?;
-    // let the tap take what is queued before stopping (bounded: a lost sample never comes)
-    while recorder.messages() < case.count as u64 && start.elapsed() < Duration::from_secs(120) {
+    // Let the tap take what is queued before stopping: until all are taken, or none more
+    // arrive for 50 ms (a lost sample never comes).
+    let (mut taken, mut since) = (recorder.messages(), Instant::now());
+    while taken < count as u64 && since.elapsed() < Duration::from_millis(50) {
         std::thread::sleep(Duration::from_millis(1));
+        if recorder.messages() > taken {
+            (taken, since) = (recorder.messages(), Instant::now());
+        }
     }
     let report = recorder.stop()?;
     let seconds = (start.elapsed().saturating_sub(SETTLE)).as_secs_f64();
@@ -283,6 +291,9 @@ fn attempt(
     ))
 }
 
+/// Attempts per case before giving up.
+const ATTEMPTS: usize = 9;
+
 /// The fastest loss-free rate found for `case` with `compression`.
 fn measure(
     dir: &Path,
@@ -292,10 +303,15 @@ fn measure(
     n: &mut usize,
 ) -> anyhow::Result<Option<Figure>> {
     let mut rate = None;
-    for attempts in 1..=6 {
+    for attempts in 1..=ATTEMPTS {
         *n += 1;
         let (lost, messages, bytes, seconds, file) = attempt(dir, prefix, case, compression, rate, *n)?;
         let achieved = messages as f64 / seconds;
+        eprintln!(
+            "  {} ({compression:?}): paced {}: {messages} recorded, {lost} lost, {achieved:.0} msg/s",
+            case.label,
+            rate.map_or("no".to_owned(), |r| format!("{r:.0} Hz"))
+        );
         if lost == 0 {
             return Ok(Some(Figure {
                 messages_per_s: achieved,
@@ -305,8 +321,10 @@ fn measure(
                 paced: rate,
             }));
         }
+        // Losses at a rate the recorder sustains on average are bursts the tap did not drain
+        // in time (the queue holds 8 samples): halve the rate.
         let next = 0.8 * achieved;
-        rate = Some(rate.map_or(next, |r: f64| next.min(0.8 * r)));
+        rate = Some(rate.map_or(next, |r: f64| next.min(0.5 * r)));
     }
     Ok(None)
 }
@@ -336,7 +354,7 @@ fn throughput(dir: &Path, prefix: &str) -> anyhow::Result<()> {
                 paced: Some(r),
                 ..
             }) => format!("{attempts} (paced {r:.0} Hz)"),
-            None => "6, all lossy".to_owned(),
+            None => format!("{ATTEMPTS}, all lossy"),
         };
         let (zm, zb) = cells(&zstd);
         let (nm, nb) = cells(&none);

@@ -408,6 +408,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn greedy_gives_minus_the_steps_to_the_goal_and_a_step_towards_it_per_cell() {
+        // 4 x 1 corridor, cell 1 blocked: 0 | # | 2 | 3, goal (value maximum) at cell 3
+        let mut basis = sarex_ipc_types::boxed_default::<BasisMaps>();
+        basis.width = 4;
+        basis.height = 1;
+        basis.num_values = 1;
+        basis.blocked[1] = 1;
+        basis.features[0][..4].copy_from_slice(&[0.9, 0.0, 0.5, 1.0]);
+        let params = Params {
+            method: Method::Greedy,
+            ..Params::default()
+        };
+        let mut policy = Policy::new(&params, None).unwrap();
+        let decision = policy.decide(&basis, 2).unwrap();
+        assert_eq!(decision.action, Action::Right);
+        let solved = policy.last_solution().unwrap();
+        // cell 0 cannot reach the goal; cell 1 is blocked
+        assert_eq!(solved.values, vec![0.0, 0.0, -1.0, 0.0]);
+        assert_eq!(solved.policy[..3], [-1, -1, Action::Right.index() as i8]);
+
+        let mut grid = sarex_ipc_types::boxed_default::<ValueGrid>();
+        fill_values(&mut grid, solved);
+        assert_eq!((grid.width, grid.height), (4, 1));
+        assert_eq!(grid.policy[..3], [NO_ACTION, NO_ACTION, 3]);
+        assert_eq!(grid.values[2], -1.0);
+    }
+
+    #[test]
     fn weights_are_matched_by_role_and_extended_with_the_mean() {
         let w = Weights::from_json(
             r#"{"names":["value_cup","value_fork","clearance_0.2m","clearance_0.5m","clearance_1.0m"],"weights":[0.5,0.3,0.1,0.05,0.05]}"#,
