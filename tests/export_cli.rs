@@ -33,13 +33,11 @@ struct Msg {
     data: Vec<u8>,
 }
 
-/// Every message per topic, and per topic its (schema name, schema encoding, message encoding).
-fn messages(
-    path: &Path,
-) -> (
-    BTreeMap<String, Vec<Msg>>,
-    BTreeMap<String, (String, String, String)>,
-) {
+/// Per topic its (schema name, schema encoding, message encoding).
+type Channels = BTreeMap<String, (String, String, String)>;
+
+/// Every message per topic, and the channels.
+fn messages(path: &Path) -> (BTreeMap<String, Vec<Msg>>, Channels) {
     let bytes = std::fs::read(path).unwrap();
     let mut by_topic: BTreeMap<String, Vec<Msg>> = BTreeMap::new();
     let mut channels = BTreeMap::new();

@@ -241,6 +241,7 @@ mod bytes {
 
     use serde::{Deserialize, Deserializer, Serializer};
 
+    #[allow(clippy::ptr_arg)] // serde's `with` passes the field as it is: `&Cow`
     pub fn serialize<S: Serializer>(value: &Cow<'_, [u8]>, s: S) -> Result<S::Ok, S::Error> {
         serde_bytes::serialize(value.as_ref(), s)
     }

@@ -291,10 +291,7 @@ impl Player {
         let mut group: Option<u64> = None;
         let mut first_log = 0;
         let mut messages = 0;
-        loop {
-            let Some(item) = self.next_item() else {
-                break;
-            };
+        while let Some(item) = self.next_item() {
             match item {
                 Item::Message {
                     output,

@@ -166,12 +166,18 @@ struct Message {
     data: Vec<u8>,
 }
 
+/// What the tap thread ends with: per topic lost samples and encode errors, and the deepest
+/// backlog.
+type TapOutcome = Result<(Vec<u64>, Vec<u64>, usize), RecordError>;
+/// What the writer thread ends with: per topic messages, bytes and Foxglove conversion failures.
+type WriterOutcome = Result<Vec<(u64, u64, u64)>, WriteError>;
+
 /// A recording in progress.
 pub struct Recorder {
     stop: Arc<AtomicBool>,
     messages: Arc<AtomicU64>,
-    tap: JoinHandle<Result<(Vec<u64>, Vec<u64>, usize), RecordError>>,
-    writer: JoinHandle<Result<Vec<(u64, u64, u64)>, WriteError>>,
+    tap: JoinHandle<TapOutcome>,
+    writer: JoinHandle<WriterOutcome>,
     path: PathBuf,
     topics: Vec<Topic>,
     started: Instant,

@@ -57,6 +57,9 @@ fn event(
         .map_err(ipc(&name))
 }
 
+/// A subscriber to a topic, and a listener on the topic's event service to wait on.
+pub type Subscription<T> = (Subscriber<ipc::Service, T, SampleHeader>, Listener<ipc::Service>);
+
 /// A subscriber to a run's topic for a tool that is not a stage (a recorder, a profiler):
 /// the publish-subscribe service `service` opened with the run's settings, with a queue of
 /// `buffer` samples (at most the service's maximum, 8), and a listener on its event service
@@ -65,7 +68,7 @@ pub fn subscribe<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     service: &str,
     buffer: usize,
-) -> Result<(Subscriber<ipc::Service, T, SampleHeader>, Listener<ipc::Service>), RuntimeError> {
+) -> Result<Subscription<T>, RuntimeError> {
     let subscriber = pubsub::<T>(node, service)?
         .subscriber_builder()
         .buffer_size(buffer.clamp(1, MAX_BUFFER))
