@@ -556,9 +556,12 @@ pub struct PlayArgs {
     /// A stage parameter over the file's, `stage.key=value` (e.g. swap the policy).
     #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
     pub set: Vec<String>,
-    /// Record the replayed run into this MCAP file (all topics).
+    /// Record the replayed run into this MCAP file.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Topics to record with --record, comma-separated (default: every stage output).
+    #[arg(long, value_delimiter = ',', requires = "record")]
+    pub record_topics: Vec<String>,
     /// Profiling of the replayed run.
     #[command(flatten)]
     pub profiling: RunProfileArgs,

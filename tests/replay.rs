@@ -86,6 +86,7 @@ fn replay(recording: &Path, dir: &Scratch, name: &str, extra: &[&str]) -> PathBu
         .arg(recording)
         .args(["--as-fast-as-possible", "--headless", "--record"])
         .arg(&out)
+        .args(["--record-topics", "semantic.state,policy.action"])
         .arg("--run-dir")
         .arg(&run_dir)
         .args(extra)

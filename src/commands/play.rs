@@ -148,7 +148,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         set: args.set.clone(),
         record: args.record.clone(),
         recording: RecordingArgs {
-            topics: Vec::new(),
+            topics: args.record_topics.clone(),
             no_compression: false,
             foxglove: false,
         },
