@@ -75,7 +75,12 @@ pub fn p(path: &Path) -> &str {
 }
 
 /// Waits for `child` with a bound; kills it (and fails) past the bound.
-pub fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
+pub fn wait_bounded(child: Child, timeout: Duration) -> Output {
+    wait_bounded_named(child, timeout, "sarex")
+}
+
+/// [`wait_bounded`], naming the command `what` in the failure.
+pub fn wait_bounded_named(mut child: Child, timeout: Duration, what: &str) -> Output {
     let start = Instant::now();
     loop {
         if child.try_wait().unwrap().is_some() {
@@ -85,7 +90,7 @@ pub fn wait_bounded(mut child: Child, timeout: Duration) -> Output {
             let _ = child.kill();
             let out = child.wait_with_output().unwrap();
             panic!(
-                "sarex run did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
+                "{what} did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
                 String::from_utf8_lossy(&out.stdout),
                 String::from_utf8_lossy(&out.stderr)
             );

@@ -2,12 +2,12 @@
 //! pipeline, with real stage processes; where an injected delay is attributed.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::common::{Scratch, p, read_json, sarex, sarex_ok};
+use crate::common::{Scratch, p, read_json, sarex, sarex_ok, wait_bounded_named};
 
 const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "policy"];
 
@@ -38,32 +38,12 @@ fn spawn_run(file: &Path, run_dir: &Path, extra: &[&str]) -> Child {
         .expect("start sarex run")
 }
 
-/// Waits for `child` with a bound; kills it (and fails) past the bound.
-fn wait_bounded(mut child: Child, timeout: Duration, what: &str) -> Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if start.elapsed() > timeout {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "{what} did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// Runs `file` to its end with `extra` arguments; insists it succeeded; returns stdout.
 fn run_ok(dir: &Scratch, file: &Path, name: &str, extra: &[&str]) -> String {
     let run_dir = dir.path(name);
     let child = spawn_run(file, &run_dir, extra);
     let pid = child.id();
-    let out = wait_bounded(child, Duration::from_secs(300), "sarex run");
+    let out = wait_bounded_named(child, Duration::from_secs(300), "sarex run");
     assert!(
         out.status.success(),
         "sarex run {name} failed\nstdout: {}\nstderr: {}",
@@ -350,8 +330,8 @@ fn profile_attaches_to_a_running_pipeline_until_the_run_ends() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let profiled = wait_bounded(profiler, Duration::from_secs(300), "sarex profile");
-    let run = wait_bounded(child, Duration::from_secs(300), "sarex run");
+    let profiled = wait_bounded_named(profiler, Duration::from_secs(300), "sarex profile");
+    let run = wait_bounded_named(child, Duration::from_secs(300), "sarex run");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let stderr = String::from_utf8_lossy(&profiled.stderr);
     assert!(profiled.status.success(), "{stderr}");

@@ -255,18 +255,7 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
     );
     let redraw = std::io::stderr().is_terminal();
     let mut drawn = Instant::now();
-    loop {
-        std::thread::sleep(Duration::from_millis(100));
-        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
-            break;
-        }
-        if !sarex_pipeline::running_pipelines()
-            .iter()
-            .any(|r| r.id == manifest.id)
-        {
-            eprintln!("the run has ended");
-            break;
-        }
+    crate::commands::record::until_stopped(&manifest, || {
         if redraw && drawn.elapsed() >= REDRAW {
             // Home, clear to the end of the screen, the table so far.
             eprint!(
@@ -277,7 +266,7 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
             );
             drawn = Instant::now();
         }
-    }
+    });
     let profiler = live.stop()?;
     emit(&profiler, args.json, args.plot.as_deref())
 }

@@ -116,6 +116,25 @@ impl RunHooks for RecordHook<'_> {
     }
 }
 
+/// Calls `tick` every 100 ms until Ctrl-C or the end of the run `manifest` (what a tool
+/// attached to a running pipeline waits for).
+pub fn until_stopped(manifest: &RunManifest, mut tick: impl FnMut()) {
+    loop {
+        std::thread::sleep(Duration::from_millis(100));
+        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+            return;
+        }
+        if !sarex_pipeline::running_pipelines()
+            .iter()
+            .any(|r| r.id == manifest.id)
+        {
+            eprintln!("the run has ended");
+            return;
+        }
+        tick();
+    }
+}
+
 /// `sarex record`: until Ctrl-C, or until the run ends.
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
@@ -128,19 +147,7 @@ pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
         manifest.id,
         args.output.display()
     );
-    loop {
-        std::thread::sleep(Duration::from_millis(100));
-        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
-            break;
-        }
-        if !sarex_pipeline::running_pipelines()
-            .iter()
-            .any(|r| r.id == manifest.id)
-        {
-            eprintln!("the run has ended");
-            break;
-        }
-    }
+    until_stopped(&manifest, || {});
     let report = recorder.stop().context("recorder")?;
     print!("{report}");
     check_report(&report)
