@@ -84,14 +84,16 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
                 .unwrap();
         s["counters"]["published"].as_u64().unwrap()
     };
-    let policy_recorded: u64 = info["channels"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|c| c["topic"].as_str().unwrap().starts_with("policy."))
-        .map(|c| c["messages"].as_u64().unwrap())
-        .sum();
-    assert_eq!(policy_recorded, policy_published);
+    // The action is the policy's metered output; its values go out after each moving decision.
+    assert_eq!(
+        channel(&info, "policy.action")["messages"].as_u64(),
+        Some(policy_published)
+    );
+    let values = channel(&info, "policy.values")["messages"].as_u64().unwrap();
+    assert!(
+        (1..=frames).contains(&values),
+        "{values} value grids for {frames} frames"
+    );
     // What a reader needs: the pipeline file and the run.
     assert_eq!(info["attachments"][0]["name"], "pipeline.toml");
     assert_eq!(info["metadata"][0]["name"], "sarex.run");
