@@ -125,6 +125,12 @@ impl Recorder {
         }
     }
 
+    /// Adds another measurement's timed round trips.
+    fn merge(&mut self, other: &Recorder) {
+        // (same bounds and precision: adding cannot fail)
+        let _ = self.histogram.add(&other.histogram);
+    }
+
     /// One-way latency (half the round trip) at quantile `q`, microseconds.
     fn one_way_us(&self, q: f64) -> f64 {
         self.histogram.value_at_quantile(q) as f64 / 2e3
@@ -313,6 +319,37 @@ struct Row {
 }
 
 /// One measurement: starts the peer, runs the round trips, stops the peer.
+/// Bare and sarex measurements alternate in this many blocks of a quarter of the round trips
+/// each, so that both see the same states of this VM (whose busy-polling latency flips between
+/// two levels over seconds): their ratio compares like with like.
+pub const BLOCKS: u64 = 4;
+
+/// The bare and the sarex hop at `size`, measured in [`BLOCKS`] alternating blocks.
+fn interleaved<'a>(
+    size: usize,
+    setup: &dyn Fn(HopTransport) -> Setup<'a>,
+) -> anyhow::Result<(Recorder, Recorder)> {
+    let mut totals: [Option<Recorder>; 2] = [None, None];
+    for _ in 0..BLOCKS {
+        for (i, transport) in [HopTransport::Bare, HopTransport::Sarex].into_iter().enumerate() {
+            let mut block = setup(transport);
+            block.rounds = Rounds {
+                warmup: (block.rounds.warmup / BLOCKS).max(5),
+                timed: (block.rounds.timed / BLOCKS).max(5),
+            };
+            let recorder = measure(transport, size, &block)?;
+            match &mut totals[i] {
+                Some(total) => total.merge(&recorder),
+                None => totals[i] = Some(recorder),
+            }
+        }
+    }
+    let [Some(bare), Some(sarex)] = totals else {
+        anyhow::bail!("no hop measured");
+    };
+    Ok((bare, sarex))
+}
+
 fn measure(transport: HopTransport, size: usize, setup: &Setup) -> anyhow::Result<Recorder> {
     match transport {
         HopTransport::Bare => with_blob!(size, bare_initiator(size, setup)),
@@ -398,8 +435,8 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
                 mode,
                 rounds: Rounds::choose(transport, size, quick),
             };
-            let bare = Latency::of(&measure(HopTransport::Bare, size, &setup(HopTransport::Bare))?);
-            let sarex = Latency::of(&measure(HopTransport::Sarex, size, &setup(HopTransport::Sarex))?);
+            let (bare, sarex) = interleaved(size, &setup)?;
+            let (bare, sarex) = (Latency::of(&bare), Latency::of(&sarex));
             let uds = Latency::of(&measure(HopTransport::Uds, size, &setup(HopTransport::Uds))?);
             let us = |l: Latency| format!("{:.2} / {:.2}", l.p50_us, l.p99_us);
             let ratio =

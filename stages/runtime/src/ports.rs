@@ -281,7 +281,14 @@ pub struct Output<T: Debug + ZeroCopySend + 'static> {
     publisher: std::rc::Rc<Publisher<ipc::Service, T, SampleHeader>>,
     notifier: Notifier<ipc::Service>,
     sequence: u64,
+    /// While no listener is connected (every subscriber busy-polls), notifying is skipped
+    /// until this publish time, then tried again: a listener that connects later is woken
+    /// within [`NOTIFY_RECHECK_NS`].
+    quiet_until_ns: u64,
 }
+
+/// How long an output with no listener goes without trying to notify (ns).
+pub const NOTIFY_RECHECK_NS: u64 = 10_000_000;
 
 impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     /// Creates output `name` of the stage: service `"<stage>.<name>"`.
@@ -303,6 +310,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
             publisher,
             notifier,
             sequence: 0,
+            quiet_until_ns: 0,
         })
     }
 
@@ -368,7 +376,9 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         });
         sample.send().map_err(ipc("send"))?;
         self.sequence += 1;
-        let _ = self.notifier.notify();
+        if publish_ns >= self.quiet_until_ns && self.notifier.notify().is_ok_and(|n| n == 0) {
+            self.quiet_until_ns = publish_ns + NOTIFY_RECHECK_NS;
+        }
         Ok(publish_ns)
     }
 
