@@ -1,7 +1,6 @@
 //! `sarex export`: a recording viewable in Foxglove, or as JSON lines.
 
 use std::io::BufWriter;
-use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use sarex_record::export::{self, ExportOptions, ExportReport};
@@ -9,19 +8,6 @@ use sarex_record::read::DamageKind;
 use sarex_record::write::Compression;
 
 use crate::cli::ExportArgs;
-
-/// A temporary file next to `path`, renamed into place by the caller.
-fn temporary(path: &Path) -> PathBuf {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    dir.join(format!(".{name}.{}.tmp", std::process::id()))
-}
 
 /// Reads `args.file`, writes `args.output` (through a temporary file), prints what was
 /// exported. A damaged input still gives an output with everything readable, and then fails
@@ -43,7 +29,7 @@ pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
         }),
         times: args.times,
     };
-    let tmp = temporary(&args.output);
+    let tmp = crate::files::temporary_path(&args.output);
     let result = (|| -> anyhow::Result<ExportReport> {
         if args.jsonl {
             let file =

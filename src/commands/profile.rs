@@ -17,7 +17,6 @@ use sarex_profile::{Profiler, ProfilerConfig, Report};
 use sarex_record::codec::{MESSAGE_ENCODING, decode_header};
 use sarex_record::read::{Channel, DamageKind, read_attachments_and_metadata, read_messages};
 use sarex_record::tap::Taps;
-use sarex_record::write::Topic;
 use sarex_sensor_bridge::bridge::{Clock, Params as SensorParams};
 
 use crate::cli::{ProfileArgs, RunProfileArgs};
@@ -159,14 +158,7 @@ impl LiveProfile {
     /// Subscribes to every topic of `run` (returns once the subscribers exist) and starts
     /// feeding their samples' headers to a profiler made with `config`.
     pub fn start(run: &RunManifest, config: ProfilerConfig) -> anyhow::Result<LiveProfile> {
-        let topics: Vec<Topic> = run
-            .topics
-            .iter()
-            .map(|t| Topic {
-                name: t.topic.clone(),
-                type_name: t.type_name.clone(),
-            })
-            .collect();
+        let topics = crate::commands::record::manifest_topics(run);
         let stop = Arc::new(AtomicBool::new(false));
         let profiler = Arc::new(Mutex::new(Profiler::new(config)));
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);

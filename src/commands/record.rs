@@ -10,16 +10,21 @@ use sarex_record::write::{Compression, Provenance, Topic};
 
 use crate::cli::{RecordArgs, RecordingArgs};
 
-/// The manifest's topics chosen by `--topics` (`stage.output` or `stage.*`; none: all).
-pub fn select_topics(manifest: &RunManifest, wanted: &[String]) -> anyhow::Result<Vec<Topic>> {
-    let all: Vec<Topic> = manifest
+/// Every data topic of a running pipeline, as the recorder and the profiler tap them.
+pub fn manifest_topics(manifest: &RunManifest) -> Vec<Topic> {
+    manifest
         .topics
         .iter()
         .map(|t| Topic {
             name: t.topic.clone(),
             type_name: t.type_name.clone(),
         })
-        .collect();
+        .collect()
+}
+
+/// The manifest's topics chosen by `--topics` (`stage.output` or `stage.*`; none: all).
+pub fn select_topics(manifest: &RunManifest, wanted: &[String]) -> anyhow::Result<Vec<Topic>> {
+    let all = manifest_topics(manifest);
     if wanted.is_empty() {
         return Ok(all);
     }
