@@ -194,11 +194,14 @@ impl Runtime {
         self.publish_stats(1, 0.0);
         if self.config.busy_poll {
             // No listeners to drain: a busy-polling stage's inputs open none.
+            let mut spins = 0u32;
             loop {
                 if step(self)? == Flow::Stop {
                     return Ok(());
                 }
-                if last_report.elapsed() >= period {
+                // (the clock is read every 256 spins, not on every one: it is the loop's cost)
+                spins = spins.wrapping_add(1);
+                if spins.is_multiple_of(256) && last_report.elapsed() >= period {
                     self.refresh_connections();
                     if self.node.wait(Duration::ZERO).is_err() {
                         return Ok(()); // termination requested

@@ -14,9 +14,11 @@ pub struct Counters {
     pub dropped: u64,
     /// Samples rejected as malformed.
     pub malformed: u64,
-    /// Processing time of each published sample (start of processing → publish).
+    /// Processing time of each published sample (start of processing → publish), up to the
+    /// last report (the current period is added at each [`Counters::report`]).
     pub process: Histogram<u64>,
-    /// Origin (sensor frame) → publish latency of each published sample.
+    /// Origin (sensor frame) → publish latency of each published sample, up to the last
+    /// report.
     pub latency: Histogram<u64>,
     period_process: Histogram<u64>,
     period_latency: Histogram<u64>,
@@ -45,18 +47,13 @@ impl Default for Counters {
 }
 
 impl Counters {
-    /// Records one published sample.
+    /// Records one published sample: into the period's histograms only, which the report
+    /// adds to the whole run's (two records per sample on the hot path, not four).
     pub fn record_publish(&mut self, process_ns: u64, latency_ns: u64) {
         self.published += 1;
         self.period_published += 1;
-        for (h, v) in [
-            (&mut self.process, process_ns),
-            (&mut self.period_process, process_ns),
-            (&mut self.latency, latency_ns),
-            (&mut self.period_latency, latency_ns),
-        ] {
-            h.saturating_record(v.max(1));
-        }
+        self.period_process.saturating_record(process_ns.max(1));
+        self.period_latency.saturating_record(latency_ns.max(1));
     }
 
     /// The stats sample for the period of `period_s` seconds that just ended; starts a new
@@ -79,14 +76,27 @@ impl Counters {
                 0.0
             },
         };
+        // (same bounds and precision: adding cannot fail)
+        let _ = self.process.add(&self.period_process);
+        let _ = self.latency.add(&self.period_latency);
         self.period_process.reset();
         self.period_latency.reset();
         self.period_published = 0;
         stats
     }
 
-    /// The counters as JSON, for the stage's summary file (latencies in ms).
+    /// The counters as JSON, for the stage's summary file (latencies in ms, the whole run
+    /// including the current period).
     pub fn to_json(&self) -> serde_json::Value {
+        let whole = |run: &Histogram<u64>, period: &Histogram<u64>| {
+            let mut h = run.clone();
+            let _ = h.add(period);
+            h
+        };
+        let (process, latency) = (
+            whole(&self.process, &self.period_process),
+            whole(&self.latency, &self.period_latency),
+        );
         let ms = |h: &Histogram<u64>, q: f64| {
             if h.is_empty() {
                 serde_json::Value::Null
@@ -99,8 +109,45 @@ impl Counters {
             "published": self.published,
             "dropped": self.dropped,
             "malformed": self.malformed,
-            "process_ms": { "p50": ms(&self.process, 0.5), "p99": ms(&self.process, 0.99), "max": ms(&self.process, 1.0) },
-            "latency_ms": { "p50": ms(&self.latency, 0.5), "p99": ms(&self.latency, 0.99), "max": ms(&self.latency, 1.0) },
+            "process_ms": { "p50": ms(&process, 0.5), "p99": ms(&process, 0.99), "max": ms(&process, 1.0) },
+            "latency_ms": { "p50": ms(&latency, 0.5), "p99": ms(&latency, 0.99), "max": ms(&latency, 1.0) },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_counts_every_sample_before_and_after_a_report() {
+        let mut c = Counters::default();
+        for ns in [1_000, 2_000, 3_000] {
+            c.record_publish(ns, 10 * ns);
+        }
+        let report = c.report(0, 1, 1.0);
+        assert_eq!(report.process_p50_ns, 2_000);
+        for ns in [4_000, 5_000_000] {
+            c.record_publish(ns, 10 * ns);
+        }
+        let json = c.to_json();
+        assert_eq!(json["published"], 5);
+        // max over all five, p50 the third of five
+        assert_eq!(json["process_ms"]["max"].as_f64(), Some(c_value(5_000_000)));
+        assert_eq!(json["process_ms"]["p50"].as_f64(), Some(c_value(3_000)));
+        // a second report adds the new period once
+        c.report(0, 1, 1.0);
+        assert_eq!(c.process.len(), 5);
+        assert_eq!(
+            c.to_json()["latency_ms"]["max"].as_f64(),
+            Some(c_value(50_000_000))
+        );
+    }
+
+    /// `ns` as the histogram stores it (3 significant digits), in ms.
+    fn c_value(ns: u64) -> f64 {
+        let mut h = histogram();
+        h.record(ns).unwrap();
+        h.max() as f64 / 1e6
     }
 }
