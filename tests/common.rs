@@ -120,3 +120,10 @@ pub fn assert_clean(run_dir: &Path, launcher_pid: u32) {
         }
     }
 }
+
+/// A stage's `<run-dir>/<stage>.summary.json`.
+pub fn summary(run_dir: &Path, stage: &str) -> serde_json::Value {
+    let text = std::fs::read_to_string(run_dir.join(format!("{stage}.summary.json")))
+        .unwrap_or_else(|e| panic!("{stage}.summary.json: {e}"));
+    serde_json::from_str(&text).unwrap()
+}

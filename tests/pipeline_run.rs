@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{STAGES, Scratch, assert_clean, wait_bounded};
+use crate::common::{STAGES, Scratch, assert_clean, summary, wait_bounded};
 
 pub(crate) fn pipeline(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name)
@@ -20,12 +20,6 @@ pub(crate) fn run_command(file: &Path, run_dir: &Path) -> Command {
         .arg(run_dir);
     command.stdout(Stdio::piped()).stderr(Stdio::piped());
     command
-}
-
-fn summary(run_dir: &Path, stage: &str) -> serde_json::Value {
-    let text = std::fs::read_to_string(run_dir.join(format!("{stage}.summary.json")))
-        .unwrap_or_else(|e| panic!("{stage}.summary.json: {e}"));
-    serde_json::from_str(&text).unwrap()
 }
 
 #[test]

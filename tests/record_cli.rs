@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{STAGES, Scratch, assert_clean, p, sarex, sarex_ok, wait_bounded};
+use crate::common::{STAGES, Scratch, assert_clean, p, sarex, sarex_ok, summary, wait_bounded};
 
 fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -59,8 +59,7 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
     assert_eq!(info["compression"][0]["compression"], "zstd");
     // Every sample each stage published on its outputs is in the file: the counts match the
     // stages' own counters (the sensor publishes depth, segmentation and pose every frame).
-    let sensor: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("sensor.summary.json")).unwrap()).unwrap();
+    let sensor: serde_json::Value = summary(&run_dir, "sensor");
     let frames = sensor["frames"].as_u64().unwrap();
     for topic in [
         "sensor.depth",
@@ -79,9 +78,7 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
         "sarex/DepthFrame/v1"
     );
     let policy_published: u64 = {
-        let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(run_dir.join("policy.summary.json")).unwrap())
-                .unwrap();
+        let s: serde_json::Value = summary(&run_dir, "policy");
         s["counters"]["published"].as_u64().unwrap()
     };
     // The action is the policy's metered output; its values go out after each moving decision.
@@ -234,8 +231,7 @@ fn play_replays_the_readable_part_of_a_truncated_recording_and_says_where_it_bro
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("damaged at byte"), "{stderr}");
-    let sensor: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("sensor.summary.json")).unwrap()).unwrap();
+    let sensor: serde_json::Value = summary(&run_dir, "sensor");
     let frames = sensor["frames"].as_u64().unwrap();
     // Some frames were readable, not all 19 of the whole recording.
     assert!(frames > 0 && frames < 19, "{sensor}");

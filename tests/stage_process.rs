@@ -10,7 +10,7 @@ use sarex_stage_runtime::{
     Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_prefixed_entries,
 };
 
-use crate::common::Scratch;
+use crate::common::{Scratch, summary};
 
 struct Cleanup(String);
 
@@ -92,9 +92,7 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
     let status = child.wait().unwrap();
     result.unwrap();
     assert!(status.success(), "the stage exits 0 on SIGTERM: {status}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run_dir.join("semantic.summary.json")).unwrap())
-            .unwrap();
+    let summary: serde_json::Value = summary(&run_dir, "semantic");
     assert_eq!(summary["counters"]["malformed"], 1);
     assert_eq!(summary["counters"]["received"], 1);
     assert_eq!(summary["counters"]["published"], 1);
