@@ -381,6 +381,12 @@ pub struct BenchArgs {
     /// `hop`, `pipeline`: also print the results as one JSON object on one line.
     #[arg(long)]
     pub json: bool,
+    /// `hop`: only these payload sizes in bytes (of 64, 4096, 65536, 1048576, 4194304).
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Vec<usize>,
+    /// `hop`: only these modes.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub modes: Vec<HopMode>,
 }
 
 /// How a `sarex bench hop` measurement moves its samples.

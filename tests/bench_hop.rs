@@ -26,8 +26,34 @@ fn bench_hop_quick_prints_every_row_and_leaves_no_shared_memory() {
                 "{row}"
             );
         }
+        for q in ["p50", "p99"] {
+            assert!(
+                row["sarex_over_bare_paired"][q].as_f64().is_some_and(|v| v > 0.0),
+                "{row}"
+            );
+        }
+    }
+    for kind in ["bare_ns", "bare_sarex_settings_ns", "sarex_ns"] {
+        assert!(
+            json["local_hop_ns"][kind].as_f64().is_some_and(|v| v > 0.0),
+            "{json}"
+        );
     }
     let prefix = json["prefix"].as_str().expect("the run's prefix");
     let left = sarex_stage_runtime::prefixed_entries(prefix);
     assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+}
+
+/// `--sizes` and `--modes` select rows; a size that is not measured is refused by name.
+#[test]
+fn bench_hop_selects_rows_and_refuses_an_unknown_size() {
+    let out = sarex_ok(["bench", "hop", "--quick", "--sizes", "4096", "--modes", "event"]);
+    assert!(out.contains("| 4 KiB | event |"), "{out}");
+    for other in ["| 4 KiB | busy |", "| 64 B |", "| 1 MiB |"] {
+        assert!(!out.contains(other), "`{other}` was not selected:\n{out}");
+    }
+    let refused = crate::common::sarex(["bench", "hop", "--quick", "--sizes", "100"]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("no payload of 100 bytes"), "{stderr}");
 }

@@ -97,7 +97,22 @@ impl SampleHeader {
         &self.trace[..(self.hops as usize).min(MAX_TRACE_HOPS)]
     }
 
+    /// Copies `from`'s frame, origin time and the used part of its trace into `self`; the
+    /// rest of `self` stays as it is (its sequence, and trace entries past `hops`, which no
+    /// reader looks at). A stage carries a header from an input sample to an output sample in
+    /// shared memory: copying the used hops only touches one or two cache lines of the 288
+    /// bytes instead of all five.
+    #[inline]
+    pub fn copy_trace_from(&mut self, from: &SampleHeader) {
+        let used = (from.hops as usize).min(MAX_TRACE_HOPS);
+        self.frame = from.frame;
+        self.origin_ns = from.origin_ns;
+        self.hops = used as u32;
+        self.trace[..used].copy_from_slice(&from.trace[..used]);
+    }
+
     /// Appends a hop; a full trace keeps its first [`MAX_TRACE_HOPS`] hops and drops the rest.
+    #[inline]
     pub fn push_hop(&mut self, hop: TraceHop) {
         let used = self.hops as usize;
         if used < MAX_TRACE_HOPS {
@@ -167,5 +182,33 @@ mod tests {
             header.trace()[MAX_TRACE_HOPS - 1].stage,
             MAX_TRACE_HOPS as u32 - 1
         );
+    }
+
+    #[test]
+    fn copying_the_used_trace_into_a_fresh_header_equals_a_whole_copy() {
+        for hops in [0, 1, 3, MAX_TRACE_HOPS] {
+            let mut from = SampleHeader {
+                sequence: 41,
+                frame: 9,
+                origin_ns: 1234,
+                ..SampleHeader::default()
+            };
+            for stage in 0..hops as u32 {
+                from.push_hop(TraceHop {
+                    stage,
+                    _reserved: 0,
+                    receive_ns: 10 * u64::from(stage) + 1,
+                    start_ns: 10 * u64::from(stage) + 2,
+                    publish_ns: 10 * u64::from(stage) + 3,
+                });
+            }
+            let mut to = SampleHeader {
+                sequence: 7,
+                ..SampleHeader::default()
+            };
+            to.copy_trace_from(&from);
+            // the fresh header's own sequence is kept; everything else is `from`'s
+            assert_eq!(to, SampleHeader { sequence: 7, ..from }, "{hops} hops");
+        }
     }
 }

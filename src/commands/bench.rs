@@ -37,7 +37,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         pipeline::run(args.quick, args.json)?;
     }
     if all || args.target == BenchTarget::Hop {
-        hop::run(args.quick, args.json)?;
+        hop::run(args)?;
     }
     Ok(())
 }

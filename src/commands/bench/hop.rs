@@ -23,6 +23,7 @@
 //! error); each child is killed on every exit path.
 
 mod ipc;
+mod local;
 mod uds;
 
 use std::io::BufRead;
@@ -35,7 +36,7 @@ use hdrhistogram::Histogram;
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use sarex_ipc_types::{PayloadError, SampleHeader, TraceHop, Validate};
 
-use crate::cli::{BenchPeerArgs, HopMode, HopTransport};
+use crate::cli::{BenchArgs, BenchPeerArgs, HopMode, HopTransport};
 
 /// Payload sizes measured, bytes.
 pub const SIZES: [usize; 5] = [64, 4 << 10, 64 << 10, 1 << 20, 4 << 20];
@@ -155,15 +156,18 @@ impl Rounds {
         Recorder::new(self.warmup)
     }
 
-    /// Round trips for `transport` at `size`: iceoryx2 costs the same at every size, a UDS
-    /// round trip grows with it (bounded so a full run stays near a minute).
-    fn choose(transport: HopTransport, size: usize, quick: bool) -> Rounds {
+    /// Round trips for `transport` at `size` in `mode`: iceoryx2 costs the same at every
+    /// size, ~1 µs busy-polling and ~70 µs event-driven, so a busy row affords 10⁶ round
+    /// trips (the p99 of each of its 20 blocks then rests on 500 of them); a UDS round trip grows with the size
+    /// (bounded so a full run stays near a minute).
+    fn choose(transport: HopTransport, mode: HopMode, size: usize, quick: bool) -> Rounds {
         if quick {
             return Rounds { warmup: 5, timed: 20 };
         }
-        let timed = match transport {
-            HopTransport::Bare | HopTransport::Sarex => 50_000,
-            HopTransport::Uds => (200_000_000 / size as u64).clamp(40, 50_000),
+        let timed = match (transport, mode) {
+            (HopTransport::Bare | HopTransport::Sarex, HopMode::Busy) => 1_000_000,
+            (HopTransport::Bare | HopTransport::Sarex, HopMode::Event) => 50_000,
+            (HopTransport::Uds, _) => (200_000_000 / size as u64).clamp(40, 50_000),
         };
         Rounds {
             warmup: (timed / 10).max(10),
@@ -307,6 +311,18 @@ impl Latency {
             p99_us: recorder.one_way_us(0.99),
         }
     }
+
+    /// This latency over `base`, at p50 and at p99.
+    fn over(self, base: Latency) -> (f64, f64) {
+        (self.p50_us / base.p50_us, self.p99_us / base.p99_us)
+    }
+}
+
+/// A ratio of two latencies at p50 and at p99.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct Ratio {
+    p50: f64,
+    p99: f64,
 }
 
 #[derive(Debug, serde::Serialize)]
@@ -315,39 +331,73 @@ struct Row {
     mode: &'static str,
     bare: Latency,
     sarex: Latency,
+    /// Median over the interleaved block pairs of sarex/bare.
+    sarex_over_bare_paired: Ratio,
     uds: Latency,
 }
 
-/// One measurement: starts the peer, runs the round trips, stops the peer.
-/// Bare and sarex measurements alternate in this many blocks of a quarter of the round trips
-/// each, so that both see the same states of this VM (whose busy-polling latency flips between
-/// two levels over seconds): their ratio compares like with like.
-pub const BLOCKS: u64 = 4;
+/// In how many alternating blocks the bare and the sarex hop of a row are measured, so that
+/// both see the same states of this VM (whose busy-polling latency flips between two levels
+/// over seconds) and their ratio compares like with like. Busy-polling rows, whose round
+/// trips are short, alternate more often.
+pub const fn blocks(mode: HopMode) -> u64 {
+    match mode {
+        HopMode::Busy => 20,
+        HopMode::Event => 8,
+    }
+}
 
-/// The bare and the sarex hop at `size`, measured in [`BLOCKS`] alternating blocks.
-fn interleaved<'a>(
-    size: usize,
-    setup: &dyn Fn(HopTransport) -> Setup<'a>,
-) -> anyhow::Result<(Recorder, Recorder)> {
-    let mut totals: [Option<Recorder>; 2] = [None, None];
-    for _ in 0..BLOCKS {
-        for (i, transport) in [HopTransport::Bare, HopTransport::Sarex].into_iter().enumerate() {
-            let mut block = setup(transport);
-            block.rounds = Rounds {
-                warmup: (block.rounds.warmup / BLOCKS).max(5),
-                timed: (block.rounds.timed / BLOCKS).max(5),
-            };
-            let recorder = measure(transport, size, &block)?;
-            match &mut totals[i] {
-                Some(total) => total.merge(&recorder),
-                None => totals[i] = Some(recorder),
-            }
+/// The bare and the sarex hop of one row: both pooled over all blocks, and the ratio
+/// sarex/bare within each adjacent pair of blocks (measured ~40 ms apart busy-polling).
+struct Interleaved {
+    bare: Recorder,
+    sarex: Recorder,
+    /// Per block pair: (sarex/bare at p50, sarex/bare at p99).
+    pair_ratios: Vec<(f64, f64)>,
+}
+
+impl Interleaved {
+    /// The median over block pairs of the sarex/bare ratio at p50 and at p99: a pair whose
+    /// two blocks landed in different states of the VM is an outlier here, where it would
+    /// bias the pooled ratio.
+    fn paired_ratio(&self) -> Ratio {
+        let (p50, p99): (Vec<f64>, Vec<f64>) = self.pair_ratios.iter().copied().unzip();
+        Ratio {
+            p50: super::median(p50),
+            p99: super::median(p99),
         }
     }
-    let [Some(bare), Some(sarex)] = totals else {
-        anyhow::bail!("no hop measured");
+}
+
+/// The bare and the sarex hop at `size`, measured in [`blocks`] alternating blocks.
+fn interleaved<'a>(
+    size: usize,
+    mode: HopMode,
+    setup: &dyn Fn(HopTransport) -> Setup<'a>,
+) -> anyhow::Result<Interleaved> {
+    let blocks = blocks(mode);
+    let block = |transport| -> anyhow::Result<Recorder> {
+        let mut block = setup(transport);
+        block.rounds = Rounds {
+            warmup: (block.rounds.warmup / blocks).max(5),
+            timed: (block.rounds.timed / blocks).max(5),
+        };
+        measure(transport, size, &block)
     };
-    Ok((bare, sarex))
+    let mut bare = block(HopTransport::Bare)?;
+    let mut sarex = block(HopTransport::Sarex)?;
+    let mut pair_ratios = vec![Latency::of(&sarex).over(Latency::of(&bare))];
+    for _ in 1..blocks {
+        let (b, x) = (block(HopTransport::Bare)?, block(HopTransport::Sarex)?);
+        pair_ratios.push(Latency::of(&x).over(Latency::of(&b)));
+        bare.merge(&b);
+        sarex.merge(&x);
+    }
+    Ok(Interleaved {
+        bare,
+        sarex,
+        pair_ratios,
+    })
 }
 
 fn measure(transport: HopTransport, size: usize, setup: &Setup) -> anyhow::Result<Recorder> {
@@ -391,8 +441,20 @@ fn say_ready() {
     let _ = out.flush();
 }
 
-/// Runs the whole suite and prints its tables.
-pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
+/// Runs the suite (every size and mode, or those `args` selects) and prints its tables.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let (quick, json) = (args.quick, args.json);
+    if let Some(size) = args.sizes.iter().find(|s| !SIZES.contains(s)) {
+        anyhow::bail!("--sizes: no payload of {size} bytes is measured (sizes: {SIZES:?})");
+    }
+    let sizes: Vec<usize> = SIZES
+        .into_iter()
+        .filter(|s| args.sizes.is_empty() || args.sizes.contains(s))
+        .collect();
+    let modes: Vec<HopMode> = [HopMode::Busy, HopMode::Event]
+        .into_iter()
+        .filter(|m| args.modes.is_empty() || args.modes.contains(m))
+        .collect();
     let prefix = sarex_pipeline::launch::unique_prefix();
     let dir = std::env::temp_dir().join(format!("sarex-bench-hop-{prefix}"));
     std::fs::create_dir_all(&dir)?;
@@ -414,6 +476,23 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
         stamping.hop_ns
     );
 
+    let local = local::measure(if quick { 1_000 } else { 500_000 }, &prefix, &dir)?;
+    println!(
+        "\n## One hop inside one process: a send and its receive, ns (median of 5 × alternating runs; 64 B)\n"
+    );
+    println!(
+        "| bare iceoryx2, default service settings | bare, sarex's service settings | sarex hop | sarex − bare | sarex − bare with sarex's settings |"
+    );
+    println!("|---|---|---|---|---|");
+    println!(
+        "| {:.0} | {:.0} | {:.0} | {:.0} | {:.0} |",
+        local.bare_ns,
+        local.bare_sarex_settings_ns,
+        local.sarex_ns,
+        local.sarex_ns - local.bare_ns,
+        local.sarex_ns - local.bare_sarex_settings_ns
+    );
+
     println!(
         "\n## One hop between two processes: one-way latency = round trip / 2, p50 / p99 (µs){}\n",
         if quick {
@@ -423,31 +502,34 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
         }
     );
     println!(
-        "| size | mode | bare iceoryx2 p50 / p99 | sarex hop p50 / p99 | sarex/bare p50 / p99 | UDS+bincode p50 / p99 | UDS/sarex p50 / p99 | round trips (ipc / uds) |"
+        "| size | mode | bare iceoryx2 p50 / p99 | sarex hop p50 / p99 | sarex/bare p50 / p99 | sarex/bare paired p50 / p99 | UDS+bincode p50 / p99 | UDS/sarex p50 / p99 | round trips (ipc / uds) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
-    for size in SIZES {
-        for mode in [HopMode::Busy, HopMode::Event] {
+    for &size in &sizes {
+        for &mode in &modes {
             let setup = |transport| Setup {
                 prefix: &prefix,
                 dir: &dir,
                 mode,
-                rounds: Rounds::choose(transport, size, quick),
+                rounds: Rounds::choose(transport, mode, size, quick),
             };
-            let (bare, sarex) = interleaved(size, &setup)?;
-            let (bare, sarex) = (Latency::of(&bare), Latency::of(&sarex));
+            let hop = interleaved(size, mode, &setup)?;
+            let paired = hop.paired_ratio();
+            let (bare, sarex) = (Latency::of(&hop.bare), Latency::of(&hop.sarex));
             let uds = Latency::of(&measure(HopTransport::Uds, size, &setup(HopTransport::Uds))?);
             let us = |l: Latency| format!("{:.2} / {:.2}", l.p50_us, l.p99_us);
             let ratio =
                 |a: Latency, b: Latency| format!("{:.2}× / {:.2}×", a.p50_us / b.p50_us, a.p99_us / b.p99_us);
             println!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} / {} |",
+                "| {} | {} | {} | {} | {} | {:.2}× / {:.2}× | {} | {} | {} / {} |",
                 size_name(size),
                 mode_name(mode),
                 us(bare),
                 us(sarex),
                 ratio(sarex, bare),
+                paired.p50,
+                paired.p99,
                 us(uds),
                 ratio(uds, sarex),
                 setup(HopTransport::Sarex).rounds.timed,
@@ -458,10 +540,17 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
                 mode: mode_name(mode),
                 bare,
                 sarex,
+                sarex_over_bare_paired: paired,
                 uds,
             });
         }
     }
+    println!(
+        "\nbare and sarex alternate in blocks ({} busy-polling, {} event-driven); \"paired\" is the \
+         median over adjacent block pairs of the ratio within the pair",
+        blocks(HopMode::Busy),
+        blocks(HopMode::Event)
+    );
     drop(resources);
     let left = sarex_stage_runtime::prefixed_entries(&prefix);
     if !left.is_empty() {
@@ -471,7 +560,7 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
         );
     }
     if json {
-        let doc = serde_json::json!({ "stamping_ns": stamping, "hop": rows, "prefix": prefix });
+        let doc = serde_json::json!({ "stamping_ns": stamping, "local_hop_ns": local, "hop": rows, "prefix": prefix });
         println!("{doc}");
     }
     Ok(())
@@ -527,7 +616,7 @@ fn stamping(n: u64) -> anyhow::Result<Stamping> {
     };
     let stamp_ns = time(&mut |i| {
         let header: &mut SampleHeader = black_box(&mut out);
-        *header = *black_box(&input);
+        header.copy_trace_from(black_box(&input));
         header.sequence = i;
         let publish_ns = monotonic_ns();
         header.push_hop(TraceHop {
@@ -546,7 +635,7 @@ fn stamping(n: u64) -> anyhow::Result<Stamping> {
         let receive_ns = monotonic_ns();
         let start_ns = monotonic_ns();
         let header: &mut SampleHeader = black_box(&mut out);
-        *header = *black_box(&input);
+        header.copy_trace_from(black_box(&input));
         header.sequence = i;
         let publish_ns = monotonic_ns();
         header.push_hop(TraceHop {

@@ -22,8 +22,10 @@ fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
     ServiceName::new(name).map_err(ipc("service name"))
 }
 
-/// The publish-subscribe service `name` with the settings every side uses.
-fn pubsub<T: Debug + ZeroCopySend + 'static>(
+/// The publish-subscribe service `name` with the settings every sarex side uses (user header
+/// [`SampleHeader`], history 1, queues of up to 8): what stages, tools and the transport
+/// benchmark open.
+pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<
@@ -69,7 +71,7 @@ pub fn subscribe<T: Debug + ZeroCopySend + 'static>(
     service: &str,
     buffer: usize,
 ) -> Result<Subscription<T>, RuntimeError> {
-    let subscriber = pubsub::<T>(node, service)?
+    let subscriber = pubsub_service::<T>(node, service)?
         .subscriber_builder()
         .buffer_size(buffer.clamp(1, MAX_BUFFER))
         .create()
@@ -135,12 +137,15 @@ impl<T: Debug + ZeroCopySend + 'static> Received<T> {
 
     /// The stamp for a sample derived from this one, processing starting now.
     pub fn stamp(&self) -> Stamp {
-        Stamp {
-            header: *self.header(),
+        // (built in place: the 288-byte header is written once, only its used part copied)
+        let mut stamp = Stamp {
+            header: SampleHeader::default(),
             receive_ns: self.receive_ns,
-            start_ns: self.receive_ns,
-        }
-        .started()
+            start_ns: 0,
+        };
+        stamp.header.copy_trace_from(self.header());
+        stamp.start_ns = monotonic_ns();
+        stamp
     }
 }
 
@@ -181,7 +186,7 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
         service: &str,
         queue: usize,
     ) -> Result<Input<T>, RuntimeError> {
-        let factory = pubsub::<T>(&rt.node, service)?;
+        let factory = pubsub_service::<T>(&rt.node, service)?;
         let subscriber = factory
             .subscriber_builder()
             .buffer_size(queue.clamp(1, MAX_BUFFER))
@@ -295,7 +300,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     pub fn create(rt: &mut Runtime, name: &str) -> Result<Output<T>, RuntimeError> {
         let service = format!("{}.{name}", rt.config.name);
         let publisher = std::rc::Rc::new(
-            pubsub::<T>(&rt.node, &service)?
+            pubsub_service::<T>(&rt.node, &service)?
                 .publisher_builder()
                 .create()
                 .map_err(ipc(&service))?,
@@ -363,8 +368,9 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         loaned: Loaned<T>,
     ) -> Result<u64, RuntimeError> {
         let mut sample = loaned.sample;
+        // (the loan initialised the header to its default: only the used part is written)
         let header = sample.user_header_mut();
-        *header = stamp.header;
+        header.copy_trace_from(&stamp.header);
         header.sequence = self.sequence;
         let publish_ns = monotonic_ns();
         header.push_hop(TraceHop {

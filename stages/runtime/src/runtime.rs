@@ -14,6 +14,7 @@ use crate::stats::Counters;
 
 /// Monotonic clock (CLOCK_MONOTONIC), nanoseconds: comparable across the processes of one
 /// machine, which is what the trace hops need.
+#[inline]
 pub fn monotonic_ns() -> u64 {
     let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
@@ -145,6 +146,7 @@ impl Runtime {
     /// [`crate::Output::send`] before it takes the publish time, so the delay is counted in
     /// the stage's processing time and a stage publishing several outputs from one input (the
     /// sensor's depth, segmentation, pose and map) is delayed once, not once per output.
+    #[inline]
     pub(crate) fn debug_delay(&mut self, frame: u64, start_ns: u64) {
         if self.config.debug_delay_ms == 0 || self.delayed_stamp == Some((frame, start_ns)) {
             return;

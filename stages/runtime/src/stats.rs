@@ -49,6 +49,7 @@ impl Default for Counters {
 impl Counters {
     /// Records one published sample: into the period's histograms only, which the report
     /// adds to the whole run's (two records per sample on the hot path, not four).
+    #[inline]
     pub fn record_publish(&mut self, process_ns: u64, latency_ns: u64) {
         self.published += 1;
         self.period_published += 1;

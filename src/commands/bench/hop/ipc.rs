@@ -221,18 +221,26 @@ pub fn sarex_initiator<const N: usize>(size: usize, setup: &Setup) -> anyhow::Re
     let total = setup.rounds.total();
     let mut recorder = setup.rounds.recorder();
     let mut next = 0u64;
-    let mut outstanding: Option<(u64, Instant)> = None;
-    let mut send = |rt: &mut Runtime, sequence: u64| -> Result<(), RuntimeError> {
+    // The round trip runs from the ping's origin time (the clock read a source stage takes
+    // anyway) to the echo's receive time (read by `Input::receive`): two clock reads per round
+    // trip in the harness, as on the bare side, the runtime's own reads inside the interval.
+    let mut outstanding: Option<(u64, u64)> = None;
+    // (the timeout is checked every 1024 idle steps, as the bare side does: a clock read on
+    // every spin would slow noticing the echo, which is what is being timed)
+    let mut idle = 0u32;
+    let mut send = |rt: &mut Runtime, sequence: u64| -> Result<u64, RuntimeError> {
+        let origin_ns = monotonic_ns();
         let mut loaned = output.loan()?;
         loaned.payload_mut().fill(sequence);
-        output.send(rt, &Stamp::origin(sequence, monotonic_ns()), loaned)
+        output.send(rt, &Stamp::origin(sequence, origin_ns), loaned)?;
+        Ok(origin_ns)
     };
     rt.run(TICK, |rt| {
         while let Some(echo) = input.receive(rt)? {
-            if let Some((sequence, sent)) = outstanding
+            if let Some((sequence, sent_ns)) = outstanding
                 && echo.payload().sequence == sequence
             {
-                recorder.record(sent.elapsed());
+                recorder.record(Duration::from_nanos(echo.receive_ns.saturating_sub(sent_ns)));
                 outstanding = None;
             }
         }
@@ -242,17 +250,20 @@ pub fn sarex_initiator<const N: usize>(size: usize, setup: &Setup) -> anyhow::Re
                 return Ok(Flow::Stop);
             }
             None => {
-                let sent = Instant::now();
-                send(rt, next)?;
-                outstanding = Some((next, sent));
+                let sent_ns = send(rt, next)?;
+                outstanding = Some((next, sent_ns));
                 next += 1;
             }
-            Some((sequence, sent)) if sent.elapsed() > PEER_TIMEOUT => {
-                return Err(RuntimeError::Stage(format!(
-                    "no echo of sample {sequence} within {PEER_TIMEOUT:?}"
-                )));
+            Some((sequence, sent_ns)) => {
+                idle = idle.wrapping_add(1);
+                if idle.is_multiple_of(1024)
+                    && monotonic_ns().saturating_sub(sent_ns) > PEER_TIMEOUT.as_nanos() as u64
+                {
+                    return Err(RuntimeError::Stage(format!(
+                        "no echo of sample {sequence} within {PEER_TIMEOUT:?}"
+                    )));
+                }
             }
-            Some(_) => {}
         }
         Ok(Flow::Continue)
     })?;
@@ -280,7 +291,10 @@ pub fn sarex_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
     let mut input = Input::<Blob<N>>::open(&mut rt, "ping")?;
     let mut output = Output::<Blob<N>>::create(&mut rt, "pong")?;
     say_ready();
-    let mut last_seen = Instant::now();
+    // (the last ping's receive time, which the runtime reads anyway; checked every 1024 idle
+    // steps, as the bare peer does)
+    let mut last_seen_ns = monotonic_ns();
+    let mut idle = 0u32;
     rt.run(TICK, |rt| {
         while let Some(ping) = input.receive(rt)? {
             let sequence = ping.payload().sequence;
@@ -291,9 +305,12 @@ pub fn sarex_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
             let mut loaned = output.loan()?;
             loaned.payload_mut().fill(sequence);
             output.send(rt, &stamp, loaned)?;
-            last_seen = Instant::now();
+            last_seen_ns = ping.receive_ns;
         }
-        if last_seen.elapsed() > 3 * PEER_TIMEOUT {
+        idle = idle.wrapping_add(1);
+        if idle.is_multiple_of(1024)
+            && monotonic_ns().saturating_sub(last_seen_ns) > (3 * PEER_TIMEOUT).as_nanos() as u64
+        {
             return Err(RuntimeError::Stage(
                 "no ping for 30 s: is `sarex bench hop` gone?".into(),
             ));
