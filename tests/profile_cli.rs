@@ -298,9 +298,21 @@ fn the_json_report_keeps_its_field_names_and_a_damaged_recording_gives_what_was_
 #[test]
 fn profile_attaches_to_a_running_pipeline_until_the_run_ends() {
     // The realtime pipeline (30 Hz, so the default deadline is its 33.3 ms period) for 150
-    // frames, about 5 s: the profiler attaches while it runs and ends with it.
+    // frames, about 5 s: the profiler attaches while it runs and ends with it. The adapter is
+    // slowed to 50 ms a frame and its depth queue holds one frame, so frames arriving during
+    // the delay overwrite each other and it counts drops, which the profiler takes from its
+    // stats.
     let dir = Scratch::new();
-    let file = pipeline_copy(&dir, "realtime.toml", "realtime.toml", |t| t);
+    let file = pipeline_copy(&dir, "realtime.toml", "realtime.toml", |t| {
+        t.replace(
+            "kind = \"segmentation-adapter\"",
+            "kind = \"segmentation-adapter\"\ndebug_delay_ms = 50",
+        )
+        .replace(
+            "depth = \"sensor.depth\"",
+            "depth = { from = \"sensor.depth\", queue = 1 }",
+        )
+    });
     let child = spawn_run(&file, &dir.path("run"), &["--max-steps", "150"]);
     let pid = child.id();
     let runs = std::env::temp_dir().join("sarex-runs");
@@ -347,6 +359,17 @@ fn profile_attaches_to_a_running_pipeline_until_the_run_ends() {
         );
     }
     assert!(end_to_end(&report)["latency"]["count"].as_u64().unwrap() > 0);
+    let adapter_drops = report["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "adapter (inputs)")
+        .map(|t| t["dropped"].as_u64().unwrap());
+    assert!(
+        adapter_drops.is_some_and(|n| n > 0),
+        "no drops of the slowed adapter in {}",
+        report["topics"]
+    );
     assert_no_shm_left(pid);
 }
 

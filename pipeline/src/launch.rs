@@ -54,7 +54,7 @@ pub use ipc::{
 pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
 
 use crate::model::{Pipeline, RestartPolicy};
-use stats::StatsMonitor;
+pub use stats::StatsMonitor;
 
 /// How long a process must have run for its next restart to count as the first of a new
 /// series (the backoff starts over at `backoff_ms`).
@@ -525,7 +525,7 @@ pub fn launch_with(
     }
 
     let names: Vec<String> = pipeline.stages.iter().map(|s| s.name.clone()).collect();
-    let mut monitor = match StatsMonitor::new(&config, &names) {
+    let mut monitor = match StatsMonitor::new(&config, "sarex-run", &names) {
         Ok((monitor, warnings)) => {
             for warning in warnings {
                 out.note(&warning);

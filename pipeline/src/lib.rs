@@ -77,7 +77,7 @@ use std::path::Path;
 pub use diagnostics::{Diagnostics, Location, Problem, ProblemKind};
 pub use launch::{
     LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, Progress, RunHooks, RunManifest, RunReport,
-    StageReport, StageState, StatusMode, find_running, launch, launch_with, running_pipelines,
+    StageReport, StageState, StatsMonitor, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{
     DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,

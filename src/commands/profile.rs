@@ -147,11 +147,29 @@ fn emit(profiler: &Profiler, json: bool, plot: Option<&Path>) -> anyhow::Result<
     Ok(())
 }
 
-/// Taps on every data topic of a run, feeding a profiler on their own thread.
+/// Taps on every data topic of a run, feeding a profiler on their own thread; and the
+/// stages' own drop counts, from their `stats` topics.
 pub struct LiveProfile {
     stop: Arc<AtomicBool>,
     profiler: Arc<Mutex<Profiler>>,
+    stage_drops: Arc<Mutex<StageDrops>>,
     thread: JoinHandle<Result<(), String>>,
+}
+
+/// Per stage name, the samples it lost on all its inputs together (sequence gaps of its
+/// subscribers), as its latest stats say.
+pub type StageDrops = BTreeMap<String, u64>;
+
+/// `profiler` with each stage's input drops added under the pseudo-topic `"<stage> (inputs)"`:
+/// the report's topic rows then show, next to the profiler's own gaps per topic, what each
+/// stage lost.
+pub fn with_stage_drops(mut profiler: Profiler, drops: &StageDrops) -> Profiler {
+    for (stage, &dropped) in drops {
+        if dropped > 0 {
+            profiler.add_dropped(&format!("{stage} (inputs)"), dropped);
+        }
+    }
+    profiler
 }
 
 impl LiveProfile {
@@ -161,11 +179,14 @@ impl LiveProfile {
         let topics = crate::commands::record::manifest_topics(run);
         let stop = Arc::new(AtomicBool::new(false));
         let profiler = Arc::new(Mutex::new(Profiler::new(config)));
+        let stage_drops = Arc::new(Mutex::new(StageDrops::new()));
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let prefix = run.prefix.clone();
+        let stages = run.stages.clone();
         let thread = {
             let stop = stop.clone();
             let profiler = profiler.clone();
+            let stage_drops = stage_drops.clone();
             std::thread::Builder::new()
                 .name("profiler-tap".into())
                 .spawn(move || {
@@ -181,17 +202,37 @@ impl LiveProfile {
                         }
                     };
                     let names: Vec<String> = taps.topics().iter().map(|t| t.name.clone()).collect();
-                    taps.run(
-                        Duration::from_millis(50),
-                        Duration::from_millis(200),
-                        &|| stop.load(Ordering::SeqCst),
-                        &mut |s| {
-                            if let Some(topic) = names.get(s.topic) {
-                                lock(&profiler).observe(topic, s.header);
+                    let monitor = stats_monitor(&prefix, &stages).map(std::cell::RefCell::new);
+                    let read_stats = || {
+                        if let Some(monitor) = &monitor {
+                            let mut monitor = monitor.borrow_mut();
+                            monitor.poll();
+                            let mut drops = lock(&stage_drops);
+                            for (index, stage) in stages.iter().enumerate() {
+                                if let Some((stats, _)) = monitor.latest(index) {
+                                    drops.insert(stage.clone(), stats.dropped);
+                                }
                             }
-                        },
-                    )
-                    .map_err(|e| e.to_string())
+                        }
+                    };
+                    let tapped = taps
+                        .run(
+                            Duration::from_millis(50),
+                            Duration::from_millis(200),
+                            &|| {
+                                read_stats();
+                                stop.load(Ordering::SeqCst)
+                            },
+                            &mut |s| {
+                                if let Some(topic) = names.get(s.topic) {
+                                    lock(&profiler).observe(topic, s.header);
+                                }
+                            },
+                        )
+                        .map_err(|e| e.to_string());
+                    // (the stages' final stats, published as they exit)
+                    read_stats();
+                    tapped
                 })
                 .context("cannot start the profiler's thread")?
         };
@@ -203,17 +244,20 @@ impl LiveProfile {
         Ok(LiveProfile {
             stop,
             profiler,
+            stage_drops,
             thread,
         })
     }
 
-    /// What was measured so far.
+    /// What was measured so far, with the stages' input drops so far.
     pub fn report(&self) -> Report {
-        lock(&self.profiler).report()
+        let profiler = lock(&self.profiler).clone();
+        with_stage_drops(profiler, &lock(&self.stage_drops)).report()
     }
 
-    /// Stops: takes what is still queued on the topics, then hands over the profiler.
-    pub fn stop(self) -> anyhow::Result<Profiler> {
+    /// Stops: takes what is still queued on the topics, then hands over the profiler (without
+    /// the stages' drops) and the stages' drops as their last stats gave them.
+    pub fn stop(self) -> anyhow::Result<(Profiler, StageDrops)> {
         self.stop.store(true, Ordering::SeqCst);
         let tapped = self
             .thread
@@ -223,14 +267,38 @@ impl LiveProfile {
         let profiler = Arc::try_unwrap(self.profiler)
             .map(|m| m.into_inner().unwrap_or_else(PoisonError::into_inner))
             .unwrap_or_else(|shared| lock(&shared).clone());
-        Ok(profiler)
+        let drops = lock(&self.stage_drops).clone();
+        Ok((profiler, drops))
     }
 }
 
-fn lock(profiler: &Mutex<Profiler>) -> std::sync::MutexGuard<'_, Profiler> {
+/// A node subscribed to the stages' `stats` topics, or `None` (with a warning) if it cannot
+/// be made: the profile then lacks only the stages' own drop counts.
+fn stats_monitor(prefix: &str, stages: &[String]) -> Option<sarex_pipeline::StatsMonitor> {
+    let made = sarex_pipeline::launch::iceoryx_config(prefix)
+        .map_err(|e| e.to_string())
+        .and_then(|config| {
+            let node = format!("profiler{}-stats", std::process::id());
+            sarex_pipeline::StatsMonitor::new(&config, &node, stages)
+        });
+    match made {
+        Ok((monitor, warnings)) => {
+            for w in warnings {
+                eprintln!("profiler: {w}");
+            }
+            Some(monitor)
+        }
+        Err(e) => {
+            eprintln!("profiler: the stages' drop counts are left out: {e}");
+            None
+        }
+    }
+}
+
+fn lock<T>(shared: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     // (a panic while observing leaves a usable profiler: observe never leaves it half-updated
-    // in a way that matters for a report)
-    profiler.lock().unwrap_or_else(PoisonError::into_inner)
+    // in a way that matters for a report; the drop counts are replaced whole)
+    shared.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// `sarex profile` attached to a running pipeline.
@@ -259,8 +327,12 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
             drawn = Instant::now();
         }
     });
-    let profiler = live.stop()?;
-    emit(&profiler, args.json, args.plot.as_deref())
+    let (profiler, stage_drops) = live.stop()?;
+    emit(
+        &with_stage_drops(profiler, &stage_drops),
+        args.json,
+        args.plot.as_deref(),
+    )
 }
 
 /// The stage names of a recording, by index: from its `pipeline.toml` attachment, else the
@@ -440,26 +512,20 @@ impl<'a> ProfileHook<'a> {
         self
     }
 
-    /// After the run: the report, with the stages' own input drops from their last stats
-    /// added. Prints and writes nothing (see [`ProfileHook::finish`]).
-    ///
-    /// A stage counts the samples it lost on all its inputs together (sequence gaps of its
-    /// subscribers), so they are added under the pseudo-topic `"<stage> (inputs)"`: the
-    /// report's topic rows then show, next to the profiler's own gaps per topic, what each
-    /// stage lost.
+    /// After the run: the report, with the stages' own input drops added (see
+    /// [`with_stage_drops`]) from the last stats the launcher saw of each stage. Prints and
+    /// writes nothing (see [`ProfileHook::finish`]).
     pub fn into_profiler(self, run: &RunReport) -> anyhow::Result<Profiler> {
-        let mut profiler = match self.profiler {
+        let profiler = match self.profiler {
             Some(profiler) => profiler?,
             None => bail!("the profiler did not run"),
         };
-        for stage in &run.stages {
-            if let Some(stats) = &stage.last_stats
-                && stats.dropped > 0
-            {
-                profiler.add_dropped(&format!("{} (inputs)", stage.name), stats.dropped);
-            }
-        }
-        Ok(profiler)
+        let drops: StageDrops = run
+            .stages
+            .iter()
+            .filter_map(|stage| Some((stage.name.clone(), stage.last_stats.as_ref()?.dropped)))
+            .collect();
+        Ok(with_stage_drops(profiler, &drops))
     }
 
     /// After the run: [`ProfileHook::into_profiler`], then prints the table and writes
@@ -489,7 +555,8 @@ impl RunHooks for ProfileHook<'_> {
 
     fn after_stages(&mut self) {
         if let Some(live) = self.live.take() {
-            self.profiler = Some(live.stop());
+            // (the launcher's own last stats of each stage give the drops: see into_profiler)
+            self.profiler = Some(live.stop().map(|(profiler, _)| profiler));
         }
     }
 }

@@ -1,4 +1,5 @@
-//! The launcher's own iceoryx2 node, subscribed to every stage's `stats` topic.
+//! An iceoryx2 node subscribed to every stage's `stats` topic: the launcher's, and a live
+//! profiler's (which adds the stages' own drop counts to its report).
 
 use std::time::Instant;
 
@@ -14,7 +15,7 @@ struct Port {
 }
 
 /// The latest `StageStats` of every stage.
-pub(crate) struct StatsMonitor {
+pub struct StatsMonitor {
     // Field order is drop order: ports before the node.
     ports: Vec<Option<Port>>,
     latest: Vec<Option<(StageStats, Instant)>>,
@@ -22,10 +23,11 @@ pub(crate) struct StatsMonitor {
 }
 
 impl StatsMonitor {
-    /// A node under `config` subscribed to `"{stage}.stats"` for each stage name. A stage whose
-    /// service cannot be opened is left out (its numbers show as `-`), with a warning.
-    pub(crate) fn new(config: &Config, stages: &[String]) -> Result<(Self, Vec<String>), String> {
-        let name = NodeName::new("sarex-run").map_err(|e| format!("node name: {e:?}"))?;
+    /// A node called `node_name` under `config` subscribed to `"{stage}.stats"` for each
+    /// stage name. A stage whose service cannot be opened is left out (its numbers show as
+    /// `-`), with a warning.
+    pub fn new(config: &Config, node_name: &str, stages: &[String]) -> Result<(Self, Vec<String>), String> {
+        let name = NodeName::new(node_name).map_err(|e| format!("node name: {e:?}"))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(config)
@@ -73,7 +75,7 @@ impl StatsMonitor {
     }
 
     /// Takes every waiting sample; keeps the newest per stage.
-    pub(crate) fn poll(&mut self) {
+    pub fn poll(&mut self) {
         let now = Instant::now();
         for (port, latest) in self.ports.iter().zip(self.latest.iter_mut()) {
             let Some(port) = port else { continue };
@@ -84,7 +86,7 @@ impl StatsMonitor {
     }
 
     /// The newest stats of stage `index` and when they arrived.
-    pub(crate) fn latest(&self, index: usize) -> Option<&(StageStats, Instant)> {
+    pub fn latest(&self, index: usize) -> Option<&(StageStats, Instant)> {
         self.latest.get(index).and_then(Option::as_ref)
     }
 }
