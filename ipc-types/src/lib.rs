@@ -13,7 +13,7 @@
 //! Units are in field names: `_m` metres, `_mm` millimetres, `_rad` radians, `_ns`
 //! nanoseconds of the monotonic clock.
 
-#![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan_default` and `boxed_default` hold the unsafe blocks.
+#![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan_default`, `loan_recycled` and `boxed_default` hold the unsafe blocks, `Recyclable` is an unsafe trait.
 
 mod payloads;
 mod validate;
@@ -143,6 +143,43 @@ where
         P::placement_default(sample.payload_mut().as_mut_ptr());
         Ok(sample.assume_init())
     }
+}
+
+/// A payload whose bulk arrays need not be zeroed when it is loaned ([`loan_recycled`]): a
+/// stage writes the used part of each array anyway, and readers — stages, [`Validate`], the
+/// recorder — look only at the entries its size fields declare.
+///
+/// # Safety
+/// Every field must be an integer, a float, or an array or `#[repr(C)]` struct of those, so
+/// that every bit pattern of the payload's memory is a valid value of it.
+pub unsafe trait Recyclable: PlacementDefault {
+    /// Sets every field except the bulk arrays to its default. What a stage then leaves
+    /// unwritten is as [`PlacementDefault`] leaves it, except the unused tails of the bulk
+    /// arrays, which nobody reads.
+    fn reset_small_fields(&mut self);
+}
+
+/// Loans a sample of `publisher` without zeroing its payload: the bulk arrays keep what an
+/// earlier sample in the same shared-memory chunk left (or zeros), the small fields are reset
+/// ([`Recyclable::reset_small_fields`]). For the multi-megabyte payloads (the basis maps are
+/// 7.6 MB) this saves writing the whole payload on every frame when a stage uses only part of
+/// it.
+pub fn loan_recycled<S, P, H>(
+    publisher: &iceoryx2::port::publisher::Publisher<S, P, H>,
+) -> Result<iceoryx2::sample_mut::SampleMut<S, P, H>, iceoryx2::port::LoanError>
+where
+    S: iceoryx2::service::Service,
+    P: core::fmt::Debug + ZeroCopySend + Recyclable,
+    H: core::fmt::Debug + Default + ZeroCopySend,
+{
+    let sample = publisher.loan_uninit()?;
+    // SAFETY: the payload memory is initialised bytes: it lies in a shared-memory segment
+    // that the kernel zero-filled when it was created, and every write to it since was of a
+    // whole payload of this service's type. `P: Recyclable` guarantees that any bit pattern is
+    // a valid `P`. So the memory holds a valid `P` and `assume_init` is sound.
+    let mut sample = unsafe { sample.assume_init() };
+    sample.payload_mut().reset_small_fields();
+    Ok(sample)
 }
 
 /// A payload on the heap, initialised in place with [`PlacementDefault`] (for tools and tests

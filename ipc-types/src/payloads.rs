@@ -293,3 +293,51 @@ pub struct StageStats {
     /// Publish rate (Hz) over the last period.
     pub rate_hz: f64,
 }
+
+// SAFETY (all five): the fields are integers, floats, and arrays and `#[repr(C)]` structs of
+// those (`CameraIntrinsics`, `RobotPose`), so every bit pattern is a valid value.
+
+unsafe impl crate::Recyclable for DepthFrame {
+    fn reset_small_fields(&mut self) {
+        self.intrinsics = CameraIntrinsics::default();
+        self.pose = RobotPose::default();
+    }
+}
+
+unsafe impl crate::Recyclable for SegmentationFrame {
+    fn reset_small_fields(&mut self) {
+        self.width = 0;
+        self.height = 0;
+        self.num_classes = 0;
+        self._reserved = 0;
+    }
+}
+
+unsafe impl crate::Recyclable for OccupancyMap {
+    fn reset_small_fields(&mut self) {
+        self.width = 0;
+        self.height = 0;
+        self.resolution_m = 0.0;
+        self.origin_x_m = 0.0;
+        self.origin_y_m = 0.0;
+        self._reserved = 0;
+    }
+}
+
+unsafe impl crate::Recyclable for BasisMaps {
+    fn reset_small_fields(&mut self) {
+        self.width = 0;
+        self.height = 0;
+        self.num_values = 0;
+        self.num_costmaps = 0;
+        self.episode_done = 0;
+        self.targets = [0; MAX_TARGETS];
+    }
+}
+
+unsafe impl crate::Recyclable for ValueGrid {
+    fn reset_small_fields(&mut self) {
+        self.width = 0;
+        self.height = 0;
+    }
+}

@@ -392,7 +392,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         if status == STATUS_MOVING
             && let Some(solved) = policy.last_solution()
         {
-            let mut loaned = values_out.loan()?;
+            let mut loaned = values_out.loan_recycled()?; // (every used cell is written)
             fill_values(loaned.payload_mut(), solved);
             values_out.send_unmetered(rt, &stamp, loaned)?;
         }

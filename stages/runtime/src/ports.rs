@@ -9,7 +9,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use sarex_ipc_types::{
-    CapacityError, MAX_TRACE_HOPS, PayloadError, SampleHeader, TraceHop, Validate, loan_default,
+    CapacityError, MAX_TRACE_HOPS, PayloadError, Recyclable, SampleHeader, TraceHop, Validate, loan_default,
+    loan_recycled,
 };
 
 use crate::config::ConfigError;
@@ -330,6 +331,18 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     pub fn loan(&self) -> Result<Loaned<T>, RuntimeError> {
         Ok(Loaned {
             sample: loan_default(&self.publisher).map_err(ipc("loan"))?,
+        })
+    }
+
+    /// Loans a sample without zeroing its payload's bulk arrays (see
+    /// [`sarex_ipc_types::loan_recycled`]): for a stage that writes the used part of every
+    /// array, as the sensor, the value map and the policy do with their megabyte payloads.
+    pub fn loan_recycled(&self) -> Result<Loaned<T>, RuntimeError>
+    where
+        T: Recyclable,
+    {
+        Ok(Loaned {
+            sample: loan_recycled(&self.publisher).map_err(ipc("loan"))?,
         })
     }
 

@@ -236,3 +236,54 @@ fn a_busy_polling_input_opens_no_listener_and_still_receives_everything() {
     }
     assert!(leftovers(&prefix).is_empty());
 }
+
+/// A recycled loan skips zeroing the payload (so a 7.6 MB basis is not written twice per
+/// frame) but resets the small fields: after full maps have gone through every chunk of the
+/// publisher's pool, a recycled loan still holds their cells, its sizes and origin are the
+/// defaults, and a smaller map written into it arrives valid and as written.
+#[test]
+fn a_recycled_loan_keeps_the_bulk_cells_and_resets_the_small_fields() {
+    use sarex_ipc_types::{CELL_FREE, CELL_OCCUPIED, MAX_MAP_CELLS, MAX_MAP_SIDE, OccupancyMap};
+    let prefix = prefix("r");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut source = Runtime::new(StageConfig::new("src", 0, &prefix, dir.path().into())).unwrap();
+        let mut out = Output::<OccupancyMap>::create(&mut source, "map").unwrap();
+        let config = StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.map", 2);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<OccupancyMap>::open(&mut sink, "in").unwrap();
+        let stamp = Stamp::origin(0, monotonic_ns());
+        // More samples than the pool has chunks (its size follows the service's queue limits:
+        // well under 1,000), each received and released before the next.
+        for _ in 0..1000 {
+            out.publish(&mut source, &stamp, |m| {
+                m.width = MAX_MAP_SIDE as u32;
+                m.height = MAX_MAP_SIDE as u32;
+                m.resolution_m = 0.1;
+                m.origin_x_m = 3.0;
+                m.cells.fill(CELL_OCCUPIED);
+                Ok(())
+            })
+            .unwrap();
+            assert!(input.receive(&mut sink).unwrap().is_some());
+        }
+        let mut loaned = out.loan_recycled().unwrap();
+        let map = loaned.payload_mut();
+        assert_eq!(
+            (map.width, map.height, map.resolution_m, map.origin_x_m),
+            (0, 0, 0.0, 0.0)
+        );
+        assert_eq!(map.cells[MAX_MAP_CELLS - 1], CELL_OCCUPIED, "the loan was zeroed");
+        map.width = 10;
+        map.height = 10;
+        map.resolution_m = 0.5;
+        map.cells[..100].fill(CELL_FREE);
+        out.send(&mut source, &stamp, loaned).unwrap();
+        let got = input.receive(&mut sink).unwrap().expect("the recycled sample");
+        assert_eq!((got.payload().width, got.payload().height), (10, 10));
+        assert!(got.payload().cells[..100].iter().all(|&c| c == CELL_FREE));
+        assert_eq!(sink.counters.malformed, 0);
+    }
+    assert_eq!(leftovers(&prefix), Vec::<String>::new());
+}

@@ -276,9 +276,10 @@ impl Outputs {
     ) -> Result<(), RuntimeError> {
         let stamp = Stamp::origin(frame, monotonic_ns());
         // Depth and segmentation come from one render into both loaned samples, and go
-        // first: they start the pipeline's critical path.
-        let mut depth = self.depth.loan()?;
-        let mut segmentation = self.segmentation.loan()?;
+        // first: they start the pipeline's critical path. (The render writes every pixel of
+        // the image, so the loans need not be zeroed.)
+        let mut depth = self.depth.loan_recycled()?;
+        let mut segmentation = self.segmentation.loan_recycled()?;
         sim.render(depth.payload_mut(), segmentation.payload_mut())
             .map_err(RuntimeError::Stage)?;
         self.segmentation.send(rt, &stamp, segmentation)?;
@@ -291,10 +292,9 @@ impl Outputs {
         // The map is static in the simulator: send it with the first frame and then every
         // MAP_EVERY frames (late subscribers get the last one as history).
         if frame.is_multiple_of(MAP_EVERY) {
-            self.map.publish(rt, &stamp, |m| {
-                sim.map(m);
-                Ok(())
-            })?;
+            let mut map = self.map.loan_recycled()?; // (every cell is written)
+            sim.map(map.payload_mut());
+            self.map.send(rt, &stamp, map)?;
         }
         Ok(())
     }

@@ -321,9 +321,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         let Some((_, basis, targets)) = cache.as_ref() else {
             return Ok(Flow::Continue);
         };
-        basis_out.publish(rt, &stamp, |out| {
-            fill_basis(out, basis, targets, map.payload(), done)
-        })?;
+        // (not zeroed: `fill_basis` writes every used cell of every used row, 0.3 MB of the
+        // 7.6 MB payload at 128²)
+        let mut out = basis_out.loan_recycled()?;
+        fill_basis(out.payload_mut(), basis, targets, map.payload(), done)?;
+        basis_out.send(rt, &stamp, out)?;
         rt.set_summary("basis_rebuilt", rebuilt.into());
         if let Some(d) = depth.as_ref() {
             let targets = cache.as_ref().map(|(_, _, t)| t.clone()).unwrap_or_default();
