@@ -453,24 +453,12 @@ pub struct RunArgs {
     /// The pipeline file.
     #[arg(default_value = "pipelines/default.toml")]
     pub file: PathBuf,
-    /// Step budget (default: the file's `max_steps`).
-    #[arg(long)]
-    pub max_steps: Option<u64>,
-    /// Wall-time limit in seconds (default: the file's `wall_time_s`).
-    #[arg(long)]
-    pub wall_time: Option<f64>,
     /// Seed passed to every stage (default: the file's `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// No live status area: one status line per stage every 5 s.
-    #[arg(long)]
-    pub headless: bool,
-    /// Keep the stages' files (summaries) in this directory instead of a temporary one.
-    #[arg(long)]
-    pub run_dir: Option<PathBuf>,
-    /// A stage parameter over the file's, `stage.key=value` (value in TOML; repeatable).
-    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
-    pub set: Vec<String>,
+    /// Limits, status display, run directory and parameter overrides.
+    #[command(flatten)]
+    pub control: RunControl,
     /// Record the run from its start into this MCAP file.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -480,6 +468,28 @@ pub struct RunArgs {
     /// Profile the run's latency from its start; print the table after the run report.
     #[command(flatten)]
     pub profiling: RunProfileArgs,
+}
+
+/// How a pipeline run is bounded, shown and parameterised (`sarex run` and `sarex play`).
+#[derive(Debug, Clone, Args)]
+pub struct RunControl {
+    /// Step budget (default: the pipeline file's `max_steps`).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Wall-time limit in seconds (default: the pipeline file's `wall_time_s`; none for
+    /// `sarex play --loop`).
+    #[arg(long)]
+    pub wall_time: Option<f64>,
+    /// No live status area: one status line per stage every 5 s.
+    #[arg(long)]
+    pub headless: bool,
+    /// Keep the stages' files (summaries) in this directory instead of a temporary one.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// A stage parameter over the file's, `stage.key=value` (value in TOML; repeatable; e.g.
+    /// swap the policy).
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// `sarex run --profile ...`
@@ -547,21 +557,9 @@ pub struct PlayArgs {
     /// Wait for Enter before the first frame (Enter again pauses and resumes).
     #[arg(long)]
     pub start_paused: bool,
-    /// Step budget (default: the pipeline file's).
-    #[arg(long)]
-    pub max_steps: Option<u64>,
-    /// Wall-time limit in seconds (default: the file's; none with --loop).
-    #[arg(long)]
-    pub wall_time: Option<f64>,
-    /// No live status area: status lines every 5 s.
-    #[arg(long)]
-    pub headless: bool,
-    /// Keep the stages' files in this directory.
-    #[arg(long)]
-    pub run_dir: Option<PathBuf>,
-    /// A stage parameter over the file's, `stage.key=value` (e.g. swap the policy).
-    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
-    pub set: Vec<String>,
+    /// Limits, status display, run directory and parameter overrides.
+    #[command(flatten)]
+    pub control: RunControl,
     /// Record the replayed run into this MCAP file.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,

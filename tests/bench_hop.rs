@@ -1,12 +1,13 @@
 //! `sarex bench hop`: the parent/peer protocol of every transport and mode, on tiny runs.
 
-use crate::common::sarex_ok;
+use crate::common::{sarex_ok, spinning};
 
 /// Guards the bench-peer protocol: with `--quick` every size × mode row is measured for the
 /// three transports (each through a `sarex bench-peer` child), and nothing is left in shared
 /// memory under the run's prefix.
 #[test]
 fn bench_hop_quick_prints_every_row_and_leaves_no_shared_memory() {
+    let _cores = spinning();
     let out = sarex_ok(["bench", "hop", "--quick", "--json"]);
     for size in ["64 B", "4 KiB", "64 KiB", "1 MiB", "4 MiB"] {
         for mode in ["busy", "event"] {
@@ -47,6 +48,7 @@ fn bench_hop_quick_prints_every_row_and_leaves_no_shared_memory() {
 /// `--sizes` and `--modes` select rows; a size that is not measured is refused by name.
 #[test]
 fn bench_hop_selects_rows_and_refuses_an_unknown_size() {
+    let _cores = spinning();
     let out = sarex_ok(["bench", "hop", "--quick", "--sizes", "4096", "--modes", "event"]);
     assert!(out.contains("| 4 KiB | event |"), "{out}");
     for other in ["| 4 KiB | busy |", "| 64 B |", "| 1 MiB |"] {

@@ -2,7 +2,25 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
+
+/// The machine's cores, as the tests share them. A busy-polling benchmark keeps both cores
+/// of a two-core machine spinning; beside it, a recorder's tap thread can be starved for tens
+/// of milliseconds and lose samples, which fails the recording (as it must). So tests that
+/// spin hold this exclusively ([`spinning`]) and tests that record hold it shared
+/// ([`recording`]): they never overlap, and recordings still run side by side.
+static CORES: RwLock<()> = RwLock::new(());
+
+/// Held by a test whose processes busy-poll both cores.
+pub fn spinning() -> RwLockWriteGuard<'static, ()> {
+    CORES.write().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Held by a test that records a pipeline (a lost sample fails it).
+pub fn recording() -> RwLockReadGuard<'static, ()> {
+    CORES.read().unwrap_or_else(PoisonError::into_inner)
+}
 
 /// A temporary directory removed when dropped.
 pub struct Scratch {

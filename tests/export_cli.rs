@@ -13,6 +13,7 @@ use crate::pipeline_run::{pipeline, run_command};
 
 /// Runs the default pipeline (seed 1) recording into `dir/<name>.mcap`, with `extra` arguments.
 fn record(dir: &Scratch, name: &str, extra: &[&str]) -> PathBuf {
+    let _cores = crate::common::recording();
     let file = dir.path(&format!("{name}.mcap"));
     let run_dir = dir.path(&format!("{name}-run"));
     let mut command = run_command(&pipeline("default.toml"), &run_dir);

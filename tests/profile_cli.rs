@@ -130,6 +130,7 @@ fn a_delay_injected_into_one_stage_shows_in_that_stages_processing_and_end_to_en
 
 #[test]
 fn a_recordings_profile_matches_the_live_profile_of_the_same_run() {
+    let _cores = crate::common::recording();
     let dir = Scratch::new();
     let file = pipeline_copy(&dir, "default.toml", "default.toml", |t| t);
     let mcap = dir.path("run.mcap");
@@ -240,6 +241,7 @@ fn assert_report_fields(report: &Value) {
 
 #[test]
 fn the_json_report_keeps_its_field_names_and_a_damaged_recording_gives_what_was_readable() {
+    let _cores = crate::common::recording();
     let dir = Scratch::new();
     let file = pipeline_copy(&dir, "default.toml", "default.toml", |t| t);
     let mcap = dir.path("run.mcap");

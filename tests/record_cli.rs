@@ -26,6 +26,7 @@ fn channel<'a>(info: &'a serde_json::Value, topic: &str) -> &'a serde_json::Valu
 
 #[test]
 fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pipeline() {
+    let _cores = crate::common::recording();
     let dir = Scratch::new();
     let file = dir.path("run.mcap");
     let run_dir = dir.path("run");
@@ -108,6 +109,7 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
 
 #[test]
 fn record_attaches_to_a_running_pipeline_and_ctrl_c_finishes_the_file() {
+    let _cores = crate::common::recording();
     let dir = Scratch::new();
     let file = dir.path("attached.mcap");
     let run_dir = dir.path("run");
@@ -215,6 +217,7 @@ fn record_without_a_running_pipeline_says_so_and_unknown_topics_are_listed() {
 
 #[test]
 fn play_replays_the_readable_part_of_a_truncated_recording_and_says_where_it_broke() {
+    let _cores = crate::common::recording();
     let dir = Scratch::new();
     let bytes = std::fs::read(repo("recordings/default.mcap")).unwrap();
     let cut = dir.path("cut.mcap");

@@ -79,6 +79,7 @@ fn expected(path: &Path) -> Vec<serde_json::Value> {
 /// `sarex play RECORDING --as-fast-as-possible --record OUT` with `extra` arguments; returns
 /// OUT.
 fn replay(recording: &Path, dir: &Scratch, name: &str, extra: &[&str]) -> PathBuf {
+    let _cores = crate::common::recording();
     let out = dir.path(&format!("{name}.mcap"));
     let run_dir = dir.path(&format!("{name}-run"));
     let child = Command::new(env!("CARGO_BIN_EXE_sarex"))

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sarex_pipeline::{ParamOverride, Pipeline, Progress};
 
-use crate::cli::{PlayArgs, RecordingArgs, RunArgs};
+use crate::cli::{PlayArgs, RecordingArgs, RunArgs, RunControl};
 use crate::commands::check::load_or_report;
 
 /// Messages of `topics` (of those on `channel_topics`) in the recording, and its problems.
@@ -128,9 +128,9 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         present.join(", ")
     );
     // Start paused needs a run directory known in advance, for the pause file.
-    let own_run_dir = (args.start_paused && args.run_dir.is_none())
+    let own_run_dir = (args.start_paused && args.control.run_dir.is_none())
         .then(|| std::env::temp_dir().join(format!("sarex-play-{}", std::process::id())));
-    let run_dir = args.run_dir.clone().or_else(|| own_run_dir.clone());
+    let run_dir = args.control.run_dir.clone().or_else(|| own_run_dir.clone());
     if let Some(dir) = &run_dir
         && args.start_paused
     {
@@ -139,13 +139,13 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
     }
     let run = RunArgs {
         file: args.pipeline.clone(),
-        max_steps: args.max_steps,
-        // Looping runs until Ctrl-C unless a limit is given.
-        wall_time: args.wall_time.or(args.looped.then_some(1e9)),
         seed: None,
-        headless: args.headless,
-        run_dir,
-        set: args.set.clone(),
+        control: RunControl {
+            // Looping runs until Ctrl-C unless a limit is given.
+            wall_time: args.control.wall_time.or(args.looped.then_some(1e9)),
+            run_dir,
+            ..args.control.clone()
+        },
         record: args.record.clone(),
         recording: RecordingArgs {
             topics: args.record_topics.clone(),

@@ -75,11 +75,18 @@ fn options(manifest: &RunManifest, args: &RecordingArgs, path: &Path) -> anyhow:
 
 /// A finished recording is complete only when no sample was lost.
 pub fn check_report(report: &RecordReport) -> anyhow::Result<()> {
+    let lost: Vec<String> = report
+        .topics
+        .iter()
+        .filter(|t| t.lost > 0)
+        .map(|t| format!("{} {}", t.topic, t.lost))
+        .collect();
     anyhow::ensure!(
-        report.lost() == 0,
-        "the recording {} is incomplete: {} samples were lost",
+        lost.is_empty(),
+        "the recording {} is incomplete: {} samples were lost ({})",
         report.path.display(),
-        report.lost()
+        report.lost(),
+        lost.join(", ")
     );
     Ok(())
 }

@@ -25,18 +25,22 @@ pub fn run_loaded(
     progress: Option<sarex_pipeline::Progress>,
 ) -> anyhow::Result<()> {
     let wall_time = args
+        .control
         .wall_time
         .map(|s| Duration::try_from_secs_f64(s).ok().filter(|d| !d.is_zero()))
         .map(|d| d.context("--wall-time must be a positive number of seconds"))
         .transpose()?;
-    anyhow::ensure!(args.max_steps != Some(0), "--max-steps must be at least 1");
+    anyhow::ensure!(
+        args.control.max_steps != Some(0),
+        "--max-steps must be at least 1"
+    );
     let exe = std::env::current_exe().context("cannot find the sarex executable")?;
     let mut options = LaunchOptions::new(exe);
-    options.max_steps = args.max_steps;
+    options.max_steps = args.control.max_steps;
     options.wall_time = wall_time;
     options.seed = args.seed;
-    options.run_dir = args.run_dir.clone();
-    options.status = if args.headless {
+    options.run_dir = args.control.run_dir.clone();
+    options.status = if args.control.headless {
         StatusMode::Headless
     } else {
         StatusMode::Live
@@ -44,7 +48,7 @@ pub fn run_loaded(
     options.handle_signals = true;
     options.overrides = overrides;
     options.progress = progress;
-    for set in &args.set {
+    for set in &args.control.set {
         let o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
         o.check(pipeline).map_err(anyhow::Error::msg)?;
         options.overrides.push(o);
