@@ -614,29 +614,11 @@ fn stamping(n: u64) -> anyhow::Result<Stamping> {
         }
         super::median(runs)
     };
-    let stamp_ns = time(&mut |i| {
+    // What `Output::send` does to the header: the input's trace, the sequence, this hop.
+    let mut stamp = |sequence: u64, receive_ns: u64, start_ns: u64| {
         let header: &mut SampleHeader = black_box(&mut out);
         header.copy_trace_from(black_box(&input));
-        header.sequence = i;
-        let publish_ns = monotonic_ns();
-        header.push_hop(TraceHop {
-            stage: 3,
-            _reserved: 0,
-            receive_ns: input.origin_ns,
-            start_ns: input.origin_ns,
-            publish_ns,
-        });
-        black_box(header);
-    });
-    let clock_ns = time(&mut |_| {
-        black_box(monotonic_ns());
-    });
-    let hop_ns = time(&mut |i| {
-        let receive_ns = monotonic_ns();
-        let start_ns = monotonic_ns();
-        let header: &mut SampleHeader = black_box(&mut out);
-        header.copy_trace_from(black_box(&input));
-        header.sequence = i;
+        header.sequence = sequence;
         let publish_ns = monotonic_ns();
         header.push_hop(TraceHop {
             stage: 3,
@@ -646,6 +628,16 @@ fn stamping(n: u64) -> anyhow::Result<Stamping> {
             publish_ns,
         });
         black_box(header);
+    };
+    let origin_ns = input.origin_ns;
+    let stamp_ns = time(&mut |i| stamp(i, origin_ns, origin_ns));
+    let clock_ns = time(&mut |_| {
+        black_box(monotonic_ns());
+    });
+    let hop_ns = time(&mut |i| {
+        let receive_ns = monotonic_ns();
+        let start_ns = monotonic_ns();
+        stamp(i, receive_ns, start_ns);
     });
     Ok(Stamping {
         stamp_ns,
