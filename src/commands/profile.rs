@@ -27,6 +27,8 @@ const ACTION_TYPE: &str = "sarex/ActionCommand/v1";
 const STATS_TYPE: &str = "sarex/StageStats/v1";
 /// The sensor-bridge kind, whose realtime clock gives the default deadline.
 const SENSOR_KIND: &str = "sensor-bridge";
+/// How often a live profile reads the stages' stats topics, at most.
+const STATS_READ: Duration = Duration::from_millis(100);
 /// How often the live table is redrawn.
 const REDRAW: Duration = Duration::from_secs(1);
 
@@ -174,15 +176,25 @@ pub fn with_stage_drops(mut profiler: Profiler, drops: &StageDrops) -> Profiler 
 
 impl LiveProfile {
     /// Subscribes to every topic of `run` (returns once the subscribers exist) and starts
-    /// feeding their samples' headers to a profiler made with `config`.
-    pub fn start(run: &RunManifest, config: ProfilerConfig) -> anyhow::Result<LiveProfile> {
+    /// feeding their samples' headers to a profiler made with `config`. With `stage_stats`, it
+    /// also reads the stages' `stats` topics for their input drops (a launcher that reads
+    /// them itself passes `false`).
+    pub fn start(
+        run: &RunManifest,
+        config: ProfilerConfig,
+        stage_stats: bool,
+    ) -> anyhow::Result<LiveProfile> {
         let topics = crate::commands::record::manifest_topics(run);
         let stop = Arc::new(AtomicBool::new(false));
         let profiler = Arc::new(Mutex::new(Profiler::new(config)));
         let stage_drops = Arc::new(Mutex::new(StageDrops::new()));
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let prefix = run.prefix.clone();
-        let stages = run.stages.clone();
+        let stages = if stage_stats {
+            run.stages.clone()
+        } else {
+            Vec::new()
+        };
         let thread = {
             let stop = stop.clone();
             let profiler = profiler.clone();
@@ -202,9 +214,19 @@ impl LiveProfile {
                         }
                     };
                     let names: Vec<String> = taps.topics().iter().map(|t| t.name.clone()).collect();
-                    let monitor = stats_monitor(&prefix, &stages).map(std::cell::RefCell::new);
-                    let read_stats = || {
-                        if let Some(monitor) = &monitor {
+                    let monitor = (!stages.is_empty())
+                        .then(|| stats_monitor(&prefix, &stages))
+                        .flatten()
+                        .map(std::cell::RefCell::new);
+                    // Stats come twice a second: read them at most every 100 ms, not on every
+                    // wake-up of the taps.
+                    let last_read = std::cell::Cell::new(None::<Instant>);
+                    let read_stats = |force: bool| {
+                        let due = last_read.get().is_none_or(|t| t.elapsed() >= STATS_READ);
+                        if let Some(monitor) = &monitor
+                            && (force || due)
+                        {
+                            last_read.set(Some(Instant::now()));
                             let mut monitor = monitor.borrow_mut();
                             monitor.poll();
                             let mut drops = lock(&stage_drops);
@@ -220,7 +242,7 @@ impl LiveProfile {
                             Duration::from_millis(50),
                             Duration::from_millis(200),
                             &|| {
-                                read_stats();
+                                read_stats(false);
                                 stop.load(Ordering::SeqCst)
                             },
                             &mut |s| {
@@ -231,7 +253,7 @@ impl LiveProfile {
                         )
                         .map_err(|e| e.to_string());
                     // (the stages' final stats, published as they exit)
-                    read_stats();
+                    read_stats(true);
                     tapped
                 })
                 .context("cannot start the profiler's thread")?
@@ -306,7 +328,7 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
     // Installs iceoryx2's SIGINT/SIGTERM handler, which records Ctrl-C for the loop below.
     let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
-    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns, &[]))?;
+    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns, &[]), true)?;
     eprintln!(
         "profiling {} topics of `{}` (run {}); Ctrl-C to stop",
         manifest.topics.len(),
@@ -548,14 +570,14 @@ impl<'a> ProfileHook<'a> {
 impl RunHooks for ProfileHook<'_> {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
         let config = manifest_config(run, None, &self.overrides);
-        let live = LiveProfile::start(run, config).map_err(|e| format!("{e:#}"))?;
+        let live = LiveProfile::start(run, config, false).map_err(|e| format!("{e:#}"))?;
         self.live = Some(live);
         Ok(())
     }
 
     fn after_stages(&mut self) {
         if let Some(live) = self.live.take() {
-            // (the launcher's own last stats of each stage give the drops: see into_profiler)
+            // (started without stage stats: the launcher's give the drops, see into_profiler)
             self.profiler = Some(live.stop().map(|(profiler, _)| profiler));
         }
     }

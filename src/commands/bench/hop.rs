@@ -158,8 +158,8 @@ impl Rounds {
 
     /// Round trips for `transport` at `size` in `mode`: iceoryx2 costs the same at every
     /// size, ~1 µs busy-polling and ~70 µs event-driven, so a busy row affords 10⁶ round
-    /// trips (the p99 of each of its 20 blocks then rests on 500 of them); a UDS round trip grows with the size
-    /// (bounded so a full run stays near a minute).
+    /// trips (the p99 of each of its 20 blocks then rests on 500 of them); a UDS round trip
+    /// grows with the size (bounded so a full run stays near a minute).
     fn choose(transport: HopTransport, mode: HopMode, size: usize, quick: bool) -> Rounds {
         if quick {
             return Rounds { warmup: 5, timed: 20 };
@@ -348,7 +348,7 @@ pub const fn blocks(mode: HopMode) -> u64 {
 }
 
 /// The bare and the sarex hop of one row: both pooled over all blocks, and the ratio
-/// sarex/bare within each adjacent pair of blocks (measured ~40 ms apart busy-polling).
+/// sarex/bare within each adjacent pair of blocks (measured one after the other).
 struct Interleaved {
     bare: Recorder,
     sarex: Recorder,
@@ -431,6 +431,11 @@ fn bare_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
 
 fn sarex_peer<const N: usize>(args: &BenchPeerArgs) -> anyhow::Result<()> {
     ipc::sarex_peer::<N>(args)
+}
+
+/// An iceoryx2 error as the benchmark reports it: `iceoryx2: {what}: {error}`.
+fn ice<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
+    move |e| anyhow::anyhow!("iceoryx2: {what}: {e:?}")
 }
 
 /// Tells the parent the peer's ports exist.

@@ -110,12 +110,6 @@ impl Stamp {
             start_ns: origin_ns,
         }
     }
-
-    /// Marks the start of processing now.
-    pub fn started(mut self) -> Stamp {
-        self.start_ns = monotonic_ns();
-        self
-    }
 }
 
 /// A received, validated sample.

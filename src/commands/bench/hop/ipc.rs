@@ -10,12 +10,8 @@ use iceoryx2::prelude::*;
 use sarex_ipc_types::{Validate, loan_default};
 use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
 
-use super::{Blob, PEER_TIMEOUT, Peer, Recorder, STOP, Setup, measurement_name, say_ready};
+use super::{Blob, PEER_TIMEOUT, Peer, Recorder, STOP, Setup, ice, measurement_name, say_ready};
 use crate::cli::{BenchPeerArgs, HopMode, HopTransport};
-
-fn ice<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
-    move |e| anyhow::anyhow!("iceoryx2: {what}: {e:?}")
-}
 
 /// One side's bare ports: a publisher on `out`, a subscriber on `in`, and in event mode a
 /// notifier and a listener on their `.event` services. No user header.

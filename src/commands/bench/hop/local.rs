@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use sarex_ipc_types::{SampleHeader, Validate, loan_default};
 use sarex_stage_runtime::{Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, pubsub_service};
 
-use super::Blob;
+use super::{Blob, ice};
 
 /// The smallest payload of the suite (64 bytes).
 type Small = Blob<48>;
@@ -26,10 +26,6 @@ pub struct LocalHop {
     pub bare_sarex_settings_ns: f64,
     /// `Output::loan`/`send` and `Input::receive` + `Received::stamp`: a stage's hop.
     pub sarex_ns: f64,
-}
-
-fn ice<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
-    move |e| anyhow::anyhow!("iceoryx2: {what}: {e:?}")
 }
 
 /// A publisher and a subscriber of one service, in this process.
