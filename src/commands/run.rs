@@ -9,6 +9,7 @@ use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
 use crate::commands::profile::{Hooks, ProfileHook};
 use crate::commands::record::{RecordHook, check_report};
+use sarex_record::codec::{PayloadVisitor, Recordable, visit_type};
 
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
@@ -61,7 +62,9 @@ pub fn run_loaded(
         true => Some(ProfileHook::new(&args.profiling)?.with_overrides(options.overrides.clone())),
         false => None,
     };
-    let mut hooks = Hooks(Vec::new());
+    let mut services = ServiceHold::default();
+    // (first: the services exist before the recorder and the profiler subscribe)
+    let mut hooks = Hooks(vec![&mut services]);
     if let Some(hook) = record.as_mut() {
         hooks.0.push(hook);
     }
@@ -82,4 +85,52 @@ pub fn run_loaded(
     profiled?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
+}
+
+/// Launcher hooks that create every data topic's services before the first stage starts and
+/// hold them until the last has stopped (see [`sarex_stage_runtime::topic_services`]): a
+/// stage killed during its start-up then never leaves a half-created service behind that its
+/// restart could not open. A topic of a type sarex does not know is left to its stages.
+#[derive(Default)]
+pub struct ServiceHold {
+    // Field order is drop order: the services before their node.
+    held: Vec<Box<dyn std::any::Any>>,
+    node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
+}
+
+/// Opens one topic's services as the payload type the visit names.
+struct Hold<'a> {
+    node: &'a iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    topic: &'a str,
+}
+
+impl PayloadVisitor for Hold<'_> {
+    type Output = Result<Box<dyn std::any::Any>, sarex_stage_runtime::RuntimeError>;
+    fn visit<P: Recordable>(self) -> Self::Output {
+        let services = sarex_stage_runtime::topic_services::<P>(self.node, self.topic)?;
+        Ok(Box::new(services))
+    }
+}
+
+impl sarex_pipeline::RunHooks for ServiceHold {
+    fn before_stages(&mut self, run: &sarex_pipeline::RunManifest) -> Result<(), String> {
+        let node = sarex_stage_runtime::run_node(&run.prefix, "sarex-services").map_err(|e| e.to_string())?;
+        for topic in &run.topics {
+            let hold = Hold {
+                node: &node,
+                topic: &topic.topic,
+            };
+            if let Some(services) = visit_type(&topic.type_name, hold) {
+                let services = services.map_err(|e| format!("services of `{}`: {e}", topic.topic))?;
+                self.held.push(services);
+            }
+        }
+        self.node = Some(node);
+        Ok(())
+    }
+
+    fn after_stages(&mut self) {
+        self.held.clear();
+        self.node = None;
+    }
 }

@@ -60,6 +60,24 @@ fn event(
         .map_err(ipc(&name))
 }
 
+/// A topic's two services — publish-subscribe and its event service — with the settings every
+/// side uses, opened or created; they exist as long as this is held.
+pub type TopicServices<T> = (
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, SampleHeader>,
+    iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+);
+
+/// Opens or creates both services of topic `service` ([`TopicServices`]). The launcher holds
+/// every topic's for the whole run, so each exists before the first stage starts: a stage
+/// killed while *creating* a service would leave it half-made, and nobody could open it
+/// after (iceoryx2: `HangsInCreation`); opening one is safe to interrupt.
+pub fn topic_services<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    service: &str,
+) -> Result<TopicServices<T>, RuntimeError> {
+    Ok((pubsub_service::<T>(node, service)?, event(node, service)?))
+}
+
 /// A tool's subscriber to a topic, and the listener its publishers notify.
 pub type Subscription<T> = (Subscriber<ipc::Service, T, SampleHeader>, Listener<ipc::Service>);
 
