@@ -226,6 +226,22 @@ fn jsonl_export_has_a_line_per_message_and_no_times_unless_asked() {
         by_topic(&text),
         by_topic(&std::fs::read_to_string(&again_lines).unwrap()),
     );
+    let frames = |lines: &[(String, String)]| -> BTreeMap<String, Vec<u64>> {
+        let mut frames: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+        for (topic, line) in lines {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            frames
+                .entry(topic.clone())
+                .or_default()
+                .push(v["frame"].as_u64().unwrap());
+        }
+        frames
+    };
+    assert_eq!(
+        frames(&a),
+        frames(&b),
+        "the frames of each topic in two runs of seed 1"
+    );
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert!(x == y, "two runs of seed 1 differ at a `{}` message", x.0);

@@ -7,7 +7,9 @@
 //! 2. removes the iceoryx2 resources of dead processes ([`clean_stale_resources`]);
 //! 3. starts every stage, in file order, as a child process in its own process group, with no
 //!    shell and stdin closed (see the crate docs for the command line); each line a child
-//!    writes to stdout or stderr is printed to the same stream prefixed `[stage] `;
+//!    writes to stdout or stderr is printed to the same stream prefixed `[stage] `. The
+//!    source starts last, once every other stage has published stats (so its ports exist),
+//!    or after [`LaunchOptions::source_wait`];
 //! 4. subscribes to every stage's `"{stage}.stats"` topic and shows per stage its state, rate,
 //!    latency p50/p99, drops and restarts ([`StatusMode`]);
 //! 5. supervises: when a child exits, its [`crate::RestartPolicy`] decides
@@ -67,6 +69,8 @@ pub const LIVE_STATUS_PERIOD: Duration = Duration::from_millis(500);
 pub const HEADLESS_STATUS_PERIOD: Duration = Duration::from_secs(5);
 /// A stage that publishes no stats counts as running after this long alive.
 const RUNNING_AFTER: Duration = Duration::from_secs(1);
+/// How long the source waits for the other stages to report running before it starts anyway.
+pub const SOURCE_WAIT: Duration = Duration::from_secs(5);
 /// The supervision loop's period.
 const TICK: Duration = Duration::from_millis(20);
 /// How long to wait after the stop for the children's last output lines.
@@ -110,6 +114,8 @@ pub struct LaunchOptions {
     pub status: StatusMode,
     /// Time between SIGTERM and SIGKILL when stopping.
     pub grace: Duration,
+    /// How long the source waits for every other stage to report running ([`SOURCE_WAIT`]).
+    pub source_wait: Duration,
     /// Whether SIGINT and SIGTERM to this process stop the run (as interrupted). This installs
     /// iceoryx2's process-wide signal handler; leave it off in a library or a test.
     pub handle_signals: bool,
@@ -202,6 +208,7 @@ impl LaunchOptions {
             run_dir: None,
             status: StatusMode::Live,
             grace: DEFAULT_GRACE,
+            source_wait: SOURCE_WAIT,
             handle_signals: false,
             interrupt: None,
             overrides: Vec::new(),
@@ -287,6 +294,8 @@ impl fmt::Display for Outcome {
 /// What a stage is doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StageState {
+    /// Not started yet: the source waits for the other stages (or the run ended first).
+    NotStarted,
     /// Started; no stats yet and alive for less than a second.
     Starting,
     /// Running (publishing stats, or alive for a second).
@@ -304,6 +313,7 @@ pub enum StageState {
 impl fmt::Display for StageState {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.pad(match self {
+            StageState::NotStarted => "not started",
             StageState::Starting => "starting",
             StageState::Running => "running",
             StageState::Restarting => "restarting",
@@ -642,12 +652,16 @@ fn supervise(
     deadline: Instant,
 ) -> Ending {
     let source = pipeline.source().map(|s| s.index);
-    for index in 0..children.slots.len() {
+    // The source starts last, once every other stage has reported running (its ports exist).
+    // Started first, its first frame would reach subscribers that join later only as history,
+    // on its next connection refresh, so which stage saw which frame first would be timing.
+    for index in (0..children.slots.len()).filter(|&i| Some(i) != source) {
         if let Err(e) = children.start(index) {
             out.note(&format!("cannot start `{}`: {e}", children.slots[index].name));
             return Ending::Failed(index);
         }
     }
+    let mut source_waits = source.map(|index| (index, Instant::now() + options.source_wait));
     let mut next_status = Instant::now();
     loop {
         children.print_output(out, TICK);
@@ -745,8 +759,32 @@ fn supervise(
                 .as_ref()
                 .and_then(|m| m.latest(index))
                 .is_some_and(|(stats, at)| *at >= since && stats.state >= 1);
+            slot.reported |= stats_since_start;
             if stats_since_start || now.duration_since(since) >= RUNNING_AFTER {
                 slot.state = StageState::Running;
+            }
+        }
+        if let Some((index, give_up)) = source_waits {
+            let waiting: Vec<&str> = children
+                .slots
+                .iter()
+                .filter(|s| s.index != index && !s.reported && s.state != StageState::Exited)
+                .map(|s| s.name.as_str())
+                .collect();
+            if waiting.is_empty() || monitor.is_none() || now >= give_up {
+                if !waiting.is_empty() && monitor.is_some() {
+                    out.note(&format!(
+                        "starting the source `{}` although {} did not report running within {:.1} s",
+                        children.slots[index].name,
+                        waiting.join(", "),
+                        options.source_wait.as_secs_f64()
+                    ));
+                }
+                if let Err(e) = children.start(index) {
+                    out.note(&format!("cannot start `{}`: {e}", children.slots[index].name));
+                    return Ending::Failed(index);
+                }
+                source_waits = None;
             }
         }
         if now >= next_status {
@@ -817,6 +855,8 @@ struct Slot {
     restarts: u32,
     consecutive: u32,
     started_at: Option<Instant>,
+    /// Its current process has published stats (so its ports exist).
+    reported: bool,
     restart_at: Option<Instant>,
     last_exit: Option<ExitStatus>,
     error: Option<String>,
@@ -833,10 +873,11 @@ impl Slot {
             args,
             policy,
             child: None,
-            state: StageState::Starting,
+            state: StageState::NotStarted,
             restarts: 0,
             consecutive: 0,
             started_at: None,
+            reported: false,
             restart_at: None,
             last_exit: None,
             error: None,
@@ -951,6 +992,7 @@ impl Children {
         };
         slot.pids.push(child.id());
         slot.started_at = Some(Instant::now());
+        slot.reported = false;
         slot.restart_at = None;
         slot.state = StageState::Starting;
         if let Some(stdout) = child.stdout.take()

@@ -89,6 +89,8 @@ impl Setup {
         options.status = StatusMode::Quiet;
         options.run_dir = Some(self.run_dir.clone());
         options.grace = Duration::from_secs(2);
+        // (most fake stages publish no stats: the source would wait for them in vain)
+        options.source_wait = Duration::ZERO;
         options
     }
 
@@ -258,8 +260,13 @@ fn a_failure_under_the_never_policy_fails_the_run() {
     assert_eq!(stage_report(&report, "crashy").state, StageState::Failed);
     assert_eq!(stage_report(&report, "crashy").restarts, 0);
     assert_eq!(code(&report, "crashy"), Some(7));
-    // the source was stopped, not left running
-    assert_eq!(stage_report(&report, "sensor").state, StageState::Stopped);
+    // the source was stopped, not left running (or, as it starts once the others have
+    // reported running, never started)
+    let sensor = stage_report(&report, "sensor").state;
+    assert!(
+        matches!(sensor, StageState::Stopped | StageState::NotStarted),
+        "{sensor:?}"
+    );
     assert!(report.to_string().contains("stage `crashy` failed"), "{report}");
 }
 
@@ -536,4 +543,33 @@ fn stale_resources_of_a_dead_launcher_are_removed_and_live_ones_kept() {
     }
     assert!(prefixed_entries(&dead).is_empty());
     assert!(live_kept, "a prefix of a live launcher must not be touched");
+}
+
+#[test]
+fn the_source_starts_once_the_other_stages_report_running() {
+    let setup = Setup::new(&[
+        source("exit_after_ms = 100"),
+        stage("slow", "", "publish_stats = true\nstats_after_ms = 400"),
+    ]);
+    let mut options = setup.options();
+    options.source_wait = Duration::from_secs(30);
+    let report = join(setup.launch(options));
+    assert_eq!(report.outcome, Outcome::EpisodeEnd);
+    let (slow, sensor) = (setup.start_times("slow")[0], setup.start_times("sensor")[0]);
+    assert!(
+        sensor >= slow + 400_000_000,
+        "the source started {} ms after `slow`, before its first stats",
+        (sensor as i128 - slow as i128) / 1_000_000
+    );
+}
+
+#[test]
+fn the_source_waits_at_most_source_wait_for_a_stage_that_never_reports() {
+    let setup = Setup::new(&[source("exit_after_ms = 100"), stage("mute", "", "")]);
+    let mut options = setup.options();
+    options.source_wait = Duration::from_millis(300);
+    let report = join(setup.launch(options));
+    assert_eq!(report.outcome, Outcome::EpisodeEnd);
+    let (mute, sensor) = (setup.start_times("mute")[0], setup.start_times("sensor")[0]);
+    assert!(sensor >= mute + 300_000_000, "the source did not wait");
 }

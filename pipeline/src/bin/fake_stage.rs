@@ -15,6 +15,7 @@
 //! publish_stats = false  # true: publish StageStats on "<S>.stats" every 100 ms (rate_hz = 10,
 //!                        # latency p50 = 1 ms, p99 = 2 ms, dropped = the sample count);
 //!                        # after the third, <run-dir>/<S>.stats-sent appears
+//! stats_after_ms = 0     # the first stats only this long after the start
 //! summary = { steps = 12, detected = ["cup"] }   # written to <run-dir>/<S>.summary.json on exit
 //! ```
 //!
@@ -147,9 +148,10 @@ fn run() -> Result<u8, String> {
         Some(true) => Some(StatsPublisher::new(&args)?),
         _ => None,
     };
-    let mut next_stats = Instant::now();
-    let mut sent = 0;
     let started = Instant::now();
+    let mut next_stats =
+        started + Duration::from_millis(int(&behaviour, "stats_after_ms").unwrap_or(0).max(0) as u64);
+    let mut sent = 0;
     loop {
         if let Some(stats) = &stats
             && Instant::now() >= next_stats

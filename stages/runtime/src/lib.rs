@@ -28,7 +28,8 @@ mod stats;
 pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, walk};
 pub use config::{ConfigError, InputSpec, StageConfig};
 pub use ports::{
-    Input, Loaned, Output, Received, Stamp, TopicServices, pubsub_service, subscribe, topic_services,
+    Input, Loaned, Output, Received, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
+    topic_services,
 };
 pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, run_node};
 pub use stats::Counters;

@@ -23,9 +23,26 @@ fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
     ServiceName::new(name).map_err(ipc("service name"))
 }
 
+/// The deepest queue a subscriber to a topic of payload `T` may ask for: a stage's input
+/// takes at most 8 of it; a tool (recorder, profiler) takes all of it.
+/// Small samples get a deep queue, so that a recorder starved of CPU for a while (a loaded
+/// machine, a fast replay) takes every one of them; 8 large ones already hold megabytes.
+pub const fn max_buffer<T>() -> usize {
+    const QUEUE_BYTES: usize = 512 * 1024;
+    const DEEPEST: usize = 256;
+    let fit = QUEUE_BYTES / (size_of::<T>() + size_of::<SampleHeader>());
+    if fit < MAX_BUFFER {
+        MAX_BUFFER
+    } else if fit > DEEPEST {
+        DEEPEST
+    } else {
+        fit
+    }
+}
+
 /// The publish-subscribe service `name` with the settings every sarex side uses (user header
-/// [`SampleHeader`], history 1, queues of up to 8): what stages, tools and the transport
-/// benchmark open.
+/// [`SampleHeader`], history 1, queues of up to [`max_buffer`]): what stages, tools and the
+/// transport benchmark open.
 pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
@@ -37,7 +54,7 @@ pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
         .publish_subscribe::<T>()
         .user_header::<SampleHeader>()
         .history_size(1)
-        .subscriber_max_buffer_size(MAX_BUFFER)
+        .subscriber_max_buffer_size(max_buffer::<T>())
         .subscriber_max_borrowed_samples(MAX_BORROWED)
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_publishers(MAX_PUBLISHERS)
@@ -83,8 +100,8 @@ pub type Subscription<T> = (Subscriber<ipc::Service, T, SampleHeader>, Listener<
 
 /// A subscriber to a run's topic for a tool that is not a stage (a recorder, a profiler):
 /// the publish-subscribe service `service` opened with the run's settings, with a queue of
-/// `buffer` samples (at most the service's maximum, 8), and a listener on its event service
-/// to wait on.
+/// `buffer` samples (at most the service's maximum, [`max_buffer`]), and a listener on its
+/// event service to wait on.
 pub fn subscribe<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     service: &str,
@@ -92,7 +109,7 @@ pub fn subscribe<T: Debug + ZeroCopySend + 'static>(
 ) -> Result<Subscription<T>, RuntimeError> {
     let subscriber = pubsub_service::<T>(node, service)?
         .subscriber_builder()
-        .buffer_size(buffer.clamp(1, MAX_BUFFER))
+        .buffer_size(buffer.clamp(1, max_buffer::<T>()))
         .create()
         .map_err(ipc(service))?;
     let listener = event(node, service)?

@@ -287,3 +287,50 @@ fn a_recycled_loan_keeps_the_bulk_cells_and_resets_the_small_fields() {
     }
     assert_eq!(leftovers(&prefix), Vec::<String>::new());
 }
+
+#[test]
+fn a_tool_queues_every_small_sample_a_stage_keeps_its_last_eight() {
+    // (the queue depth is the bytes budget over the chunk, within 8..=256)
+    let chunk = |payload: usize| payload + std::mem::size_of::<sarex_ipc_types::SampleHeader>();
+    assert_eq!(sarex_stage_runtime::max_buffer::<RobotPose>(), 256);
+    assert_eq!(
+        sarex_stage_runtime::max_buffer::<Detections>(),
+        (512 * 1024 / chunk(std::mem::size_of::<Detections>())).min(256)
+    );
+    assert_eq!(sarex_stage_runtime::max_buffer::<[u8; 200_000]>(), 8);
+
+    let prefix = prefix("q");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let config =
+            StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.pose", 100);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<RobotPose>::open(&mut sink, "in").unwrap();
+        let tool_node = sarex_stage_runtime::run_node(&prefix, "tool").unwrap();
+        let (tool, _listener) =
+            sarex_stage_runtime::subscribe::<RobotPose>(&tool_node, "src.pose", usize::MAX).unwrap();
+        let mut source = Runtime::new(StageConfig::new("src", 0, &prefix, dir.path().into())).unwrap();
+        let mut out = Output::<RobotPose>::create(&mut source, "pose").unwrap();
+        for frame in 0..200 {
+            out.publish(&mut source, &Stamp::origin(frame, monotonic_ns()), |_| Ok(()))
+                .unwrap();
+        }
+        let mut frames = Vec::new();
+        while let Some(sample) = tool.receive().unwrap() {
+            frames.push(sample.user_header().frame);
+        }
+        assert_eq!(frames, (0..200).collect::<Vec<u64>>(), "the tool lost samples");
+        let mut kept = Vec::new();
+        while let Some(sample) = input.receive(&mut sink).unwrap() {
+            kept.push(sample.header().frame);
+        }
+        assert_eq!(
+            kept,
+            (192..200).collect::<Vec<u64>>(),
+            "a stage input holds at most 8"
+        );
+    }
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
