@@ -35,6 +35,10 @@ pub struct RecordOptions {
     /// Also write the Foxglove-viewable channels derived from each topic
     /// ([`crate::foxglove`]); the writer thread converts, the tap thread is unchanged.
     pub foxglove: bool,
+    /// The recorder starts before the run's stages: every topic's first sample has sequence
+    /// 0, so a missing first sample counts as lost too (attached to a running pipeline, a
+    /// topic starts wherever the recorder finds it).
+    pub from_start: bool,
 }
 
 /// Why recording failed.
@@ -254,12 +258,16 @@ impl Recorder {
             let messages = messages.clone();
             let prefix = options.prefix.clone();
             let topics = options.topics.clone();
+            let from_start = options.from_start;
             std::thread::Builder::new()
                 .name("recorder-tap".into())
                 .spawn(move || {
                     let node_name = format!("recorder{}", std::process::id());
                     let mut taps = match Taps::open(&prefix, &node_name, &topics) {
-                        Ok(taps) => {
+                        Ok(mut taps) => {
+                            if from_start {
+                                taps.expect_from_start();
+                            }
                             let _ = ready_tx.send(Ok(()));
                             taps
                         }

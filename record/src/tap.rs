@@ -35,6 +35,8 @@ trait ErasedTap {
     /// Hands every queued sample to `sink`; returns how many.
     fn drain(&mut self, topic: usize, sink: &mut dyn FnMut(&Tapped<'_>)) -> Result<usize, RuntimeError>;
     fn lost(&self) -> u64;
+    /// The next sample must have sequence 0 (its publisher starts after this).
+    fn expect_from_start(&mut self);
 }
 
 struct TypedTap<P: Recordable> {
@@ -73,6 +75,10 @@ impl<P: Recordable> ErasedTap for TypedTap<P> {
 
     fn lost(&self) -> u64 {
         self.lost
+    }
+
+    fn expect_from_start(&mut self) {
+        self.next_sequence = Some(0);
     }
 }
 
@@ -212,6 +218,14 @@ impl Taps {
             }
         }
         Ok(())
+    }
+
+    /// For taps opened before the topics' publishers exist: a topic whose first sample is
+    /// not sequence 0 has lost the ones before it.
+    pub fn expect_from_start(&mut self) {
+        for tap in &mut self.taps {
+            tap.expect_from_start();
+        }
     }
 
     /// Samples lost per topic so far (gaps in the topics' sequence numbers).

@@ -254,6 +254,7 @@ fn attempt(
         compression,
         provenance: Provenance::default(),
         foxglove: false,
+        from_start: true,
     });
     let recorder = match recorder {
         Ok(r) => r,

@@ -52,7 +52,12 @@ pub fn select_topics(manifest: &RunManifest, wanted: &[String]) -> anyhow::Resul
     Ok(chosen)
 }
 
-fn options(manifest: &RunManifest, args: &RecordingArgs, path: &Path) -> anyhow::Result<RecordOptions> {
+fn options(
+    manifest: &RunManifest,
+    args: &RecordingArgs,
+    path: &Path,
+    from_start: bool,
+) -> anyhow::Result<RecordOptions> {
     Ok(RecordOptions {
         prefix: manifest.prefix.clone(),
         topics: select_topics(manifest, &args.topics)?,
@@ -70,6 +75,7 @@ fn options(manifest: &RunManifest, args: &RecordingArgs, path: &Path) -> anyhow:
             extra: [("run".to_owned(), manifest.id.clone())].into(),
         },
         foxglove: args.foxglove,
+        from_start,
     })
 }
 
@@ -115,7 +121,7 @@ impl<'a> RecordHook<'a> {
 
 impl RunHooks for RecordHook<'_> {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
-        let options = options(run, self.args, self.path).map_err(|e| format!("{e:#}"))?;
+        let options = options(run, self.args, self.path, true).map_err(|e| format!("{e:#}"))?;
         let recorder = Recorder::start(options).map_err(|e| format!("recorder: {e}"))?;
         self.recorder = Some(recorder);
         Ok(())
@@ -150,7 +156,7 @@ pub fn until_stopped(manifest: &RunManifest, mut tick: impl FnMut()) {
 /// `sarex record`: until Ctrl-C, or until the run ends.
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
-    let options = options(&manifest, &args.recording, &args.output)?;
+    let options = options(&manifest, &args.recording, &args.output, false)?;
     let topics = options.topics.len();
     let recorder = Recorder::start(options).context("recorder")?;
     eprintln!(
