@@ -20,6 +20,7 @@ use sarex_ipc_types::{
     MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame, SemanticState,
     StageStats, TargetEstimate, TargetEstimates, Validate, ValueGrid,
 };
+use sarex_stage_runtime::{Loaned, Output, RuntimeError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -79,6 +80,24 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
     fn fill(&mut self, wire: Self::Wire<'_>) -> Result<(), CodecError>;
     /// The owned wire form as a [`Decoded`].
     fn decoded(wire: Self::Wire<'static>) -> Decoded;
+    /// A sample of `output` to [`fill`](Recordable::fill): zeroed, except for the
+    /// megabyte payloads, whose bulk arrays are left as they are
+    /// ([`Output::loan_recycled`]): `fill` writes every entry the size fields declare.
+    fn loan_to_fill(output: &Output<Self>) -> Result<Loaned<Self>, RuntimeError>
+    where
+        Self: Sized,
+    {
+        output.loan()
+    }
+}
+
+/// [`Recordable::loan_to_fill`] for a [`sarex_ipc_types::Recyclable`] payload.
+macro_rules! recycled_loan_to_fill {
+    () => {
+        fn loan_to_fill(output: &Output<Self>) -> Result<Loaned<Self>, RuntimeError> {
+            output.loan_recycled()
+        }
+    };
 }
 
 /// Appends the encoding of `header` and `payload` to `out`.
@@ -266,6 +285,8 @@ pub struct DepthWire<'a> {
 }
 
 impl Recordable for DepthFrame {
+    recycled_loan_to_fill!();
+
     fn decoded(wire: Self::Wire<'static>) -> Decoded {
         Decoded::Depth(wire)
     }
@@ -312,6 +333,8 @@ pub struct SegmentationWire<'a> {
 }
 
 impl Recordable for SegmentationFrame {
+    recycled_loan_to_fill!();
+
     fn decoded(wire: Self::Wire<'static>) -> Decoded {
         Decoded::Segmentation(wire)
     }
@@ -410,6 +433,8 @@ pub struct MapWire<'a> {
 }
 
 impl Recordable for OccupancyMap {
+    recycled_loan_to_fill!();
+
     fn decoded(wire: Self::Wire<'static>) -> Decoded {
         Decoded::Map(wire)
     }
@@ -565,6 +590,8 @@ pub struct BasisWire<'a> {
 }
 
 impl Recordable for BasisMaps {
+    recycled_loan_to_fill!();
+
     fn decoded(wire: Self::Wire<'static>) -> Decoded {
         Decoded::Basis(wire)
     }
@@ -679,6 +706,8 @@ pub struct ValueGridWire<'a> {
 }
 
 impl Recordable for ValueGrid {
+    recycled_loan_to_fill!();
+
     fn decoded(wire: Self::Wire<'static>) -> Decoded {
         Decoded::Values(wire)
     }

@@ -57,7 +57,7 @@ struct Typed<P: Recordable>(Output<P>);
 
 impl<P: Recordable> ErasedOutput for Typed<P> {
     fn publish(&mut self, rt: &mut Runtime, stamp: &Stamp, data: &[u8]) -> Result<bool, RuntimeError> {
-        let mut loaned = self.0.loan()?;
+        let mut loaned = P::loan_to_fill(&self.0)?;
         let decoded = codec::decode_into(data, loaned.payload_mut())
             .map_err(|e| e.to_string())
             .and_then(|_| loaned.payload_mut().validate().map_err(|e| e.to_string()));
