@@ -7,6 +7,7 @@
 //! estimates each target's position over the sensor's field of view (a fixed grid of depth
 //! pixels back-projected to 3-D, "3d" metric, the arg-max of eq. 3.6).
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use sarex_core::costmap::{self, Basis};
@@ -16,7 +17,7 @@ use sarex_ipc_types::{
     BasisMaps, CELL_FREE, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_TARGETS, OccupancyMap, SemanticState,
     TargetEstimate, TargetEstimates, validate_capacity,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Input, Output, Received, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
 /// The stage's parameters.
@@ -270,6 +271,15 @@ pub fn fov_estimates(
         .collect()
 }
 
+/// Depth frames the stage keeps (below the subscriber's borrow limit, 4).
+const DEPTHS_KEPT: usize = 3;
+
+/// Of `kept` (oldest first), the one of `frame`; else the nearest: the newest older one, or the
+/// oldest when every one kept is newer (the states lag by more than the ring holds).
+fn frame_or_nearest<T>(kept: &VecDeque<T>, frame_of: impl Fn(&T) -> u64, frame: u64) -> Option<&T> {
+    kept.iter().rev().find(|d| frame_of(d) <= frame).or(kept.front())
+}
+
 /// Runs the stage: one basis per semantic state (with the latest map).
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
@@ -281,7 +291,9 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut basis_out = Output::<BasisMaps>::create(&mut rt, "basis")?;
     let mut targets_out = Output::<TargetEstimates>::create(&mut rt, "targets")?;
     let mut map = None;
-    let mut depth = None;
+    // The newest few depth frames: a state's field-of-view estimate uses the depth of its own
+    // frame (a newer one may have arrived while the state was being made).
+    let mut depths: VecDeque<Received<DepthFrame>> = VecDeque::new();
     let mut pending = None;
     let mut cache: Option<(BasisKey, Basis, Vec<usize>)> = None;
     let mut rebuilt = 0u64;
@@ -290,10 +302,17 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         if let Some(m) = map_in.latest(rt)? {
             map = Some(m);
         }
-        if let Some(input) = depth_in.as_mut()
-            && let Some(d) = input.latest(rt)?
-        {
-            depth = Some(d);
+        if let Some(input) = depth_in.as_mut() {
+            loop {
+                // (held samples count against the subscriber's borrow limit of 4)
+                if depths.len() >= DEPTHS_KEPT {
+                    depths.pop_front();
+                }
+                match input.receive(rt)? {
+                    Some(d) => depths.push_back(d),
+                    None => break,
+                }
+            }
         }
         if let Some(s) = state_in.latest(rt)? {
             pending = Some(s);
@@ -327,7 +346,8 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         fill_basis(out.payload_mut(), basis, targets, map.payload(), done)?;
         basis_out.send(rt, &stamp, out)?;
         rt.set_summary("basis_rebuilt", rebuilt.into());
-        if let Some(d) = depth.as_ref() {
+        let depth = frame_or_nearest(&depths, |d| d.header().frame, state.header().frame);
+        if let Some(d) = depth {
             let targets = cache.as_ref().map(|(_, _, t)| t.clone()).unwrap_or_default();
             let estimates = fov_estimates(&model, &params, s, d.payload(), &targets);
             targets_out.publish(rt, &stamp, |out| {
@@ -340,4 +360,19 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         pending = None;
         Ok(Flow::Continue)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_gets_the_depth_of_its_own_frame_else_the_nearest_kept() {
+        let kept: VecDeque<u64> = [4, 5, 6].into();
+        let pick = |frame| frame_or_nearest(&kept, |&f| f, frame).copied();
+        assert_eq!(pick(5), Some(5), "its own frame, though 6 is newer");
+        assert_eq!(pick(9), Some(6), "its own is late: the newest older");
+        assert_eq!(pick(2), Some(4), "all kept are newer: the oldest");
+        assert_eq!(frame_or_nearest(&VecDeque::<u64>::new(), |&f| f, 3), None);
+    }
 }
