@@ -751,16 +751,15 @@ fn supervise(
             monitor.poll();
         }
         for (index, slot) in children.slots.iter_mut().enumerate() {
-            if slot.state != StageState::Starting {
-                continue;
-            }
-            let since = slot.started_at.unwrap_or(now);
-            let stats_since_start = monitor
+            let Some(since) = slot.started_at else { continue };
+            // (also once it counts as running by the time alive alone)
+            slot.reported |= monitor
                 .as_ref()
                 .and_then(|m| m.latest(index))
                 .is_some_and(|(stats, at)| *at >= since && stats.state >= 1);
-            slot.reported |= stats_since_start;
-            if stats_since_start || now.duration_since(since) >= RUNNING_AFTER {
+            if slot.state == StageState::Starting
+                && (slot.reported || now.duration_since(since) >= RUNNING_AFTER)
+            {
                 slot.state = StageState::Running;
             }
         }

@@ -549,17 +549,22 @@ fn stale_resources_of_a_dead_launcher_are_removed_and_live_ones_kept() {
 fn the_source_starts_once_the_other_stages_report_running() {
     let setup = Setup::new(&[
         source("exit_after_ms = 100"),
-        stage("slow", "", "publish_stats = true\nstats_after_ms = 400"),
+        // (later than the second after which a stage counts as running without stats)
+        stage("slow", "", "publish_stats = true\nstats_after_ms = 1300"),
     ]);
     let mut options = setup.options();
     options.source_wait = Duration::from_secs(30);
     let report = join(setup.launch(options));
     assert_eq!(report.outcome, Outcome::EpisodeEnd);
     let (slow, sensor) = (setup.start_times("slow")[0], setup.start_times("sensor")[0]);
+    let after_ms = (sensor as i128 - slow as i128) / 1_000_000;
     assert!(
-        sensor >= slow + 400_000_000,
-        "the source started {} ms after `slow`, before its first stats",
-        (sensor as i128 - slow as i128) / 1_000_000
+        after_ms >= 1300,
+        "the source started {after_ms} ms after `slow`, before its first stats"
+    );
+    assert!(
+        after_ms < 15_000,
+        "the source waited {after_ms} ms: the stats were missed"
     );
 }
 
