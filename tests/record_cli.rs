@@ -92,6 +92,15 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
         (1..=frames).contains(&values),
         "{values} value grids for {frames} frames"
     );
+    // Every sample each stage sent is in the file, by the stages' own per-output counts.
+    for stage in STAGES {
+        let sent = summary(&run_dir, stage)["sent"].as_object().unwrap().clone();
+        assert!(!sent.is_empty(), "{stage} sent nothing");
+        for (output, n) in sent {
+            let topic = format!("{stage}.{output}");
+            assert_eq!(channel(&info, &topic)["messages"].as_u64(), n.as_u64(), "{topic}");
+        }
+    }
     // What a reader needs: the pipeline file and the run.
     assert_eq!(info["attachments"][0]["name"], "pipeline.toml");
     assert_eq!(info["metadata"][0]["name"], "sarex.run");

@@ -97,6 +97,30 @@ pub fn check_report(report: &RecordReport) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A recording made from the start of a run (`--record`) holds every sample each stage sent:
+/// the topic's count in the file against the `sent` count in the stage's summary. This also
+/// catches what sequence gaps cannot, a topic's last samples. Stages that restarted (their
+/// summary counts only the last process) or wrote no summary are not checked.
+pub fn check_complete(recording: &RecordReport, run: &sarex_pipeline::RunReport) -> anyhow::Result<()> {
+    let short: Vec<String> = recording
+        .topics
+        .iter()
+        .filter_map(|t| {
+            let (stage, output) = t.topic.split_once('.')?;
+            let stage = run.stages.iter().find(|s| s.name == stage && s.restarts == 0)?;
+            let sent = stage.summary.as_ref()?.get("sent")?.get(output)?.as_u64()?;
+            (t.messages < sent).then(|| format!("{} {} of {sent}", t.topic, t.messages))
+        })
+        .collect();
+    anyhow::ensure!(
+        short.is_empty(),
+        "the recording {} is incomplete: it holds fewer samples than the stages sent ({})",
+        recording.path.display(),
+        short.join(", ")
+    );
+    Ok(())
+}
+
 /// The recorder as launcher hooks: subscribes before the first stage starts, stops after the
 /// last has exited.
 pub struct RecordHook<'a> {
@@ -169,4 +193,76 @@ pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     let report = recorder.stop().context("recorder")?;
     print!("{report}");
     check_report(&report)
+}
+
+#[cfg(test)]
+mod tests {
+    use sarex_pipeline::{Outcome, RunReport, StageReport, StageState};
+    use sarex_record::recorder::TopicReport;
+
+    use super::*;
+
+    fn stage(name: &str, restarts: u32, sent: serde_json::Value) -> StageReport {
+        let mut summary = serde_json::Map::new();
+        summary.insert("sent".into(), sent);
+        StageReport {
+            name: name.into(),
+            state: StageState::Stopped,
+            restarts,
+            last_exit: None,
+            pids: Vec::new(),
+            error: None,
+            summary: Some(summary),
+            summary_error: None,
+            last_stats: None,
+        }
+    }
+
+    fn recorded(topics: &[(&str, u64)]) -> RecordReport {
+        RecordReport {
+            path: "run.mcap".into(),
+            topics: topics
+                .iter()
+                .map(|&(topic, messages)| TopicReport {
+                    topic: topic.into(),
+                    messages,
+                    bytes: 0,
+                    lost: 0,
+                    encode_errors: 0,
+                    foxglove_errors: 0,
+                })
+                .collect(),
+            duration_s: 1.0,
+            file_bytes: 0,
+            max_backlog: 0,
+        }
+    }
+
+    fn run(stages: Vec<StageReport>) -> RunReport {
+        RunReport {
+            pipeline: "p".into(),
+            outcome: Outcome::EpisodeEnd,
+            wall_time: Duration::from_secs(1),
+            prefix: "sx".into(),
+            run_dir: "run".into(),
+            run_dir_kept: false,
+            stages,
+            leftovers: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_recording_short_of_what_a_stage_sent_is_incomplete_unless_the_stage_restarted() {
+        let sent = serde_json::json!({"action": 19, "values": 18});
+        let whole = recorded(&[("policy.action", 19), ("policy.values", 18)]);
+        let short = recorded(&[("policy.action", 19), ("policy.values", 17)]);
+        assert!(check_complete(&whole, &run(vec![stage("policy", 0, sent.clone())])).is_ok());
+        let err = check_complete(&short, &run(vec![stage("policy", 0, sent.clone())]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("policy.values 17 of 18"), "{err}");
+        assert!(!err.contains("policy.action"), "{err}");
+        // a restarted stage's summary counts only its last process
+        assert!(check_complete(&short, &run(vec![stage("policy", 1, sent)])).is_ok());
+    }
 }

@@ -8,7 +8,7 @@ use sarex_pipeline::{LaunchOptions, StatusMode};
 use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
 use crate::commands::profile::{Hooks, ProfileHook};
-use crate::commands::record::{RecordHook, check_report};
+use crate::commands::record::{RecordHook, check_complete, check_report};
 use sarex_record::codec::{PayloadVisitor, Recordable, visit_type};
 
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
@@ -81,6 +81,7 @@ pub fn run_loaded(
     let profiled = profile.map(|hook| hook.finish(&report)).transpose();
     if let Some(recording) = recording? {
         check_report(&recording)?;
+        check_complete(&recording, &report)?;
     }
     profiled?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);

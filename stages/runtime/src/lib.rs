@@ -17,7 +17,8 @@
 //! with the event service `"s.o.event"`; the stage's counters go to `"s.stats"`.
 //!
 //! SIGTERM and SIGINT end the loop after the current step; the stage then writes
-//! `<run-dir>/<stage>.summary.json` and exits 0.
+//! `<run-dir>/<stage>.summary.json` (the stage's own keys, plus `counters`, `latency_ms` and
+//! `sent`: samples sent per output) and exits 0.
 
 mod cleanup;
 mod config;

@@ -318,7 +318,9 @@ pub struct Output<T: Debug + ZeroCopySend + 'static> {
     name: String,
     publisher: std::rc::Rc<Publisher<ipc::Service, T, SampleHeader>>,
     notifier: Notifier<ipc::Service>,
-    sequence: u64,
+    /// Samples sent so far, which is the next one's sequence number (shared with the
+    /// runtime, which writes it into the summary's `sent`).
+    sequence: std::rc::Rc<std::cell::Cell<u64>>,
     /// While no listener is connected (every subscriber busy-polls), notifying is skipped
     /// until this publish time, then tried again: a listener that connects later is woken
     /// within [`NOTIFY_RECHECK_NS`].
@@ -339,6 +341,8 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
                 .map_err(ipc(&service))?,
         );
         rt.publishers.push(publisher.clone());
+        let sequence = std::rc::Rc::new(std::cell::Cell::new(0));
+        rt.sent.push((name.to_owned(), sequence.clone()));
         let notifier = event(&rt.node, &service)?
             .notifier_builder()
             .create()
@@ -347,7 +351,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
             name: name.to_owned(),
             publisher,
             notifier,
-            sequence: 0,
+            sequence,
             quiet_until_ns: 0,
         })
     }
@@ -416,7 +420,8 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         // (the loan initialised the header to its default: only the used part is written)
         let header = sample.user_header_mut();
         header.copy_trace_from(&stamp.header);
-        header.sequence = self.sequence;
+        let sequence = self.sequence.get();
+        header.sequence = sequence;
         let publish_ns = monotonic_ns();
         header.push_hop(TraceHop {
             stage: rt.config.index,
@@ -426,7 +431,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
             publish_ns,
         });
         sample.send().map_err(ipc("send"))?;
-        self.sequence += 1;
+        self.sequence.set(sequence + 1);
         if publish_ns >= self.quiet_until_ns && self.notifier.notify().is_ok_and(|n| n == 0) {
             self.quiet_until_ns = publish_ns + NOTIFY_RECHECK_NS;
         }

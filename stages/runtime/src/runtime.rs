@@ -91,6 +91,8 @@ pub struct Runtime {
     /// late (a restarted stage) gets the last sample as history without waiting for the
     /// next send.
     pub(crate) publishers: Vec<std::rc::Rc<dyn UpdateConnections>>,
+    /// Samples each output has sent (its next sequence number), for the summary's `sent`.
+    pub(crate) sent: Vec<(String, std::rc::Rc<std::cell::Cell<u64>>)>,
     /// The stage's counters and histograms.
     pub counters: Counters,
     stats: Publisher<ipc::Service, StageStats, SampleHeader>,
@@ -124,6 +126,7 @@ impl Runtime {
             node,
             listeners: Vec::new(),
             publishers: Vec::new(),
+            sent: Vec::new(),
             counters: Counters::default(),
             stats,
             stats_sequence: 0,
@@ -271,6 +274,8 @@ impl Runtime {
         let counters = self.counters.to_json();
         doc.insert("latency_ms".into(), counters["latency_ms"].clone());
         doc.insert("counters".into(), counters);
+        let sent = self.sent.iter().map(|(name, n)| (name.clone(), n.get().into()));
+        doc.insert("sent".into(), serde_json::Value::Object(sent.collect()));
         let path = self
             .config
             .run_dir
