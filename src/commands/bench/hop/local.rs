@@ -21,8 +21,8 @@ type Small = Blob<48>;
 pub struct LocalHop {
     /// Bare ports on a service with iceoryx2's default settings, no user header.
     pub bare_ns: f64,
-    /// Bare ports on a service with the settings sarex uses (history 1, queues of 8, the
-    /// 288-byte `SampleHeader` as user header, left at its default).
+    /// Bare ports on a service with the settings sarex uses (history 1, queues of up to
+    /// `max_buffer`, the 288-byte `SampleHeader` as user header, left at its default).
     pub bare_sarex_settings_ns: f64,
     /// `Output::loan`/`send` and `Input::receive` + `Received::stamp`: a stage's hop.
     pub sarex_ns: f64,
