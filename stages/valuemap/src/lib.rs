@@ -271,7 +271,7 @@ pub fn fov_estimates(
         .collect()
 }
 
-/// Depth frames the stage keeps (below the subscriber's borrow limit, 4).
+/// Depth frames the stage keeps: with the one being received, the subscriber's borrow limit (4).
 const DEPTHS_KEPT: usize = 3;
 
 /// Of `kept` (oldest first), the one of `frame`; else the nearest: the newest older one, or the
@@ -303,14 +303,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             map = Some(m);
         }
         if let Some(input) = depth_in.as_mut() {
-            loop {
-                // (held samples count against the subscriber's borrow limit of 4)
-                if depths.len() >= DEPTHS_KEPT {
+            // (the kept samples plus the one being received stay within the borrow limit)
+            while let Some(d) = input.receive(rt)? {
+                depths.push_back(d);
+                if depths.len() > DEPTHS_KEPT {
                     depths.pop_front();
-                }
-                match input.receive(rt)? {
-                    Some(d) => depths.push_back(d),
-                    None => break,
                 }
             }
         }
