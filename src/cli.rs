@@ -160,6 +160,21 @@ pub struct LearnSemanticsArgs {
     /// The concept vocabulary and its order, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub concepts: Option<Vec<String>>,
+    /// How the object–affordance matrix M is fitted: `least-squares` (minimum-norm least
+    /// squares, eq. 3.11–3.14; rows need not sum to 1) or `simplex` (least squares with every
+    /// row of M non-negative and summing to 1, eq. 3.7).
+    #[arg(
+        long,
+        default_value = "least-squares",
+        value_parser = clap::builder::TypedValueParser::map(
+            clap::builder::PossibleValuesParser::new(["least-squares", "simplex"]),
+            |name: String| match name.as_str() {
+                "simplex" => sarex_core::affordance::Fit::Simplex,
+                _ => sarex_core::affordance::Fit::LeastSquares,
+            },
+        ),
+    )]
+    pub fit: sarex_core::affordance::Fit,
 }
 
 /// The reward learners.
@@ -315,6 +330,43 @@ pub struct SolveArgs {
 pub enum Eval {
     /// The three reward learners on generated maps and demonstrations, for 1..32 demonstrations.
     Irl(EvalIrlArgs),
+    /// Object search: seeded episodes per policy through the stage libraries in one process;
+    /// success rate and SPL with 95 % intervals (method.md §6).
+    Explore(EvalExploreArgs),
+}
+
+/// `sarex eval explore`
+#[derive(Debug, Args)]
+pub struct EvalExploreArgs {
+    /// The pipeline whose stages' parameters the episodes use.
+    #[arg(long, default_value = "pipelines/default.toml")]
+    pub pipeline: PathBuf,
+    /// Episodes per policy.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Seed of the first episode (episode e has seed S + e).
+    #[arg(long, default_value_t = 1)]
+    pub first_seed: u64,
+    /// Policies, comma-separated: lfd, lfd-static, projection, maxent, greedy, frontier,
+    /// random, oracle.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "lfd,lfd-static,projection,maxent,greedy,frontier,random,oracle"
+    )]
+    pub policies: Vec<String>,
+    /// Step budget per episode.
+    #[arg(long, default_value_t = 300)]
+    pub max_steps: u64,
+    /// Write the table as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write every episode (targets, outcomes, path lengths, actions) as JSON lines here.
+    #[arg(long)]
+    pub episodes_out: Option<PathBuf>,
+    /// Print the table as JSON instead.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `sarex eval irl`

@@ -1,7 +1,7 @@
 //! `sarex gen scenes`, `learn semantics`, `query` and `valuemap`, checked against
 //! computations done independently in the test.
 
-use crate::common::{Scratch, p, read_json, sarex_ok};
+use crate::common::{Scratch, p, read_json, sarex_err, sarex_ok};
 
 #[test]
 fn gen_scenes_is_deterministic_and_in_the_documented_format() {
@@ -96,6 +96,70 @@ fn learn_semantics_matches_hand_computed_statistics_and_least_squares() {
             );
         }
     }
+}
+
+#[test]
+fn learn_semantics_fit_flag_selects_the_simplex_fit() {
+    let dir = Scratch::new();
+    let scenes = dir.write("scenes.jsonl", HAND_SCENES);
+    let (ls, simplex) = (dir.path("ls.json"), dir.path("simplex.json"));
+    sarex_ok(["learn", "semantics", "--scenes", p(&scenes), "--out", p(&ls)]);
+    assert_eq!(read_json(&ls)["affordance_fit"], "least_squares");
+    sarex_ok([
+        "learn",
+        "semantics",
+        "--scenes",
+        p(&scenes),
+        "--out",
+        p(&simplex),
+        "--fit",
+        "simplex",
+    ]);
+    let m = read_json(&simplex);
+    assert_eq!(m["affordance_fit"], "simplex");
+    // X = [[1,1,0],[0,0,1],[1,1,1]] (plate, fork, cup), Y = [[1,0],[0,1],[.5,.5]]. With
+    // u = w_plate + w_fork and 1 − u = w_cup, X w = (u, 1 − u, 1) for every row on the
+    // simplex. Eating: (u − 1)² + (1 − u)² + 1/4 is least at u = 1; drinking: u² + u² + 1/4
+    // at u = 0. So M = [[u: 1, cup: 0], [u: 0, cup: 1]] (plate and fork share u: not unique).
+    let row = |j: usize| -> Vec<f64> { (0..3).map(|i| m["affordance"][j][i].as_f64().unwrap()).collect() };
+    let (eating, drinking) = (row(0), row(1));
+    assert!(eating.iter().chain(&drinking).all(|&w| w >= 0.0));
+    assert!(
+        (eating[0] + eating[1] - 1.0).abs() < 1e-12 && eating[2].abs() < 1e-12,
+        "{eating:?}"
+    );
+    assert!(
+        (drinking[0] + drinking[1]).abs() < 1e-12 && (drinking[2] - 1.0).abs() < 1e-12,
+        "{drinking:?}"
+    );
+    // The file loads back for a query.
+    let det = dir.write(
+        "det.json",
+        r#"{"detections":[{"class":"cup","position":[0,0,0],"confidence":0.9}]}"#,
+    );
+    let answer: serde_json::Value = serde_json::from_str(&sarex_ok([
+        "query",
+        "--model",
+        p(&simplex),
+        "--detections",
+        p(&det),
+    ]))
+    .unwrap();
+    assert!(
+        (answer["concepts"][1]["p"].as_f64().unwrap() - 0.9).abs() < 1e-12,
+        "{answer}"
+    );
+    let err = sarex_err([
+        "learn",
+        "semantics",
+        "--scenes",
+        p(&scenes),
+        "--out",
+        p(&simplex),
+        "--fit",
+        "lasso",
+    ]);
+    assert!(err.contains("least-squares") && err.contains("simplex"), "{err}");
 }
 
 #[test]

@@ -11,6 +11,7 @@
 //! | [`costmap`] | §3 | exact Euclidean distance transform, costmaps, the normalised basis |
 //! | [`mdp`] | §4 | grid MDP, stencil value iteration, policy evaluation, visitation |
 //! | [`irl`] | §4 | LfD-IRL (the seed's algorithm 1), projection and max-ent baselines, metrics |
+//! | [`search`] | §6 | the belief over each target's position, absence, what the camera saw, object-search metrics |
 //! | [`generate`] | — | a household world with ground truth: scenes, maps, demonstrations |
 //!
 //! Nothing here depends on IPC: the pipeline stages adapt payloads to these types.
@@ -20,6 +21,7 @@ pub mod costmap;
 pub mod generate;
 pub mod irl;
 pub mod mdp;
+pub mod search;
 pub mod semantics;
 pub mod spatial;
 pub mod special;

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::affordance::{self, AffordanceModel};
+use crate::affordance::{self, AffordanceModel, Fit};
 use crate::spatial::{self, Detection, GridSpec, Metric, PairStats, SpatialModel};
 
 /// One object of a labelled scene.
@@ -81,7 +81,7 @@ pub enum LearnError {
     /// The given vocabulary repeats a name.
     #[error("the given vocabulary names `{0}` twice")]
     DuplicateName(String),
-    /// The least-squares solve failed.
+    /// The affordance fit failed.
     #[error("affordance model: {0}")]
     Affordance(#[from] affordance::LearnError),
     /// The spatial model rejected its input.
@@ -234,17 +234,29 @@ impl Names {
 }
 
 impl SemanticModel {
-    /// Learns both models from labelled scenes.
+    /// Learns both models from labelled scenes, the affordance model by least squares
+    /// ([`SemanticModel::learn_with`] with [`Fit::LeastSquares`]).
+    pub fn learn(
+        scenes: &[LabelledScene],
+        objects: Option<&[String]>,
+        concepts: Option<&[String]>,
+    ) -> Result<(SemanticModel, LearnReport), LearnError> {
+        Self::learn_with(scenes, objects, concepts, Fit::LeastSquares)
+    }
+
+    /// Learns both models from labelled scenes, the affordance model with the given fit
+    /// ([`AffordanceModel::learn_with`]).
     ///
     /// `objects` and `concepts`, when given, fix the vocabulary and its order (a scene naming
     /// anything else is an error); otherwise names are numbered in order of first appearance.
     /// The affordance model's X is class presence (1 if the class appears in the scene) and its
     /// Y the scene's concept labels normalised to sum 1 (eq. 3.9); scenes without a label are
     /// skipped there and counted in the report. The spatial model uses every scene.
-    pub fn learn(
+    pub fn learn_with(
         scenes: &[LabelledScene],
         objects: Option<&[String]>,
         concepts: Option<&[String]>,
+        fit: Fit,
     ) -> Result<(SemanticModel, LearnReport), LearnError> {
         let mut classes = match objects {
             Some(names) => Names::fixed(names)?,
@@ -304,7 +316,7 @@ impl SemanticModel {
                 y[(row, c)] = share;
             }
         }
-        let affordance = AffordanceModel::learn(&x, &y)?;
+        let affordance = AffordanceModel::learn_with(&x, &y, fit)?;
         let spatial = SpatialModel::learn(m, &indexed)?;
         let report = LearnReport {
             scenes: scenes.len(),
@@ -454,9 +466,15 @@ struct SpatialFile {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Diagnostics {
-    /// Row sums of M (eq. 3.7 says 1; least squares does not guarantee it).
+    /// Row sums of M (eq. 3.7 says 1; least squares does not guarantee it, the simplex fit
+    /// does).
     affordance_row_sums: Vec<f64>,
 }
+
+/// How far a row of a model file marked `"simplex"` may be from summing to 1. The writer
+/// stores every float exactly, so a learned row is within rounding (≈ m ε); this only allows
+/// for a file edited or written by another tool.
+const SIMPLEX_ROW_SUM_TOLERANCE: f64 = 1e-9;
 
 /// The `model.json` document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -465,6 +483,10 @@ struct ModelFile {
     objects: Vec<String>,
     concepts: Vec<String>,
     affordance: Vec<Vec<f64>>,
+    /// How `affordance` was fitted; a file written before the simplex fit existed has no
+    /// such key and was least squares.
+    #[serde(default)]
+    affordance_fit: Fit,
     spatial: SpatialFile,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     diagnostics: Option<Diagnostics>,
@@ -550,7 +572,8 @@ fn stats_from_file(file: StatsFile, m: usize, key: &str) -> Result<PairStats, Mo
 }
 
 impl SemanticModel {
-    /// The model as a `model.json` document.
+    /// The model as a `model.json` document; `"affordance_fit"` records
+    /// [`AffordanceModel::fit`] (`"least_squares"` or `"simplex"`).
     pub fn to_json(&self) -> serde_json::Value {
         let (n, m) = (self.concepts.len(), self.objects.len());
         let matrix = &self.affordance.matrix;
@@ -558,6 +581,7 @@ impl SemanticModel {
             objects: self.objects.clone(),
             concepts: self.concepts.clone(),
             affordance: (0..n).map(|j| (0..m).map(|i| matrix[(j, i)]).collect()).collect(),
+            affordance_fit: self.affordance.fit,
             spatial: SpatialFile {
                 three_d: stats_to_file(self.spatial.stats(Metric::ThreeD)),
                 planar: stats_to_file(self.spatial.stats(Metric::Planar)),
@@ -570,6 +594,10 @@ impl SemanticModel {
     }
 
     /// Reads a `model.json` document, checking every shape against the vocabulary.
+    ///
+    /// A document without `"affordance_fit"` (written before the simplex fit existed) reads
+    /// as least squares. One marked `"simplex"` must have every affordance entry
+    /// non-negative and every row summing to 1 (to 1e-9).
     pub fn from_json_str(text: &str) -> Result<SemanticModel, ModelFileError> {
         let file: ModelFile = serde_json::from_str(text).map_err(|e| ModelFileError::Syntax {
             line: e.line(),
@@ -601,9 +629,30 @@ impl SemanticModel {
                 ));
             }
         }
+        if file.affordance_fit == Fit::Simplex {
+            for (j, row) in file.affordance.iter().enumerate() {
+                let sum: f64 = row.iter().sum();
+                if let Some(i) = row.iter().position(|&v| v < 0.0) {
+                    return Err(invalid(
+                        "affordance",
+                        format!(
+                            "the fit is `simplex` but entry [{j}][{i}] is negative ({})",
+                            row[i]
+                        ),
+                    ));
+                }
+                if (sum - 1.0).abs() > SIMPLEX_ROW_SUM_TOLERANCE {
+                    return Err(invalid(
+                        "affordance",
+                        format!("the fit is `simplex` but row {j} sums to {sum}, not 1"),
+                    ));
+                }
+            }
+        }
         let rows: Vec<f64> = file.affordance.into_iter().flatten().collect();
-        let affordance =
+        let mut affordance =
             AffordanceModel::from_matrix(n, m, &rows).map_err(|e| invalid("affordance", e.to_string()))?;
+        affordance.fit = file.affordance_fit;
         let three_d = stats_from_file(file.spatial.three_d, m, "3d")?;
         let planar = stats_from_file(file.spatial.planar, m, "planar")?;
         Ok(SemanticModel {
@@ -717,6 +766,75 @@ mod tests {
             Err(ModelFileError::Syntax { line, .. }) => assert_eq!(line, 2),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn simplex_fit_rows_lie_on_the_simplex_for_household_scenes() {
+        let v = Vocabulary::household();
+        for (sampler, count, seed) in [
+            (SceneSampler::default(), 2000, 3),
+            (
+                SceneSampler {
+                    max_concepts: 1,
+                    distractor_probability: 0.0,
+                    ..SceneSampler::default()
+                },
+                500,
+                5,
+            ),
+        ] {
+            let scenes = sampler.sample(&v, count, seed);
+            let names = (v.class_names(), v.concept_names());
+            let (model, _) =
+                SemanticModel::learn_with(&scenes, Some(&names.0), Some(&names.1), Fit::Simplex).unwrap();
+            assert_eq!(model.affordance.fit, Fit::Simplex);
+            let matrix = &model.affordance.matrix;
+            assert_eq!(matrix.shape(), (6, 29));
+            assert!(matrix.iter().all(|&w| w >= 0.0), "{matrix}");
+            for (j, row) in matrix.row_iter().enumerate() {
+                let sum: f64 = row.iter().sum();
+                assert!((sum - 1.0).abs() < 1e-12, "row {j} sums to {sum}");
+            }
+            // The concept's own anchor class carries weight in it.
+            let cleaning = model.concepts.iter().position(|c| c == "cleaning").unwrap();
+            assert!(matrix[(cleaning, model.class_id("sink").unwrap())] > 0.1);
+        }
+    }
+
+    #[test]
+    fn model_json_records_the_fit() {
+        let v = Vocabulary::household();
+        let scenes = SceneSampler::default().sample(&v, 300, 9);
+        let names = (v.class_names(), v.concept_names());
+        for fit in [Fit::LeastSquares, Fit::Simplex] {
+            let (model, _) = SemanticModel::learn_with(&scenes, Some(&names.0), Some(&names.1), fit).unwrap();
+            let doc = model.to_json();
+            assert_eq!(doc["affordance_fit"], serde_json::json!(fit.name()));
+            let back = SemanticModel::from_json_str(&doc.to_string()).unwrap();
+            assert_eq!(back.affordance.fit, fit);
+            assert_eq!(back.affordance.matrix, model.affordance.matrix);
+        }
+        // A file from before the key existed reads as least squares.
+        let old = include_str!("../../pipelines/models/household.json");
+        assert!(!old.contains("affordance_fit"));
+        let model = SemanticModel::from_json_str(old).unwrap();
+        assert_eq!(model.affordance.fit, Fit::LeastSquares);
+        assert_eq!(model.affordance.matrix.shape(), (6, 29));
+        // A least-squares matrix marked simplex is refused, naming the key.
+        let mut doc = model.to_json();
+        doc["affordance_fit"] = serde_json::json!("simplex");
+        match SemanticModel::from_json_str(&doc.to_string()) {
+            Err(ModelFileError::Invalid { key, message }) => {
+                assert_eq!(key, "affordance");
+                assert!(message.contains("simplex"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+        doc["affordance_fit"] = serde_json::json!("lasso");
+        assert!(matches!(
+            SemanticModel::from_json_str(&doc.to_string()),
+            Err(ModelFileError::Syntax { .. })
+        ));
     }
 
     #[test]

@@ -44,8 +44,10 @@ pub const MAX_CONCEPTS: usize = 16;
 pub const MAX_TARGETS: usize = 4;
 /// Costmaps H in the basis.
 pub const MAX_COSTMAPS: usize = 3;
-/// Basis functions K + H.
-pub const MAX_BASIS: usize = MAX_TARGETS + MAX_COSTMAPS;
+/// Exploration basis functions (unobserved free cells, method.md §6).
+pub const MAX_EXPLORE: usize = 1;
+/// Basis functions K + E + H.
+pub const MAX_BASIS: usize = MAX_TARGETS + MAX_EXPLORE + MAX_COSTMAPS;
 /// Stages whose times one header can carry.
 pub const MAX_TRACE_HOPS: usize = 8;
 /// Class id meaning "no class" (a background pixel).

@@ -164,11 +164,12 @@ pub struct SemanticState {
     pub found_frame: [u64; MAX_TARGETS],
 }
 
-/// Basis functions over the map grid (method.md §3): K value maps then H clearances, each
-/// on [−R_min, 1].
+/// Basis functions over the map grid (method.md §3, §6): K value maps (or, with the belief,
+/// the targets' normalised posteriors), then E exploration functions (1 on free cells not
+/// looked at yet), then H clearances, each on [−R_min, 1].
 #[derive(Debug, ZeroCopySend, PlacementDefault)]
 #[repr(C)]
-#[type_name("sarex/BasisMaps/v1")]
+#[type_name("sarex/BasisMaps/v2")]
 pub struct BasisMaps {
     /// Width (cells).
     pub width: u32,
@@ -178,13 +179,23 @@ pub struct BasisMaps {
     pub num_values: u16,
     /// Clearances H.
     pub num_costmaps: u16,
-    /// 1 when every target the semantic stage asked for has been found (the episode is over).
+    /// 1 when every target the semantic stage asked for has been found or declared absent
+    /// (the episode is over).
     pub episode_done: u32,
     /// Class id of each value map's target.
     pub targets: [u16; MAX_TARGETS],
+    /// Exploration functions E (0 or 1), after the value maps.
+    pub num_explore: u16,
+    /// Used entries of `absent`.
+    pub num_absent: u16,
+    /// Class ids of the targets declared absent so far, in the order declared.
+    pub absent: [u16; MAX_TARGETS],
+    /// P(target in house | not detected so far) of each value map's target (1 without the
+    /// belief).
+    pub in_house: [f32; MAX_TARGETS],
     /// Occupancy (1 = blocked) per cell, so the policy needs no second input for it.
     pub blocked: [u8; MAX_MAP_CELLS],
-    /// `num_values + num_costmaps` used rows of `width · height` used cells.
+    /// `num_values + num_explore + num_costmaps` used rows of `width · height` used cells.
     pub features: [[f32; MAX_MAP_CELLS]; MAX_BASIS],
 }
 
@@ -332,6 +343,10 @@ unsafe impl crate::Recyclable for BasisMaps {
         self.num_costmaps = 0;
         self.episode_done = 0;
         self.targets = [0; MAX_TARGETS];
+        self.num_explore = 0;
+        self.num_absent = 0;
+        self.absent = [0; MAX_TARGETS];
+        self.in_house = [0.0; MAX_TARGETS];
     }
 }
 

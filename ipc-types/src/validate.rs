@@ -3,8 +3,8 @@
 
 use crate::payloads::*;
 use crate::{
-    MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_COSTMAPS, MAX_DETECTIONS, MAX_IMAGE_HEIGHT, MAX_IMAGE_WIDTH,
-    MAX_MAP_SIDE, MAX_TARGETS, NO_CLASS,
+    MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_COSTMAPS, MAX_DETECTIONS, MAX_EXPLORE, MAX_IMAGE_HEIGHT,
+    MAX_IMAGE_WIDTH, MAX_MAP_SIDE, MAX_TARGETS, NO_CLASS,
 };
 
 /// Why a received sample is malformed. The stage counts it and drops it.
@@ -245,7 +245,17 @@ impl Validate for SemanticState {
 impl BasisMaps {
     /// Number of used basis functions.
     pub fn len(&self) -> usize {
-        usize::from(self.num_values) + usize::from(self.num_costmaps)
+        usize::from(self.num_values) + usize::from(self.num_explore) + usize::from(self.num_costmaps)
+    }
+
+    /// Index of the exploration row, if there is one.
+    pub fn explore_row(&self) -> Option<usize> {
+        (self.num_explore > 0).then_some(usize::from(self.num_values))
+    }
+
+    /// The class ids declared absent so far.
+    pub fn absent_ids(&self) -> &[u16] {
+        &self.absent[..usize::from(self.num_absent).min(self.absent.len())]
     }
 
     /// True when there is no basis function.
@@ -265,6 +275,8 @@ impl Validate for BasisMaps {
         capacity("height", self.height as usize, MAX_MAP_SIDE)?;
         capacity("num_values", usize::from(self.num_values), MAX_TARGETS)?;
         capacity("num_costmaps", usize::from(self.num_costmaps), MAX_COSTMAPS)?;
+        capacity("num_explore", usize::from(self.num_explore), MAX_EXPLORE)?;
+        capacity("num_absent", usize::from(self.num_absent), MAX_TARGETS)?;
         capacity("basis", self.len(), MAX_BASIS)?;
         let cells = self.cells();
         finite(

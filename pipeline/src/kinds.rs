@@ -20,8 +20,8 @@ pub const OCCUPANCY_MAP: &str = "sarex/OccupancyMap/v1";
 pub const DETECTIONS: &str = "sarex/Detections/v1";
 /// `sarex/SemanticState/v1`
 pub const SEMANTIC_STATE: &str = "sarex/SemanticState/v1";
-/// `sarex/BasisMaps/v1`
-pub const BASIS_MAPS: &str = "sarex/BasisMaps/v1";
+/// `sarex/BasisMaps/v2`
+pub const BASIS_MAPS: &str = "sarex/BasisMaps/v2";
 /// `sarex/TargetEstimates/v1`
 pub const TARGET_ESTIMATES: &str = "sarex/TargetEstimates/v1";
 /// `sarex/ActionCommand/v1`
@@ -52,9 +52,9 @@ pub struct KindSpec {
     /// Its parameters; any may be omitted (the stage has defaults) unless
     /// [`KindSpec::required_unless`] says otherwise.
     pub params: &'static [ParamSpec],
-    /// Parameters required unless another parameter has a given value:
-    /// `(required, other, value)`; an omitted `other` counts as not having `value`.
-    pub required_unless: &'static [(&'static str, &'static str, &'static str)],
+    /// Parameters required unless another parameter has one of the given values:
+    /// `(required, other, values)`; an omitted `other` counts as having none of them.
+    pub required_unless: &'static [(&'static str, &'static str, &'static [&'static str])],
 }
 
 impl KindSpec {
@@ -260,6 +260,7 @@ pub const KINDS: &[KindSpec] = &[
             p("world_width", int(1, MAX_MAP_SIDE as i64)),
             p("world_height", int(1, MAX_MAP_SIDE as i64)),
             p("resolution_m", float(POSITIVE)),
+            p("drop_probability", float(PROBABILITY)),
             p("recording", ParamType::Path { must_exist: false }),
             p("replay_rate", float(NON_NEGATIVE)),
             p("replay_loop", ParamType::Bool),
@@ -320,6 +321,33 @@ pub const KINDS: &[KindSpec] = &[
             ),
             p("targets", int(1, MAX_TARGETS as i64)),
             p("fov_stride", int(1, 64)),
+            p("belief", ParamType::Bool),
+            p("explore", ParamType::Bool),
+            p(
+                "prior_in_house",
+                float(FloatRange {
+                    min: 0.0,
+                    min_open: true,
+                    max: 1.0,
+                    max_open: false,
+                }),
+            ),
+            p("uniform_share", float(PROBABILITY)),
+            p(
+                "absent_below",
+                float(FloatRange {
+                    min: 0.0,
+                    min_open: false,
+                    max: 1.0,
+                    max_open: true,
+                }),
+            ),
+            p("absence", ParamType::Enum(&["posterior", "mass"])),
+            p("p_detect", float(PROBABILITY)),
+            p("view_near_m", float(NON_NEGATIVE)),
+            p("view_far_m", float(POSITIVE)),
+            p("view_stride", int(1, 64)),
+            p("view_value", ParamType::Bool),
         ],
         required_unless: &[],
     },
@@ -331,7 +359,15 @@ pub const KINDS: &[KindSpec] = &[
         params: &[
             p(
                 "method",
-                ParamType::Enum(&["lfd", "projection", "maxent", "greedy"]),
+                ParamType::Enum(&[
+                    "lfd",
+                    "projection",
+                    "maxent",
+                    "greedy",
+                    "frontier",
+                    "random",
+                    "oracle",
+                ]),
             ),
             p("weights", ParamType::Path { must_exist: true }),
             p(
@@ -345,8 +381,12 @@ pub const KINDS: &[KindSpec] = &[
             ),
             p("slip", float(PROBABILITY)),
             p("epsilon", float(POSITIVE)),
+            p("world_width", int(16, MAX_MAP_SIDE as i64)),
+            p("world_height", int(16, MAX_MAP_SIDE as i64)),
+            p("resolution_m", float(POSITIVE)),
+            p("drop_probability", float(PROBABILITY)),
         ],
-        required_unless: &[("weights", "method", "greedy")],
+        required_unless: &[("weights", "method", &["greedy", "frontier", "random", "oracle"])],
     },
 ];
 
@@ -397,10 +437,10 @@ mod tests {
     #[test]
     fn every_required_unless_names_real_params() {
         for kind in KINDS {
-            for (required, other, value) in kind.required_unless {
+            for (required, other, values) in kind.required_unless {
                 assert!(kind.param(required).is_some());
                 match kind.param(other).map(|p| p.ty) {
-                    Some(ParamType::Enum(values)) => assert!(values.contains(value)),
+                    Some(ParamType::Enum(allowed)) => assert!(values.iter().all(|v| allowed.contains(v))),
                     other => panic!("{}: {other:?}", kind.name),
                 }
             }

@@ -660,12 +660,15 @@ impl Validator {
         let span = body
             .get("params")
             .map_or_else(|| table_span.clone(), |v| v.span());
-        for &(required, other, value) in spec.required_unless {
+        for &(required, other, values) in spec.required_unless {
             let given = raw_params.is_some_and(|t| t.get(required).is_some());
             let other_given = raw_params.is_some_and(|t| t.get(other).is_some());
             let other_value = params.get(other).and_then(toml::Value::as_str);
             // An `other` that was given but is invalid has been reported already.
-            if given || (other_given && other_value.is_none()) || other_value == Some(value) {
+            if given
+                || (other_given && other_value.is_none())
+                || other_value.is_some_and(|v| values.contains(&v))
+            {
                 continue;
             }
             self.c.report(
@@ -673,7 +676,14 @@ impl Validator {
                 span.clone(),
                 format!("missing `{required}` in [stages.{name}.params]"),
                 format!("needs `{required}`"),
-                Some(format!("required unless {other} = \"{value}\"")),
+                Some(format!(
+                    "required unless {other} is one of {}",
+                    values
+                        .iter()
+                        .map(|v| format!("\"{v}\""))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )),
             );
         }
     }

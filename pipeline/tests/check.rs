@@ -650,7 +650,10 @@ fn weights_are_required_unless_the_method_is_greedy() {
         1,
     );
     assert_eq!(p.message(), "missing `weights` in [stages.policy.params]");
-    assert_eq!(hint(&p), "required unless method = \"greedy\"");
+    assert_eq!(
+        hint(&p),
+        "required unless method is one of \"greedy\", \"frontier\", \"random\", \"oracle\""
+    );
     let p = only_problem(
         &edit(&[("weights = \"weights.json\"", ""), ("method = \"lfd\"", "")]),
         ProblemKind::MissingKey,

@@ -16,9 +16,9 @@ use std::fmt::Debug;
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS, MAX_MAP_CELLS,
-    MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame, SemanticState,
-    StageStats, TargetEstimate, TargetEstimates, Validate, ValueGrid,
+    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS, MAX_EXPLORE,
+    MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame,
+    SemanticState, StageStats, TargetEstimate, TargetEstimates, Validate, ValueGrid,
 };
 use sarex_stage_runtime::{Loaned, Output, RuntimeError};
 use serde::de::DeserializeOwned;
@@ -206,7 +206,7 @@ pub enum Decoded {
     Detections(DetectionsWire<'static>),
     /// `sarex/SemanticState/v1`
     State(StateWire<'static>),
-    /// `sarex/BasisMaps/v1`
+    /// `sarex/BasisMaps/v2`
     Basis(BasisWire<'static>),
     /// `sarex/TargetEstimates/v1`
     Targets(TargetsWire<'static>),
@@ -582,10 +582,16 @@ pub struct BasisWire<'a> {
     pub episode_done: u32,
     /// Class id of each value map's target (K entries).
     pub targets: Cow<'a, [u16]>,
+    /// Exploration functions E (0 or 1).
+    pub num_explore: u16,
+    /// Class ids declared absent so far.
+    pub absent: Cow<'a, [u16]>,
+    /// P(in house | not detected so far) of each value map's target (K entries).
+    pub in_house: Cow<'a, [f32]>,
     /// `width · height` blocked flags.
     #[serde(with = "bytes")]
     pub blocked: Cow<'a, [u8]>,
-    /// `(K + H) · width · height` feature values, one basis function after the other.
+    /// `(K + E + H) · width · height` feature values, one basis function after the other.
     pub features: Cow<'a, [f32]>,
 }
 
@@ -596,17 +602,20 @@ impl Recordable for BasisMaps {
         Decoded::Basis(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/BasisMaps/v1";
+    const TYPE_NAME: &'static str = "sarex/BasisMaps/v2";
     const LAYOUT: &'static str = "width u32, height u32, num_values u16, num_costmaps u16, episode_done u32\n\
          targets: u64 length, then u16 × num_values\n\
+         num_explore u16\n\
+         absent: u64 length, then u16 × length\n\
+         in_house: u64 length, then f32 × num_values\n\
          blocked: u64 length, then u8 × (width · height)\n\
-         features: u64 length, then f32 × ((num_values + num_costmaps) · width · height), \
+         features: u64 length, then f32 × ((num_values + num_explore + num_costmaps) · width · height), \
          one basis function after the other\n";
     type Wire<'a> = BasisWire<'a>;
 
     fn wire(&self) -> BasisWire<'_> {
         let cells = pixels(self.width, self.height).min(MAX_MAP_CELLS);
-        let rows = (usize::from(self.num_values) + usize::from(self.num_costmaps)).min(MAX_BASIS);
+        let rows = self.len().min(MAX_BASIS);
         let features = self.features.as_flattened();
         // Rows are stored at a stride of MAX_MAP_CELLS: contiguous only when the map is full.
         let features = if cells == MAX_MAP_CELLS || rows <= 1 {
@@ -627,6 +636,9 @@ impl Recordable for BasisMaps {
             num_costmaps: self.num_costmaps,
             episode_done: self.episode_done,
             targets: Cow::Borrowed(prefix(&self.targets, usize::from(self.num_values))),
+            num_explore: self.num_explore,
+            absent: Cow::Borrowed(prefix(&self.absent, usize::from(self.num_absent))),
+            in_house: Cow::Borrowed(prefix(&self.in_house, usize::from(self.num_values))),
             blocked: Cow::Borrowed(prefix(&self.blocked, cells)),
             features,
         }
@@ -634,8 +646,12 @@ impl Recordable for BasisMaps {
 
     fn fill(&mut self, w: BasisWire<'_>) -> Result<(), CodecError> {
         let cells = pixels(w.width, w.height);
-        let rows = usize::from(w.num_values) + usize::from(w.num_costmaps);
-        if cells > MAX_MAP_CELLS || rows > MAX_BASIS || usize::from(w.num_values) > MAX_TARGETS {
+        let rows = usize::from(w.num_values) + usize::from(w.num_explore) + usize::from(w.num_costmaps);
+        if cells > MAX_MAP_CELLS
+            || rows > MAX_BASIS
+            || usize::from(w.num_values) > MAX_TARGETS
+            || usize::from(w.num_explore) > MAX_EXPLORE
+        {
             return Err(CodecError::Length {
                 field: "features",
                 len: rows * cells,
@@ -643,9 +659,12 @@ impl Recordable for BasisMaps {
             });
         }
         expect_len("targets", w.targets.len(), usize::from(w.num_values))?;
+        expect_len("in_house", w.in_house.len(), usize::from(w.num_values))?;
         expect_len("blocked", w.blocked.len(), cells)?;
         expect_len("features", w.features.len(), rows * cells)?;
         copy_into("targets", &mut self.targets, &w.targets)?;
+        copy_into("absent", &mut self.absent, &w.absent)?;
+        copy_into("in_house", &mut self.in_house, &w.in_house)?;
         copy_into("blocked", &mut self.blocked, &w.blocked)?;
         if cells > 0 {
             for (row, values) in self.features.iter_mut().zip(w.features.chunks_exact(cells)) {
@@ -656,6 +675,8 @@ impl Recordable for BasisMaps {
         self.height = w.height;
         self.num_values = w.num_values;
         self.num_costmaps = w.num_costmaps;
+        self.num_explore = w.num_explore;
+        self.num_absent = w.absent.len() as u16;
         self.episode_done = w.episode_done;
         Ok(())
     }
@@ -826,18 +847,25 @@ mod tests {
         basis.width = 6;
         basis.height = 2;
         basis.num_values = 2;
+        basis.num_explore = 1;
         basis.num_costmaps = 1;
         basis.targets[..2].copy_from_slice(&[4, 9]);
+        basis.in_house[..2].copy_from_slice(&[0.5, 0.25]);
+        basis.num_absent = 1;
+        basis.absent[0] = 11;
         basis.blocked[3] = 1;
-        for (r, row) in basis.features.iter_mut().take(3).enumerate() {
+        for (r, row) in basis.features.iter_mut().take(4).enumerate() {
             for (c, v) in row.iter_mut().take(12).enumerate() {
                 *v = r as f32 + c as f32 / 16.0;
             }
         }
         let bytes = round_trip(&*basis, |a, b| {
             a.targets[..2] == b.targets[..2]
+                && a.in_house[..2] == b.in_house[..2]
+                && a.absent_ids() == b.absent_ids()
+                && a.num_explore == b.num_explore
                 && a.blocked[..12] == b.blocked[..12]
-                && (0..3).all(|r| a.features[r][..12] == b.features[r][..12])
+                && (0..4).all(|r| a.features[r][..12] == b.features[r][..12])
         });
         let (_, Decoded::Basis(wire)) = decode(BasisMaps::TYPE_NAME, &bytes).unwrap() else {
             panic!("not a basis")

@@ -9,7 +9,7 @@
 //! | payload | derived channel | schema |
 //! |---|---|---|
 //! | `OccupancyMap` | `<topic>/foxglove` | `foxglove.Grid`, field `occupancy` (UINT8: 0 free, 1 occupied, 255 unknown) |
-//! | `BasisMaps` | `<topic>/foxglove` | `foxglove.Grid`, one FLOAT32 field per basis function: `value_<class id>`, …, `clearance_<h>`, … |
+//! | `BasisMaps` | `<topic>/foxglove` | `foxglove.Grid`, one FLOAT32 field per basis function: `value_<class id>`, …, `explore`, `clearance_<h>`, … |
 //! | `ValueGrid` | `<topic>/foxglove` | `foxglove.Grid`, fields `value` (FLOAT32) and `policy` (UINT8: action, 255 none) |
 //! | `DepthFrame` | `<topic>/foxglove` | `foxglove.RawImage`, `16UC1` (mm) |
 //! | `SegmentationFrame` | `<topic>/foxglove`, `<topic>/confidence` | `foxglove.RawImage`, class ids `16UC1` (65535 background); confidence `mono8` |
@@ -76,7 +76,7 @@ pub struct DerivedChannel {
 /// What each payload type turns into: (topic suffix, schema name, schema) per derived channel.
 fn outputs(type_name: &str) -> Vec<(&'static str, &'static str, Value)> {
     let name = |n: &str| n == type_name;
-    if name("sarex/OccupancyMap/v1") || name("sarex/BasisMaps/v1") || name("sarex/ValueGrid/v1") {
+    if name("sarex/OccupancyMap/v1") || name("sarex/BasisMaps/v2") || name("sarex/ValueGrid/v1") {
         vec![("foxglove", "foxglove.Grid", grid_schema())]
     } else if name("sarex/DepthFrame/v1") {
         vec![("foxglove", "foxglove.RawImage", raw_image_schema())]
@@ -178,12 +178,14 @@ impl Converter {
             Decoded::Basis(b) => {
                 let cells = b.width as usize * b.height as usize;
                 let k = usize::from(b.num_values);
-                let n = k + usize::from(b.num_costmaps);
+                let e = k + usize::from(b.num_explore);
+                let n = e + usize::from(b.num_costmaps);
                 let names: Vec<String> = (0..n)
                     .map(|i| match b.targets.get(i) {
                         Some(class) if i < k => format!("value_{class}"),
                         _ if i < k => format!("value_{i}"),
-                        _ => format!("clearance_{}", i - k),
+                        _ if i < e => "explore".to_owned(),
+                        _ => format!("clearance_{}", i - e),
                     })
                     .collect();
                 let fields: Vec<(&str, u32, u32)> = names
@@ -885,21 +887,24 @@ mod tests {
             num_costmaps: 1,
             episode_done: 0,
             targets: Cow::Owned(vec![7, 12]),
+            num_explore: 1,
+            absent: Cow::Owned(vec![]),
+            in_house: Cow::Owned(vec![1.0, 1.0]),
             blocked: Cow::Owned(vec![0; 12]),
-            features: Cow::Owned((0..36).map(|i| i as f32).collect()),
+            features: Cow::Owned((0..48).map(|i| i as f32).collect()),
         });
-        let m = &convert_checked(&mut c, "sarex/BasisMaps/v1", &basis)[0];
-        let data = check_grid(m, 4, 3, 12);
+        let m = &convert_checked(&mut c, "sarex/BasisMaps/v2", &basis)[0];
+        let data = check_grid(m, 4, 3, 16);
         let names: Vec<&str> = m["fields"]
             .as_array()
             .unwrap()
             .iter()
             .map(|f| f["name"].as_str().unwrap())
             .collect();
-        assert_eq!(names, ["value_7", "value_12", "clearance_0"]);
+        assert_eq!(names, ["value_7", "value_12", "explore", "clearance_0"]);
         assert_eq!(m["pose"]["position"]["x"], -1.0);
-        // cell 5, function 2 (value 2 · 12 + 5) at 5 · 12 + 8
-        assert_eq!(&data[68..72], &29f32.to_le_bytes());
+        // cell 5, function 2 (value 2 · 12 + 5) at 5 · 16 + 8
+        assert_eq!(&data[88..92], &29f32.to_le_bytes());
 
         let values = Decoded::Values(ValueGridWire {
             width: 4,

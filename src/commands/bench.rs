@@ -225,6 +225,7 @@ fn semantics(repeats: usize) -> anyhow::Result<()> {
                 out: dir.join("model.json"),
                 objects: None,
                 concepts: None,
+                fit: sarex_core::affordance::Fit::LeastSquares,
             };
             let mut times = Vec::new();
             for _ in 0..repeats {
@@ -268,6 +269,7 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
                 height: side,
                 resolution_m: 8.0 / side as f64,
                 complete_concepts: false,
+                drop_probability: 0.0,
             },
             ..ProblemSpec::default()
         };

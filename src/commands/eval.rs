@@ -1,4 +1,4 @@
-//! `sarex eval irl`.
+//! `sarex eval irl` and `sarex eval explore`.
 
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -10,7 +10,7 @@ use sarex_core::generate::world::WorldSpec;
 use sarex_core::irl::{self, Demonstration, Learned, LfdIrl, MaxEnt, Projection};
 use sarex_core::mdp::{GridMdp, ValueIteration};
 
-use crate::cli::{EvalIrlArgs, Method};
+use crate::cli::{EvalExploreArgs, EvalIrlArgs, Method};
 use crate::files;
 
 /// The learners compared, in table order.
@@ -93,6 +93,7 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
             height: args.size,
             resolution_m: 8.0 / args.size as f64,
             complete_concepts: false,
+            drop_probability: 0.0,
         },
         ..ProblemSpec::default()
     };
@@ -179,5 +180,53 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
     }
     files::write_atomic(&args.csv, csv.as_bytes())?;
     eprintln!("wrote {}", args.csv.display());
+    Ok(())
+}
+
+/// `sarex eval explore`: the object-search table (sarex-eval does the work).
+pub fn explore(args: &EvalExploreArgs) -> anyhow::Result<()> {
+    let options = sarex_eval::explore::Options {
+        pipeline: &args.pipeline,
+        policies: args.policies.clone(),
+        episodes: args.episodes,
+        first_seed: args.first_seed,
+        max_steps: args.max_steps,
+    };
+    let total = (args.episodes * args.policies.len()) as u64;
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} episodes, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let started = Instant::now();
+    let report = sarex_eval::explore::run(&options, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(path) = &args.csv {
+        files::write_atomic(path, sarex_eval::explore::csv(&report.rows).as_bytes())?;
+    }
+    if let Some(path) = &args.episodes_out {
+        let mut text = String::new();
+        for (policy, episodes) in &report.episodes {
+            for e in episodes {
+                let mut v = serde_json::to_value(e)?;
+                v["policy"] = policy.clone().into();
+                writeln!(text, "{v}")?;
+            }
+        }
+        files::write_atomic(path, text.as_bytes())?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report.rows)?);
+    } else {
+        print!("{}", sarex_eval::explore::table(&report.rows));
+        eprintln!(
+            "{} episodes x {} policies, seeds {}..={}, {} steps at most, in {:.1} s",
+            args.episodes,
+            args.policies.len(),
+            args.first_seed,
+            args.first_seed + args.episodes as u64 - 1,
+            args.max_steps,
+            started.elapsed().as_secs_f64()
+        );
+    }
     Ok(())
 }

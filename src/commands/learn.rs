@@ -19,22 +19,27 @@ pub fn semantics(args: &LearnSemanticsArgs) -> anyhow::Result<()> {
         column: 1,
         message,
     };
-    let (model, report) = SemanticModel::learn(&scenes, args.objects.as_deref(), args.concepts.as_deref())
-        .map_err(|e| match e {
-            LearnError::UnknownClass { scene, ref name } => {
-                located(scene, format!("class `{name}` is not in --objects"))
-            }
-            LearnError::UnknownConcept { scene, ref name } => {
-                located(scene, format!("concept `{name}` is not in --concepts"))
-            }
-            LearnError::NonFinitePosition { scene, object } => {
-                located(scene, format!("object {object} has a non-finite position"))
-            }
-            other => FileError::Content {
-                path: args.scenes.clone(),
-                message: other.to_string(),
-            },
-        })?;
+    let (model, report) = SemanticModel::learn_with(
+        &scenes,
+        args.objects.as_deref(),
+        args.concepts.as_deref(),
+        args.fit,
+    )
+    .map_err(|e| match e {
+        LearnError::UnknownClass { scene, ref name } => {
+            located(scene, format!("class `{name}` is not in --objects"))
+        }
+        LearnError::UnknownConcept { scene, ref name } => {
+            located(scene, format!("concept `{name}` is not in --concepts"))
+        }
+        LearnError::NonFinitePosition { scene, object } => {
+            located(scene, format!("object {object} has a non-finite position"))
+        }
+        other => FileError::Content {
+            path: args.scenes.clone(),
+            message: other.to_string(),
+        },
+    })?;
     files::write_json(&args.out, &model.to_json())?;
     if report.scenes_without_concepts > 0 {
         eprintln!(
@@ -43,9 +48,10 @@ pub fn semantics(args: &LearnSemanticsArgs) -> anyhow::Result<()> {
         );
     }
     eprintln!(
-        "learned {} objects x {} concepts from {} scenes in {:.3} s -> {}",
+        "learned {} objects x {} concepts ({} fit) from {} scenes in {:.3} s -> {}",
         model.objects.len(),
         model.concepts.len(),
+        model.affordance.fit,
         report.scenes,
         started.elapsed().as_secs_f64(),
         args.out.display()

@@ -32,6 +32,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Valuemap(args) => query::valuemap(&args),
         Command::Solve(args) => solve::solve(&args),
         Command::Eval(Eval::Irl(args)) => eval::irl(&args),
+        Command::Eval(Eval::Explore(args)) => eval::explore(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Check(args) => check::check(&args),

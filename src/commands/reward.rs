@@ -99,6 +99,7 @@ pub fn gen_demos(args: &GenDemosArgs) -> anyhow::Result<()> {
             height: args.height,
             resolution_m: args.resolution,
             complete_concepts: false,
+            drop_probability: 0.0,
         },
         targets: args.targets,
         gamma: args.gamma,

@@ -92,6 +92,7 @@ impl Default for ProblemSpec {
                 height: 32,
                 resolution_m: 0.25,
                 complete_concepts: false,
+                drop_probability: 0.0,
             },
             targets: 3,
             gamma: 0.95,

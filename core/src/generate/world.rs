@@ -27,6 +27,13 @@ pub struct WorldSpec {
     /// a household where every activity's objects are all there to be found.
     #[serde(default)]
     pub complete_concepts: bool,
+    /// With `complete_concepts`: the probability that each member object is left out, on
+    /// its own (the anchor stays). The objects a room's activity needs are then each there
+    /// with probability 1 − `drop_probability`, and the world's objects are the ground truth
+    /// of which are. 0 places every member; no random number is drawn for it then, so worlds
+    /// of `drop_probability` 0 are those of earlier versions.
+    #[serde(default)]
+    pub drop_probability: f64,
 }
 
 impl Default for WorldSpec {
@@ -36,6 +43,7 @@ impl Default for WorldSpec {
             height: 64,
             resolution_m: 0.125,
             complete_concepts: false,
+            drop_probability: 0.0,
         }
     }
 }
@@ -213,7 +221,17 @@ impl World {
             } else {
                 info
             };
-            for (class, mut position) in place_concept(vocabulary, info, centre, 0.01, &mut rng) {
+            let placed = place_concept(vocabulary, info, centre, 0.01, &mut rng);
+            let drop = if spec.complete_concepts {
+                spec.drop_probability.clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            for (k, (class, mut position)) in placed.into_iter().enumerate() {
+                // (k = 0 is the anchor: the furniture stays.)
+                if k > 0 && drop > 0.0 && rng.random_bool(drop) {
+                    continue;
+                }
                 // Keep objects inside their room.
                 position[0] = position[0].clamp(xmin, xmax);
                 position[1] = position[1].clamp(ymin, ymax);

@@ -3,17 +3,33 @@
 //! Builds the reward R = ωᵀφ (eq. 4.3–4.4) from the basis and weights learned offline
 //! (`sarex learn reward`: `lfd`, `projection` or `maxent`), solves the grid MDP by value
 //! iteration warm-started from the previous decision's values, and commands the greedy
-//! action of the robot's cell (method.md §4). The `greedy` method is the baseline: head for
-//! the arg-max of the first value map along a shortest path.
+//! action of the robot's cell (method.md §4). Baselines, on the same basis (method.md §6):
+//! - `greedy`: head for the arg-max of the first value map along a shortest path;
+//! - `frontier`: head for the nearest frontier cell, a free cell looked at next to a free
+//!   cell not looked at (Yamauchi 1997), read off the basis's exploration function;
+//! - `random`: a random walk, seeded by the run's seed;
+//! - `oracle`: knows the world (regenerated from the run's seed and the sensor's world
+//!   parameters, which its own `world_*`, `resolution_m` and `drop_probability` must repeat)
+//!   and moves along the shortest tour to viewpoints of the open targets that are there; it
+//!   ends the episode when every open target left is one the world does not hold. The SPL
+//!   upper bound, and a check of the metric.
 //!
 //! Weights are matched to the basis by role: the file's `value_*` weights apply to the value
-//! maps in order and its `clearance_*` weights to the clearances in order; a basis with more
-//! value maps or clearances than the file uses the mean weight of that role for the extra ones.
+//! maps in order, `explore` to the exploration function and its `clearance_*` weights to the
+//! clearances in order; a basis with more value maps or clearances than the file uses the mean
+//! weight of that role for the extra ones, and an exploration function the file has no weight
+//! for gets 0.
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sarex_core::generate::vocabulary::Vocabulary;
+use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Threads, ValueIteration};
+use sarex_core::search::metrics;
+use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
 use sarex_ipc_types::{
     ActionCommand, BasisMaps, MAX_TARGETS, NO_ACTION, RobotPose, STATUS_DONE, STATUS_IDLE, STATUS_MOVING,
     ValueGrid,
@@ -33,6 +49,19 @@ pub enum Method {
     Maxent,
     /// No MDP: a shortest path to the arg-max of the first value map.
     Greedy,
+    /// No MDP: a shortest path to the nearest frontier cell (Yamauchi 1997).
+    Frontier,
+    /// A seeded random walk.
+    Random,
+    /// The shortest tour to viewpoints of the true targets (knows the world).
+    Oracle,
+}
+
+impl Method {
+    /// Whether the method needs a weights file.
+    pub fn needs_weights(self) -> bool {
+        matches!(self, Method::Lfd | Method::Projection | Method::Maxent)
+    }
 }
 
 /// The stage's parameters.
@@ -50,6 +79,14 @@ pub struct Params {
     pub slip: f64,
     /// Value-iteration accuracy epsilon.
     pub epsilon: f64,
+    /// `oracle`: the sensor's world width (cells).
+    pub world_width: usize,
+    /// `oracle`: the sensor's world height (cells).
+    pub world_height: usize,
+    /// `oracle`: the sensor's cell side (m).
+    pub resolution_m: f64,
+    /// `oracle`: the sensor's probability of leaving a needed object out.
+    pub drop_probability: f64,
 }
 
 impl Default for Params {
@@ -60,6 +97,10 @@ impl Default for Params {
             gamma: 0.95,
             slip: 0.1,
             epsilon: 0.01,
+            world_width: 64,
+            world_height: 64,
+            resolution_m: 0.125,
+            drop_probability: 0.0,
         }
     }
 }
@@ -75,6 +116,8 @@ struct WeightsFile {
 pub struct Weights {
     /// For the value maps, in order.
     pub values: Vec<f64>,
+    /// For the exploration function, if the file has one.
+    pub explore: Option<f64>,
     /// For the clearances, in order.
     pub clearances: Vec<f64>,
 }
@@ -96,12 +139,14 @@ impl Weights {
         };
         Ok(Weights {
             values: pick("value_"),
+            explore: pick("explore").first().copied(),
             clearances: pick("clearance_"),
         })
     }
 
-    /// The weight vector for a basis of `k` value maps and `h` clearances.
-    pub fn for_basis(&self, k: usize, h: usize) -> Vec<f64> {
+    /// The weight vector for a basis of `k` value maps, `e` exploration functions and `h`
+    /// clearances.
+    pub fn for_basis(&self, k: usize, e: usize, h: usize) -> Vec<f64> {
         let fill = |w: &[f64], n: usize| -> Vec<f64> {
             let mean = if w.is_empty() {
                 0.0
@@ -111,6 +156,7 @@ impl Weights {
             (0..n).map(|i| w.get(i).copied().unwrap_or(mean)).collect()
         };
         let mut out = fill(&self.values, k);
+        out.extend((0..e).map(|_| self.explore.unwrap_or(0.0)));
         out.extend(fill(&self.clearances, h));
         out
     }
@@ -125,6 +171,68 @@ pub struct Policy {
     slip: f64,
     solver: ValueIteration,
     last: Option<Solved>,
+    rng: ChaCha8Rng,
+    truth: Option<Truth>,
+}
+
+/// What the oracle knows: where each object of the world is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Truth {
+    /// (class id, planar position (m)) of every object.
+    pub objects: Vec<(usize, [f64; 2])>,
+    /// The look whose viewpoints the oracle heads for.
+    pub view: ViewModel,
+    /// Half the camera's horizontal field of view (rad).
+    pub half_fov_rad: f64,
+    /// Cell side (m) of the world's grid (origin at its corner).
+    pub resolution_m: f64,
+    /// Cells that block the camera's line of sight: walls (furniture is lower than the camera).
+    pub opaque: Vec<bool>,
+}
+
+impl Truth {
+    /// The objects of the household world the sensor bridge simulates for `seed` with these
+    /// world parameters (as [`World::generate`] with complete concepts).
+    pub fn household(
+        params: &Params,
+        seed: u64,
+        view: ViewModel,
+        half_fov_rad: f64,
+    ) -> Result<Truth, String> {
+        let spec = WorldSpec {
+            width: params.world_width,
+            height: params.world_height,
+            resolution_m: params.resolution_m,
+            complete_concepts: true,
+            drop_probability: params.drop_probability,
+        };
+        let world = World::generate(&Vocabulary::household(), &spec, seed).map_err(|e| e.to_string())?;
+        let mut opaque = world.occupied.clone();
+        for f in &world.furniture {
+            let [c0, r0, c1, r1] = f.cells;
+            for row in r0..r1.min(world.height) {
+                for col in c0..c1.min(world.width) {
+                    opaque[row * world.width + col] = false;
+                }
+            }
+        }
+        Ok(Truth {
+            opaque,
+            objects: world
+                .objects
+                .iter()
+                .map(|o| (o.class, [o.position[0], o.position[1]]))
+                .collect(),
+            view,
+            half_fov_rad,
+            resolution_m: params.resolution_m,
+        })
+    }
+
+    /// Whether the world holds an object of `class`.
+    pub fn holds(&self, class: usize) -> bool {
+        self.objects.iter().any(|&(c, _)| c == class)
+    }
 }
 
 /// V and the greedy policy over the whole grid, as of the last decision (what the stage
@@ -152,12 +260,25 @@ pub struct Decision {
     pub expected_value: f64,
     /// Value-iteration sweeps (0 for greedy).
     pub sweeps: usize,
+    /// The method ends the episode (the oracle, when no open target is in the world).
+    pub finished: bool,
+}
+
+impl Decision {
+    fn plain(action: Action) -> Decision {
+        Decision {
+            action,
+            expected_value: 0.0,
+            sweeps: 0,
+            finished: false,
+        }
+    }
 }
 
 impl Policy {
-    /// A policy; `weights` is required unless the method is greedy.
-    pub fn new(params: &Params, weights: Option<Weights>) -> Result<Policy, String> {
-        if params.method != Method::Greedy && weights.is_none() {
+    /// A policy; `weights` is required by the learned methods, `seed` seeds the random walk.
+    pub fn new(params: &Params, weights: Option<Weights>, seed: u64) -> Result<Policy, String> {
+        if params.method.needs_weights() && weights.is_none() {
             return Err(format!("method {:?} needs a weights file", params.method));
         }
         Ok(Policy {
@@ -171,7 +292,15 @@ impl Policy {
                 threads: Threads::Auto,
             },
             last: None,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
+            truth: None,
         })
+    }
+
+    /// Gives the oracle its knowledge of the world.
+    pub fn with_truth(mut self, truth: Truth) -> Policy {
+        self.truth = Some(truth);
+        self
     }
 
     /// V and the greedy policy of the last decision, if there was one.
@@ -187,17 +316,40 @@ impl Policy {
             return Err(format!("robot cell {cell} is outside the {w} x {h} map"));
         }
         let blocked: Vec<bool> = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
+        if blocked[cell] {
+            return Err(format!("robot cell {cell} is blocked"));
+        }
         let mdp = GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?;
-        if self.method == Method::Greedy {
-            let (decision, solved) = greedy(&mdp, basis, cell);
-            self.last = solved;
-            return Ok(decision);
+        match self.method {
+            Method::Greedy => {
+                let (decision, solved) = greedy(&mdp, basis, cell);
+                self.last = solved;
+                return Ok(decision);
+            }
+            Method::Frontier => {
+                self.last = None;
+                return self.frontier(&mdp, basis, cell).map(Decision::plain);
+            }
+            Method::Random => {
+                self.last = None;
+                let action = self.random_action();
+                return Ok(Decision::plain(action));
+            }
+            Method::Oracle => {
+                self.last = None;
+                if basis.num_values == 0 {
+                    // (no target chosen yet: explore as frontier does)
+                    return self.frontier(&mdp, basis, cell).map(Decision::plain);
+                }
+                return self.oracle(&mdp, basis, cell);
+            }
+            Method::Lfd | Method::Projection | Method::Maxent => {}
         }
         let k = usize::from(basis.num_values);
         let weights = self
             .weights
             .as_ref()
-            .map(|wt| wt.for_basis(k, usize::from(basis.num_costmaps)))
+            .map(|wt| wt.for_basis(k, usize::from(basis.num_explore), usize::from(basis.num_costmaps)))
             .unwrap_or_default();
         let mut reward = vec![0.0; cells];
         for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
@@ -222,6 +374,7 @@ impl Policy {
             action,
             expected_value: solution.values[cell],
             sweeps: solution.iterations,
+            finished: false,
         };
         self.last = Some(Solved {
             width: basis.width,
@@ -230,6 +383,109 @@ impl Policy {
             policy: solution.policy,
         });
         Ok(decision)
+    }
+
+    /// The stage's step: done when the basis says the episode is over (or the method ends
+    /// it), idle while there is no basis function, else [`Policy::decide`]. Returns the
+    /// action's status (`STATUS_*`) and the decision.
+    pub fn step(&mut self, basis: &BasisMaps, cell: usize) -> Result<(u8, Decision), String> {
+        if basis.episode_done != 0 {
+            return Ok((STATUS_DONE, Decision::plain(Action::Forward)));
+        }
+        if basis.is_empty() {
+            return Ok((STATUS_IDLE, Decision::plain(Action::Forward)));
+        }
+        let decision = self.decide(basis, cell)?;
+        let status = if decision.finished {
+            STATUS_DONE
+        } else {
+            STATUS_MOVING
+        };
+        Ok((status, decision))
+    }
+
+    /// The first step towards the nearest frontier cell, read off the exploration function
+    /// (a cell not looked at is above 0 there); a random step when no frontier is left (or
+    /// nothing was looked at yet, when the function is constant).
+    fn frontier(&mut self, mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Result<Action, String> {
+        let Some(row) = basis.explore_row() else {
+            return Err(
+                "`frontier` needs the value map stage's exploration function (explore = true)".into(),
+            );
+        };
+        let cells = mdp.num_cells();
+        let free: Vec<bool> = (0..cells).map(|s| !mdp.is_blocked(s)).collect();
+        let observed: Vec<bool> = basis.features[row][..cells].iter().map(|&v| v <= 0.0).collect();
+        Ok(
+            metrics::nearest_frontier_step(mdp.width(), mdp.height(), &free, &observed, cell)
+                .and_then(|(_, a)| Action::from_index(usize::from(a)))
+                .unwrap_or_else(|| self.random_action()),
+        )
+    }
+
+    fn random_action(&mut self) -> Action {
+        Action::ALL[self.rng.random_range(0..NUM_ACTIONS)]
+    }
+
+    /// The oracle's step: of the four actions, the one whose intended successor state starts
+    /// the shortest tour to viewpoints of the open targets the world holds (a move costs one
+    /// cell, a blocked move turns in place for nothing), ties to the lowest index; finished
+    /// when no open target is in the world.
+    fn oracle(&mut self, mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Result<Decision, String> {
+        let Some(truth) = self.truth.as_ref() else {
+            return Err("`oracle` needs the world's truth".into());
+        };
+        let (w, h) = (mdp.width(), mdp.height());
+        let free: Vec<bool> = (0..mdp.num_cells()).map(|s| !mdp.is_blocked(s)).collect();
+        let grid = GridGeometry {
+            width: w,
+            height: h,
+            resolution_m: truth.resolution_m,
+            origin_m: [0.0, 0.0],
+        };
+        let targets: Vec<Vec<(usize, u8)>> = basis.targets[..usize::from(basis.num_values)]
+            .iter()
+            .filter_map(|&t| {
+                let objects: Vec<[f64; 2]> = truth
+                    .objects
+                    .iter()
+                    .filter(|&&(c, _)| c == usize::from(t))
+                    .map(|&(_, p)| p)
+                    .collect();
+                (!objects.is_empty()).then(|| {
+                    objects
+                        .iter()
+                        .flat_map(|&p| {
+                            visibility::viewpoints(
+                                &grid,
+                                &free,
+                                &truth.opaque,
+                                p,
+                                &truth.view,
+                                truth.half_fov_rad,
+                            )
+                        })
+                        .collect()
+                })
+            })
+            .take(metrics::MAX_TOUR_TARGETS)
+            .collect();
+        if targets.is_empty() {
+            return Ok(Decision {
+                finished: true,
+                ..Decision::plain(Action::Forward)
+            });
+        }
+        let best = Action::ALL
+            .iter()
+            .filter_map(|&a| {
+                let next = mdp.successor(cell, a);
+                let moved = usize::from(next != cell);
+                let tour = metrics::shortest_tour(w, h, &free, (next, a.index() as u8), &targets)?;
+                Some((moved + tour.cells, a.index(), a))
+            })
+            .min();
+        Ok(Decision::plain(best.map_or(Action::Forward, |(_, _, a)| a)))
     }
 }
 
@@ -248,12 +504,7 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<So
         None
     };
     let Some(goal) = goal else {
-        let decision = Decision {
-            action: Action::Forward,
-            expected_value: 0.0,
-            sweeps: 0,
-        };
-        return (decision, None);
+        return (Decision::plain(Action::Forward), None);
     };
     let mut distance = vec![usize::MAX; cells];
     let mut queue = VecDeque::from([goal]);
@@ -288,9 +539,8 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<So
             .collect(),
     };
     let decision = Decision {
-        action,
         expected_value: f64::from(basis.features[0][goal]),
-        sweeps: 0,
+        ..Decision::plain(action)
     };
     (decision, Some(solved))
 }
@@ -311,7 +561,7 @@ fn fill_values(grid: &mut ValueGrid, solved: &Solved) {
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     let weights = match &params.weights {
-        Some(path) if params.method != Method::Greedy => {
+        Some(path) if params.method.needs_weights() => {
             let path = config.resolve(path);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| RuntimeError::Stage(format!("{}: {e}", path.display())))?;
@@ -322,7 +572,13 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         }
         _ => None,
     };
-    let mut policy = Policy::new(&params, weights).map_err(RuntimeError::Stage)?;
+    let mut policy = Policy::new(&params, weights, config.seed).map_err(RuntimeError::Stage)?;
+    if params.method == Method::Oracle {
+        // (the sensor bridge's defaults: a 70° camera; the value map stage's look)
+        let truth = Truth::household(&params, config.seed, ViewModel::default(), 35f64.to_radians())
+            .map_err(RuntimeError::Stage)?;
+        policy = policy.with_truth(truth);
+    }
     let mut rt = Runtime::new(config)?;
     let mut basis_in = Input::<BasisMaps>::open(&mut rt, "basis")?;
     let mut pose_in = Input::<RobotPose>::open(&mut rt, "pose")?;
@@ -350,32 +606,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         };
         let stamp = basis.stamp();
         let b = basis.payload();
-        let (status, decision) = if b.episode_done != 0 {
-            (
-                STATUS_DONE,
-                Decision {
-                    action: Action::Forward,
-                    expected_value: 0.0,
-                    sweeps: 0,
-                },
-            )
-        } else if b.is_empty() {
-            (
-                STATUS_IDLE,
-                Decision {
-                    action: Action::Forward,
-                    expected_value: 0.0,
-                    sweeps: 0,
-                },
-            )
-        } else {
-            (
-                STATUS_MOVING,
-                policy
-                    .decide(b, pose.cell as usize)
-                    .map_err(RuntimeError::Stage)?,
-            )
-        };
+        let (status, decision) = policy.step(b, pose.cell as usize).map_err(RuntimeError::Stage)?;
         let num_targets = usize::from(b.num_values).min(MAX_TARGETS);
         let targets = b.targets;
         out.publish(rt, &stamp, |cmd| {
@@ -420,7 +651,7 @@ mod tests {
             method: Method::Greedy,
             ..Params::default()
         };
-        let mut policy = Policy::new(&params, None).unwrap();
+        let mut policy = Policy::new(&params, None, 0).unwrap();
         let decision = policy.decide(&basis, 2).unwrap();
         assert_eq!(decision.action, Action::Right);
         let solved = policy.last_solution().unwrap();
@@ -441,8 +672,13 @@ mod tests {
             r#"{"names":["value_cup","value_fork","clearance_0.2m","clearance_0.5m","clearance_1.0m"],"weights":[0.5,0.3,0.1,0.05,0.05]}"#,
         )
         .unwrap();
-        assert_eq!(w.for_basis(1, 3), vec![0.5, 0.1, 0.05, 0.05]);
-        assert_eq!(w.for_basis(3, 1), vec![0.5, 0.3, 0.4, 0.1]);
+        assert_eq!(w.for_basis(1, 0, 3), vec![0.5, 0.1, 0.05, 0.05]);
+        assert_eq!(w.for_basis(3, 0, 1), vec![0.5, 0.3, 0.4, 0.1]);
+        // A file without an exploration weight gives the exploration function 0.
+        assert_eq!(w.for_basis(1, 1, 1), vec![0.5, 0.0, 0.1]);
+        let e = Weights::from_json(r#"{"names":["value_cup","explore","clearance_0.2m"],"weights":[0.6,0.3,0.1]}"#)
+            .unwrap();
+        assert_eq!(e.for_basis(2, 1, 1), vec![0.6, 0.6, 0.3, 0.1]);
         assert!(Weights::from_json(r#"{"names":["a"],"weights":[1,2]}"#).is_err());
     }
 }

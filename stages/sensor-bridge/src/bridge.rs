@@ -83,6 +83,9 @@ pub struct Params {
     pub world_height: usize,
     /// Cell side (m).
     pub resolution_m: f64,
+    /// Probability that the simulated household leaves out each object a room's activity
+    /// needs (the ground truth of which are there goes into the summary, `objects_in_world`).
+    pub drop_probability: f64,
     /// The recording, for the replay source.
     pub recording: Option<String>,
     /// Replay speed relative to the recording; 0: as fast as possible, lossless (see
@@ -114,6 +117,7 @@ impl Default for Params {
             world_width: 64,
             world_height: 64,
             resolution_m: 0.125,
+            drop_probability: DEFAULT_DROP_PROBABILITY,
             recording: None,
             replay_rate: 0.0,
             replay_loop: false,
@@ -126,6 +130,9 @@ impl Default for Params {
 
 /// Height of the camera above the floor (m).
 pub const CAMERA_HEIGHT_M: f64 = 1.0;
+
+/// The simulated household's default probability of leaving out a needed object.
+pub const DEFAULT_DROP_PROBABILITY: f64 = 0.2;
 
 /// The simulated robot and its sensor: world, camera, pose, noise streams.
 pub struct Simulation {
@@ -154,14 +161,16 @@ impl Simulation {
             MAX_MAP_CELLS,
         )
         .map_err(|e| e.to_string())?;
-        // Every room holds all of its activity's objects, so a target the semantic stage
-        // infers from a room can be found there; furniture is labelled with its class.
+        // Every room holds its activity's objects, each left out with `drop_probability`, so
+        // a target the semantic stage infers from a room is there or known to be absent;
+        // furniture is labelled with its class.
         let vocabulary = Vocabulary::household();
         let spec = WorldSpec {
             width: params.world_width,
             height: params.world_height,
             resolution_m: params.resolution_m,
             complete_concepts: true,
+            drop_probability: params.drop_probability,
         };
         let world = World::generate(&vocabulary, &spec, seed).map_err(|e| e.to_string())?;
         let world = SimWorld::new(&world, &vocabulary)

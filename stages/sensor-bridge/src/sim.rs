@@ -313,6 +313,7 @@ impl SimWorld {
             height,
             resolution_m,
             complete_concepts: false,
+            drop_probability: 0.0,
         };
         let world = World::generate(&vocabulary, &spec, seed)?;
         SimWorld::new(&world, &vocabulary)

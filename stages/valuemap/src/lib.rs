@@ -1,21 +1,32 @@
 //! # The value-map stage
 //!
-//! For the search targets that are not found yet (at most K), builds the value maps V_i over
-//! the occupancy map's cell centres from the fused detections (planar metric, eq. 3.5), the
-//! costmaps from the exact distance transform of the map, and the basis φ = [V_1..V_K,
-//! 1 − C_1..1 − C_H] normalised onto [−R_min, 1] (method.md §3). With a depth input it also
-//! estimates each target's position over the sensor's field of view (a fixed grid of depth
-//! pixels back-projected to 3-D, "3d" metric, the arg-max of eq. 3.6).
+//! For the search targets that are neither found nor declared absent (at most K), builds the
+//! value maps V_i over the occupancy map's cell centres from the fused detections (planar
+//! metric, eq. 3.5), the costmaps from the exact distance transform of the map, and the basis
+//! φ = [V_1..V_K, E, 1 − C_1..1 − C_H] normalised onto [−R_min, 1] (method.md §3).
+//!
+//! With the belief (`belief = true`, method.md §6) each depth frame is a look: the free cells
+//! it saw ([`sarex_core::search::visibility`]) lower every undetected target's belief by the
+//! detector's miss probability, the normalised posterior takes V_i's place in the basis, and a
+//! target whose probability of being in the house falls below the threshold is declared
+//! absent ([`sarex_core::search::belief`]). E, the exploration function (`explore = true`),
+//! is 1 on the free cells not looked at yet. `belief = false` keeps the seed's static V_i.
+//!
+//! With a depth input it also estimates each target's position over the sensor's field of
+//! view (a fixed grid of depth pixels back-projected to 3-D, "3d" metric, the arg-max of
+//! eq. 3.6).
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
 use sarex_core::costmap::{self, Basis};
+use sarex_core::search::belief::{self, Absence, BeliefParams, Looks};
+use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel};
 use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
 use sarex_ipc_types::{
-    BasisMaps, CELL_FREE, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_TARGETS, OccupancyMap, SemanticState,
-    TargetEstimate, TargetEstimates, validate_capacity,
+    BasisMaps, CELL_FREE, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS, OccupancyMap,
+    SemanticState, TargetEstimate, TargetEstimates, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Input, Output, Received, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
@@ -36,6 +47,32 @@ pub struct Params {
     pub targets: usize,
     /// Field-of-view sampling: every `fov_stride`-th depth pixel in both directions.
     pub fov_stride: u32,
+    /// Search with negative evidence (method.md §6): the posterior replaces V_i, and targets
+    /// can be declared absent. `false`: the seed's static value maps.
+    pub belief: bool,
+    /// Add the exploration function (1 on free cells not looked at yet) to the basis.
+    pub explore: bool,
+    /// π: prior probability that a target is in the house.
+    pub prior_in_house: f64,
+    /// ε: share of the prior spread uniformly over the free cells.
+    pub uniform_share: f64,
+    /// Declare a target absent below this probability.
+    pub absent_below: f64,
+    /// What the threshold applies to: `posterior` (P(in house | not seen)) or `mass`.
+    pub absence: Absence,
+    /// Probability that the detector reports a target standing in a cell the camera saw.
+    pub p_detect: f64,
+    /// Cells nearer than this (m) do not count as seen.
+    pub view_near_m: f64,
+    /// Cells farther than this (m) do not count as seen.
+    pub view_far_m: f64,
+    /// Every `view_stride`-th image column is a ray of the look.
+    pub view_stride: u32,
+    /// With the belief: each target's basis function is the belief mass a look from the cell
+    /// could see, and the exploration function the unlooked cells it could see
+    /// ([`visibility::ring_sum`] over the look's near..far range), rather than the belief and
+    /// the unlooked cells at the cell itself.
+    pub view_value: bool,
 }
 
 impl Default for Params {
@@ -47,6 +84,39 @@ impl Default for Params {
             radii_m: costmap::DEFAULT_RADII_M.to_vec(),
             targets: 2,
             fov_stride: 8,
+            belief: true,
+            explore: true,
+            prior_in_house: BeliefParams::default().prior_in_house,
+            uniform_share: BeliefParams::default().uniform_share,
+            absent_below: BeliefParams::default().absent_below,
+            absence: Absence::default(),
+            p_detect: ViewModel::default().p_detect,
+            view_near_m: ViewModel::default().near_m,
+            view_far_m: ViewModel::default().far_m,
+            view_stride: 2,
+            view_value: true,
+        }
+    }
+}
+
+impl Params {
+    /// The belief's parameters.
+    pub fn belief_params(&self) -> BeliefParams {
+        BeliefParams {
+            prior_in_house: self.prior_in_house,
+            uniform_share: self.uniform_share,
+            absent_below: self.absent_below,
+            absence: self.absence,
+        }
+    }
+
+    /// The look's parameters.
+    pub fn view_model(&self) -> ViewModel {
+        ViewModel {
+            near_m: self.view_near_m,
+            far_m: self.view_far_m,
+            p_detect: self.p_detect,
+            ..ViewModel::default()
         }
     }
 }
@@ -68,20 +138,20 @@ pub fn detections(state: &SemanticState) -> Vec<SpatialDetection> {
         .collect()
 }
 
-/// The targets still to be found, in the state's order, at most `k`.
-pub fn open_targets(state: &SemanticState, k: usize) -> Vec<usize> {
+/// The targets still to be found and not declared `absent`, in the state's order, at most `k`.
+pub fn open_targets(state: &SemanticState, absent: &[usize], k: usize) -> Vec<usize> {
     state
         .target_ids()
         .iter()
         .zip(&state.found_frame)
-        .filter(|(_, f)| **f == u64::MAX)
+        .filter(|(t, f)| **f == u64::MAX && !absent.contains(&usize::from(**t)))
         .map(|(&t, _)| usize::from(t))
         .take(k)
         .collect()
 }
 
-/// What a basis is a function of: the open targets, the fused detections (bit for bit) and
-/// the map's cells.
+/// What the value maps are a function of: the open targets, the fused detections (bit for
+/// bit) and the map's cells.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BasisKey {
     targets: Vec<usize>,
@@ -90,10 +160,10 @@ pub struct BasisKey {
 }
 
 impl BasisKey {
-    /// The key of the basis for `state` over `map` with at most `k` value maps.
-    pub fn new(state: &SemanticState, map: &OccupancyMap, k: usize) -> BasisKey {
+    /// The key of the value maps of `targets` for `state` over `map`.
+    pub fn new(state: &SemanticState, map: &OccupancyMap, targets: &[usize]) -> BasisKey {
         BasisKey {
-            targets: open_targets(state, k),
+            targets: targets.to_vec(),
             detections: detections(state)
                 .iter()
                 .map(|d| (d.class, d.position.map(f64::to_bits), d.confidence.to_bits()))
@@ -148,66 +218,345 @@ fn map_key(map: &OccupancyMap) -> (u32, u32, u32, u64) {
     (map.width, map.height, map.resolution_m.to_bits(), checksum)
 }
 
-/// Builds the basis over `map` for the open targets of `state` (the stage's algorithm): the
-/// value maps, normalised, followed by the map's clearances.
-pub fn build_basis(
-    model: &SemanticModel,
-    params: &Params,
-    state: &SemanticState,
-    map: &OccupancyMap,
-    map_basis: &MapBasis,
-) -> Result<(Basis, Vec<usize>), RuntimeError> {
-    let (w, h) = (map.width as usize, map.height as usize);
-    let grid = GridSpec {
-        width: w,
-        height: h,
-        resolution: f64::from(map.resolution_m),
-        origin: [f64::from(map.origin_x_m), f64::from(map.origin_y_m)],
-        z: 0.0,
-    };
-    let found = detections(state);
-    let targets = open_targets(state, params.targets);
-    let mut value_maps = Vec::with_capacity(targets.len());
-    for &t in &targets {
-        let values = model
-            .spatial
-            .value_grid_support(t, &grid, &found, Metric::Planar, params.sigma_min, TAIL_SIGMAS)
-            .map_err(|e| RuntimeError::Stage(e.to_string()))?;
-        value_maps.push((model.objects[t].clone(), values));
+/// The map's geometry as [`visibility`] takes it.
+pub fn grid_geometry(map: &OccupancyMap) -> GridGeometry {
+    GridGeometry {
+        width: map.width as usize,
+        height: map.height as usize,
+        resolution_m: f64::from(map.resolution_m),
+        origin_m: [f64::from(map.origin_x_m), f64::from(map.origin_y_m)],
     }
-    let mut basis = Basis::build(
-        w,
-        h,
-        value_maps,
-        &map_basis.distance,
-        &[],
-        &map_basis.free,
-        params.r_min,
-    )
-    .map_err(|e| RuntimeError::Stage(e.to_string()))?;
-    basis.names.extend(map_basis.clearances.names.iter().cloned());
-    basis
-        .features
-        .extend(map_basis.clearances.features.iter().cloned());
-    Ok((basis, targets))
 }
 
-/// Writes `basis` into the payload.
+/// The camera of a depth frame.
+pub fn camera_view(depth: &DepthFrame) -> CameraView {
+    let k = depth.intrinsics;
+    CameraView {
+        width: k.width as usize,
+        height: k.height as usize,
+        fx: f64::from(k.fx),
+        fy: f64::from(k.fy),
+        cx: f64::from(k.cx),
+        cy: f64::from(k.cy),
+        x_m: depth.pose.x_m,
+        y_m: depth.pose.y_m,
+        yaw_rad: depth.pose.yaw_rad,
+        height_m: depth.pose.camera_height_m,
+    }
+}
+
+/// A target declared absent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Declared {
+    /// Class id.
+    pub class: usize,
+    /// Frame of the state at which it was declared.
+    pub frame: u64,
+    /// P(in house | not detected so far) then.
+    pub in_house: f64,
+}
+
+/// The stage's algorithm without IPC: the looks so far, the targets declared absent, and the
+/// basis of each state.
+#[derive(Debug, Clone)]
+pub struct ValueMapper {
+    model: SemanticModel,
+    params: Params,
+    belief: BeliefParams,
+    view: ViewModel,
+    map_basis: Option<MapBasis>,
+    looks: Option<Looks>,
+    /// Frame of the newest depth frame looked through.
+    last_look: Option<u64>,
+    absent: Vec<Declared>,
+    /// The value maps V_i of the open targets and what they are a function of.
+    values: Option<(BasisKey, Vec<Vec<f64>>)>,
+    in_house: Vec<(usize, f64)>,
+    rebuilt: u64,
+}
+
+impl ValueMapper {
+    /// A mapper; errors if a parameter is out of range.
+    pub fn new(model: SemanticModel, params: Params) -> Result<ValueMapper, RuntimeError> {
+        let belief = params.belief_params();
+        belief
+            .validate()
+            .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+        validate_capacity("value maps", params.targets, MAX_TARGETS)?;
+        Ok(ValueMapper {
+            model,
+            view: params.view_model(),
+            belief,
+            params,
+            map_basis: None,
+            looks: None,
+            last_look: None,
+            absent: Vec::new(),
+            values: None,
+            in_house: Vec::new(),
+            rebuilt: 0,
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &SemanticModel {
+        &self.model
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The targets declared absent so far.
+    pub fn absent(&self) -> &[Declared] {
+        &self.absent
+    }
+
+    /// The looks so far (none before the first map).
+    pub fn looks(&self) -> Option<&Looks> {
+        self.looks.as_ref()
+    }
+
+    /// The newest depth frame looked through.
+    pub fn last_look(&self) -> Option<u64> {
+        self.last_look
+    }
+
+    fn prepare_map(&mut self, map: &OccupancyMap) -> Result<(), RuntimeError> {
+        if self.map_basis.as_ref().is_none_or(|m| !m.is_for(map)) {
+            let cells = (map.width * map.height) as usize;
+            if self.looks.as_ref().is_none_or(|l| l.cells() != cells) {
+                self.looks = Some(Looks::new(cells));
+            }
+            self.map_basis = Some(MapBasis::new(map, &self.params)?);
+        }
+        Ok(())
+    }
+
+    /// One look: the free cells `depth` saw count against every target not yet detected.
+    /// A frame is looked through once; older frames than the newest looked through are
+    /// ignored.
+    pub fn look(&mut self, depth: &DepthFrame, frame: u64, map: &OccupancyMap) -> Result<(), RuntimeError> {
+        if self.last_look.is_some_and(|f| f >= frame) {
+            return Ok(());
+        }
+        self.last_look = Some(frame);
+        if !self.params.belief && !self.params.explore {
+            return Ok(());
+        }
+        self.prepare_map(map)?;
+        let (Some(map_basis), Some(looks)) = (self.map_basis.as_ref(), self.looks.as_mut()) else {
+            return Ok(());
+        };
+        let camera = camera_view(depth);
+        let rays = visibility::column_rays(
+            &camera,
+            &depth.depth_mm,
+            self.params.view_stride as usize,
+            self.view.floor_m,
+        );
+        let seen = visibility::seen_cells(
+            &grid_geometry(map),
+            &map_basis.free,
+            [camera.x_m, camera.y_m],
+            &rays,
+            &self.view,
+        );
+        let p = self.view.p_detect;
+        looks.observe(seen.into_iter().map(|(s, _)| (s, p)));
+        Ok(())
+    }
+
+    /// The basis for `state` (of frame `frame`) over `map`, into `out`: declares absent the
+    /// open targets whose probability of being in the house fell below the threshold, then
+    /// writes the remaining open targets' maps, the exploration function and the clearances.
+    /// Returns the value maps' targets.
+    pub fn basis(
+        &mut self,
+        frame: u64,
+        state: &SemanticState,
+        map: &OccupancyMap,
+        out: &mut BasisMaps,
+    ) -> Result<Vec<usize>, RuntimeError> {
+        self.prepare_map(map)?;
+        let mut targets = self.open(state);
+        let mut maps = self.value_maps(state, map, &targets)?;
+        let mut in_house = vec![1.0; targets.len()];
+        if self.params.belief {
+            let (Some(map_basis), Some(looks)) = (self.map_basis.as_ref(), self.looks.as_ref()) else {
+                return Err(RuntimeError::Stage("no map".into()));
+            };
+            let mut kept = (Vec::new(), Vec::new(), Vec::new());
+            for (&t, values) in targets.iter().zip(&maps) {
+                let posterior = belief::posterior(values, &map_basis.free, looks, &self.belief)
+                    .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+                if posterior.is_absent(&self.belief) {
+                    self.absent.push(Declared {
+                        class: t,
+                        frame,
+                        in_house: posterior.in_house(),
+                    });
+                } else {
+                    kept.0.push(t);
+                    kept.1.push(self.viewed(posterior.belief(), map));
+                    kept.2.push(posterior.in_house());
+                }
+            }
+            (targets, maps, in_house) = kept;
+        }
+        self.in_house = targets.iter().copied().zip(in_house.iter().copied()).collect();
+        let done = state.targets_len > 0 && self.open(state).is_empty();
+        let Some(map_basis) = self.map_basis.as_ref() else {
+            return Err(RuntimeError::Stage("no map".into()));
+        };
+        let mut named: Vec<(String, Vec<f64>)> = targets
+            .iter()
+            .zip(maps)
+            .map(|(&t, v)| (self.model.objects[t].clone(), v))
+            .collect();
+        let explore = self.params.explore && self.looks.is_some();
+        if let (true, Some(looks)) = (explore, self.looks.as_ref()) {
+            let unlooked = map_basis
+                .free
+                .iter()
+                .zip(looks.looked())
+                .map(|(&f, &l)| if f && !l { 1.0 } else { 0.0 })
+                .collect();
+            let unlooked = if self.params.belief {
+                self.viewed(unlooked, map)
+            } else {
+                unlooked
+            };
+            named.push(("explore".to_owned(), unlooked));
+        }
+        let (w, h) = (map.width as usize, map.height as usize);
+        let mut basis = Basis::build(
+            w,
+            h,
+            named,
+            &map_basis.distance,
+            &[],
+            &map_basis.free,
+            self.params.r_min,
+        )
+        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+        basis.names.extend(map_basis.clearances.names.iter().cloned());
+        basis
+            .features
+            .extend(map_basis.clearances.features.iter().cloned());
+        fill_basis(out, &basis, &targets, usize::from(explore), map, done)?;
+        for (k, &(_, p)) in self.in_house.iter().enumerate() {
+            out.in_house[k] = p as f32;
+        }
+        let absent: Vec<usize> = self.absent.iter().map(|d| d.class).collect();
+        out.num_absent = absent.len().min(MAX_TARGETS) as u16;
+        for (slot, &a) in out.absent.iter_mut().zip(&absent) {
+            *slot = a as u16;
+        }
+        Ok(targets)
+    }
+
+    /// `per_cell` as what a look from each cell could see of it, with `view_value`.
+    fn viewed(&self, per_cell: Vec<f64>, map: &OccupancyMap) -> Vec<f64> {
+        if !self.params.view_value {
+            return per_cell;
+        }
+        let res = f64::from(map.resolution_m);
+        let inner = (self.view.near_m / res).round() as usize;
+        let outer = ((self.view.far_m / res).round() as usize).max(inner);
+        visibility::ring_sum(map.width as usize, map.height as usize, &per_cell, inner, outer)
+    }
+
+    /// The open targets of `state`: not found, not declared absent, at most `targets`.
+    pub fn open(&self, state: &SemanticState) -> Vec<usize> {
+        let absent: Vec<usize> = self.absent.iter().map(|d| d.class).collect();
+        open_targets(state, &absent, self.params.targets)
+    }
+
+    /// V_i of `targets` (eq. 3.5, planar), rebuilt only when the targets, the detections or
+    /// the map changed.
+    fn value_maps(
+        &mut self,
+        state: &SemanticState,
+        map: &OccupancyMap,
+        targets: &[usize],
+    ) -> Result<Vec<Vec<f64>>, RuntimeError> {
+        let key = BasisKey::new(state, map, targets);
+        if let Some((k, maps)) = &self.values
+            && *k == key
+        {
+            return Ok(maps.clone());
+        }
+        let grid = GridSpec {
+            width: map.width as usize,
+            height: map.height as usize,
+            resolution: f64::from(map.resolution_m),
+            origin: [f64::from(map.origin_x_m), f64::from(map.origin_y_m)],
+            z: 0.0,
+        };
+        let found = detections(state);
+        let mut maps = Vec::with_capacity(targets.len());
+        for &t in targets {
+            let values = self
+                .model
+                .spatial
+                .value_grid_support(
+                    t,
+                    &grid,
+                    &found,
+                    Metric::Planar,
+                    self.params.sigma_min,
+                    TAIL_SIGMAS,
+                )
+                .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+            maps.push(values);
+        }
+        self.rebuilt += 1;
+        self.values = Some((key, maps.clone()));
+        Ok(maps)
+    }
+
+    /// What the summary reports: the targets declared absent, and each open target's
+    /// probability of being in the house.
+    pub fn summary(&self) -> serde_json::Value {
+        let names = &self.model.objects;
+        serde_json::json!({
+            "absent": self.absent.iter().map(|d| serde_json::json!({
+                "class": names[d.class], "frame": d.frame, "in_house": d.in_house,
+            })).collect::<Vec<_>>(),
+            "in_house": self.in_house.iter().map(|&(t, p)| serde_json::json!({
+                "class": names[t], "p": p,
+            })).collect::<Vec<_>>(),
+            "looked_cells": self.looks.as_ref().map_or(0, Looks::looked_count),
+            "value_maps_rebuilt": self.rebuilt,
+        })
+    }
+}
+
+/// Writes `basis` (K value maps, `explore` exploration functions, then the clearances) into
+/// the payload.
 pub fn fill_basis(
     out: &mut BasisMaps,
     basis: &Basis,
     targets: &[usize],
+    explore: usize,
     map: &OccupancyMap,
     done: bool,
 ) -> Result<(), CapacityError> {
     validate_capacity("value maps", targets.len(), MAX_TARGETS)?;
-    validate_capacity("costmaps", basis.len() - targets.len(), MAX_COSTMAPS)?;
+    validate_capacity("exploration functions", explore, MAX_EXPLORE)?;
+    validate_capacity("costmaps", basis.len() - targets.len() - explore, MAX_COSTMAPS)?;
     let cells = basis.width * basis.height;
     out.width = basis.width as u32;
     out.height = basis.height as u32;
     out.num_values = targets.len() as u16;
-    out.num_costmaps = (basis.len() - targets.len()) as u16;
+    out.num_explore = explore as u16;
+    out.num_costmaps = (basis.len() - targets.len() - explore) as u16;
     out.episode_done = u32::from(done);
+    out.targets = [0; MAX_TARGETS];
+    out.in_house = [1.0; MAX_TARGETS];
+    out.num_absent = 0;
     for (k, &t) in targets.iter().enumerate() {
         out.targets[k] = t as u16;
     }
@@ -280,10 +629,14 @@ fn frame_or_nearest<T>(kept: &VecDeque<T>, frame_of: impl Fn(&T) -> u64, frame: 
     kept.iter().rev().find(|d| frame_of(d) <= frame).or(kept.front())
 }
 
-/// Runs the stage: one basis per semantic state (with the latest map).
+/// Runs the stage: one basis per semantic state (with the latest map). Each depth frame is
+/// looked through once, as it arrives; a state waits until the depth of its own frame has been
+/// looked through (when there is a depth input), so a lockstep episode is the same whatever
+/// the timing.
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     let model = sarex_semantic_stage::load_model(&config.resolve(&params.model))?;
+    let mut mapper = ValueMapper::new(model, params)?;
     let mut rt = Runtime::new(config)?;
     let mut state_in = Input::<SemanticState>::open(&mut rt, "state")?;
     let mut map_in = Input::<OccupancyMap>::open(&mut rt, "map")?;
@@ -295,9 +648,6 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     // frame (a newer one may have arrived while the state was being made).
     let mut depths: VecDeque<Received<DepthFrame>> = VecDeque::new();
     let mut pending = None;
-    let mut cache: Option<(BasisKey, Basis, Vec<usize>)> = None;
-    let mut rebuilt = 0u64;
-    let mut map_basis: Option<MapBasis> = None;
     rt.run(Duration::from_millis(100), |rt| {
         if let Some(m) = map_in.latest(rt)? {
             map = Some(m);
@@ -305,6 +655,9 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         if let Some(input) = depth_in.as_mut() {
             // (the kept samples plus the one being received stay within the borrow limit)
             while let Some(d) = input.receive(rt)? {
+                if let Some(m) = map.as_ref() {
+                    mapper.look(d.payload(), d.header().frame, m.payload())?;
+                }
                 depths.push_back(d);
                 if depths.len() > DEPTHS_KEPT {
                     depths.pop_front();
@@ -317,36 +670,29 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         let (Some(state), Some(map)) = (pending.as_ref(), map.as_ref()) else {
             return Ok(Flow::Continue);
         };
+        let frame = state.header().frame;
+        // Depth frames that arrived before the map are looked through now.
+        for d in &depths {
+            mapper.look(d.payload(), d.header().frame, map.payload())?;
+        }
+        if depth_in.is_some() && mapper.last_look().is_none_or(|f| f < frame) {
+            return Ok(Flow::Continue); // the depth of this frame has not arrived yet
+        }
         let stamp = state.stamp();
         let s = state.payload();
-        let done = s.targets_len > 0 && open_targets(s, MAX_TARGETS).is_empty();
-        // The basis depends only on the open targets, the fused detections and the map:
-        // rebuild it when one of them changed, otherwise send the previous one again.
-        let key = BasisKey::new(s, map.payload(), params.targets);
-        if cache.as_ref().is_none_or(|(k, _, _)| *k != key) {
-            if map_basis.as_ref().is_none_or(|m| !m.is_for(map.payload())) {
-                map_basis = Some(MapBasis::new(map.payload(), &params)?);
-            }
-            let Some(map_part) = map_basis.as_ref() else {
-                return Ok(Flow::Continue);
-            };
-            let (basis, targets) = build_basis(&model, &params, s, map.payload(), map_part)?;
-            cache = Some((key, basis, targets));
-            rebuilt += 1;
-        }
-        let Some((_, basis, targets)) = cache.as_ref() else {
-            return Ok(Flow::Continue);
-        };
         // (not zeroed: `fill_basis` writes every used cell of every used row, 0.3 MB of the
         // 7.6 MB payload at 128²)
         let mut out = basis_out.loan_recycled()?;
-        fill_basis(out.payload_mut(), basis, targets, map.payload(), done)?;
+        let targets = mapper.basis(frame, s, map.payload(), out.payload_mut())?;
         basis_out.send(rt, &stamp, out)?;
-        rt.set_summary("basis_rebuilt", rebuilt.into());
-        let depth = frame_or_nearest(&depths, |d| d.header().frame, state.header().frame);
+        if let serde_json::Value::Object(summary) = mapper.summary() {
+            for (key, value) in summary {
+                rt.set_summary(&key, value);
+            }
+        }
+        let depth = frame_or_nearest(&depths, |d| d.header().frame, frame);
         if let Some(d) = depth {
-            let targets = cache.as_ref().map(|(_, _, t)| t.clone()).unwrap_or_default();
-            let estimates = fov_estimates(&model, &params, s, d.payload(), &targets);
+            let estimates = fov_estimates(mapper.model(), mapper.params(), s, d.payload(), &targets);
             targets_out.publish(rt, &stamp, |out| {
                 validate_capacity("target estimates", estimates.len(), MAX_TARGETS)?;
                 out.count = estimates.len() as u32;

@@ -1,0 +1,480 @@
+//! The belief over a target's position, and when to call it absent (method.md §6).
+//!
+//! # Model
+//!
+//! For a target class i and the free cells s of the map:
+//!
+//! - **Prior.** b₀(s) = π · [(1 − ε) · V_i(s) / Σ_s' V_i(s') + ε / N_free], with V_i the value
+//!   map of eq. 3.5, π the prior probability that i is in the house at all, and ε the share of
+//!   the prior spread uniformly over the free cells. method.md §6 states the prior with ε = 0;
+//!   ε > 0 is our choice, written down here: V_i rests only on what has been detected, so with
+//!   ε = 0 a target whose related objects are in a room not yet seen has no prior there, and
+//!   looking around the detected objects alone would declare it absent. With ε > 0 the
+//!   target cannot be declared absent before most of the house has been looked at.
+//!   A value map that is 0 everywhere gives the uniform prior.
+//! - **Observation.** A look at cell s that does not detect i multiplies b(s) by 1 − p_d(s).
+//!   The looks are kept as one product per cell, m(s) = Π (1 − p_d(s)) over every look at s
+//!   ([`Looks`]), and the posterior is b_t(s) = b₀(s) · m(s). Every target shares the looks:
+//!   a class the camera would have detected is in the detection vector and is never a search
+//!   target, so every look so far counts against each target not yet found, also the looks
+//!   made before the target was chosen. When V_i changes (new detections) the prior changes
+//!   and the evidence is applied to the new prior; with a fixed V_i this is exactly the
+//!   update b_{t+1}(s) = b_t(s) · (1 − p_d(s)) of method.md §6.
+//! - **Absence.** Σ_s b_t(s) is the joint probability P(i in house ∧ not detected so far)
+//!   (method.md §6 calls it "P(i in house | not found so far)"); the conditional probability
+//!   that i is in the house given that it was not detected is, by Bayes' rule,
+//!   Σ b_t / (Σ b_t + 1 − π) ([`Posterior::in_house`]). [`Absence::Posterior`] (the default)
+//!   declares i absent when that falls below the threshold; [`Absence::Mass`] applies the
+//!   threshold to Σ b_t itself, method.md's literal reading. Either rule also declares i
+//!   absent once every free cell with prior weight has been looked at.
+//!
+//! The basis uses the normalised posterior b_t / Σ b_t in place of V_i ([`Posterior::belief`]).
+
+use serde::{Deserialize, Serialize};
+
+/// Which quantity the absence threshold applies to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Absence {
+    /// P(i in house | not detected so far) = Σ b_t / (Σ b_t + 1 − π) (Bayes' rule).
+    #[default]
+    Posterior,
+    /// Σ b_t, as method.md §6 writes it.
+    Mass,
+}
+
+/// Parameters of the belief (method.md §6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BeliefParams {
+    /// π: prior probability that a target is in the house at all, in (0, 1].
+    pub prior_in_house: f64,
+    /// ε: share of the prior spread uniformly over the free cells, in [0, 1].
+    pub uniform_share: f64,
+    /// Threshold below which a target is declared absent, in [0, 1).
+    pub absent_below: f64,
+    /// What the threshold applies to.
+    pub absence: Absence,
+}
+
+impl Default for BeliefParams {
+    fn default() -> Self {
+        BeliefParams {
+            prior_in_house: 0.8,
+            uniform_share: 0.2,
+            absent_below: 0.05,
+            absence: Absence::Posterior,
+        }
+    }
+}
+
+/// Why a belief could not be formed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BeliefError {
+    /// A parameter is outside its range.
+    #[error("belief parameter `{name}` = {value} is outside {range}")]
+    Parameter {
+        /// The parameter.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The range it must be in.
+        range: &'static str,
+    },
+    /// The value map, the free mask and the looks do not have one entry per cell each.
+    #[error("{what} has {actual} cells, expected {expected}")]
+    Length {
+        /// Which input.
+        what: &'static str,
+        /// Cells expected (the looks' grid).
+        expected: usize,
+        /// Cells given.
+        actual: usize,
+    },
+    /// A value is negative, NaN or infinite.
+    #[error("value map entry {cell} is {value}: values must be finite and non-negative")]
+    Value {
+        /// The cell.
+        cell: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// No cell is free.
+    #[error("the map has no free cell")]
+    NoFreeCell,
+}
+
+impl BeliefParams {
+    /// Checks every parameter's range.
+    ///
+    /// # Errors
+    /// [`BeliefError::Parameter`] naming the first parameter outside its range.
+    pub fn validate(&self) -> Result<(), BeliefError> {
+        let check = |name, value: f64, ok: bool, range| {
+            if ok {
+                Ok(())
+            } else {
+                Err(BeliefError::Parameter { name, value, range })
+            }
+        };
+        let p = self.prior_in_house;
+        check("prior_in_house", p, p > 0.0 && p <= 1.0, "(0, 1]")?;
+        let e = self.uniform_share;
+        check("uniform_share", e, (0.0..=1.0).contains(&e), "[0, 1]")?;
+        let t = self.absent_below;
+        check("absent_below", t, (0.0..1.0).contains(&t), "[0, 1)")
+    }
+}
+
+/// The looks so far: per cell the product of the miss probabilities of every look at it, and
+/// whether it was looked at at all.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Looks {
+    miss: Vec<f64>,
+    looked: Vec<bool>,
+    count: usize,
+}
+
+impl Looks {
+    /// No look yet over a grid of `cells` cells.
+    pub fn new(cells: usize) -> Looks {
+        Looks {
+            miss: vec![1.0; cells],
+            looked: vec![false; cells],
+            count: 0,
+        }
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.miss.len()
+    }
+
+    /// One frame's looks: each (cell, p_d) multiplies the cell's miss product by 1 − p_d
+    /// (p_d clamped to [0, 1]). Cells off the grid are ignored. A cell listed twice in one
+    /// frame counts twice: list each seen cell once, with its detection probability.
+    ///
+    /// # Complexity
+    /// O(cells looked at).
+    pub fn observe(&mut self, looks: impl IntoIterator<Item = (usize, f64)>) {
+        for (s, p_detect) in looks {
+            if let Some(m) = self.miss.get_mut(s) {
+                *m *= 1.0 - p_detect.clamp(0.0, 1.0);
+                if !self.looked[s] {
+                    self.looked[s] = true;
+                    self.count += 1;
+                }
+            }
+        }
+    }
+
+    /// m(s) = Π (1 − p_d(s)) over the looks at s (1 for a cell never looked at).
+    pub fn miss(&self) -> &[f64] {
+        &self.miss
+    }
+
+    /// Whether cell s was looked at at least once.
+    pub fn looked(&self) -> &[bool] {
+        &self.looked
+    }
+
+    /// Cells looked at at least once.
+    pub fn looked_count(&self) -> usize {
+        self.count
+    }
+}
+
+/// A target's posterior over the free cells.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Posterior {
+    /// b_t(s) = b₀(s) · m(s), unnormalised; 0 at occupied cells.
+    pub joint: Vec<f64>,
+    /// Σ_s b_t(s) = P(in house ∧ not detected so far).
+    pub mass: f64,
+    /// π, the prior probability of being in the house.
+    pub prior_in_house: f64,
+    /// Whether every free cell with prior weight has been looked at.
+    pub covered: bool,
+}
+
+impl Posterior {
+    /// P(in house | not detected so far) = Σ b_t / (Σ b_t + 1 − π).
+    pub fn in_house(&self) -> f64 {
+        let rest = 1.0 - self.prior_in_house;
+        if self.mass + rest > 0.0 {
+            self.mass / (self.mass + rest)
+        } else {
+            0.0
+        }
+    }
+
+    /// The normalised posterior b_t / Σ b_t over the free cells (all 0 if Σ b_t = 0): what
+    /// replaces V_i in the basis.
+    pub fn belief(&self) -> Vec<f64> {
+        if self.mass > 0.0 {
+            self.joint.iter().map(|b| b / self.mass).collect()
+        } else {
+            vec![0.0; self.joint.len()]
+        }
+    }
+
+    /// Whether the target is declared absent under `params`: the thresholded quantity is below
+    /// `absent_below`, or every free cell with prior weight has been looked at.
+    pub fn is_absent(&self, params: &BeliefParams) -> bool {
+        let p = match params.absence {
+            Absence::Posterior => self.in_house(),
+            Absence::Mass => self.mass,
+        };
+        p < params.absent_below || self.covered
+    }
+}
+
+/// The posterior of one target: prior b₀ from its value map (see the module documentation),
+/// times the miss products of the looks.
+///
+/// # Arguments
+/// * `values` — V_i(s) per cell (eq. 3.5), finite and non-negative; occupied cells are ignored.
+/// * `free` — free-cell mask, one per cell.
+/// * `looks` — the looks so far, over the same cells.
+/// * `params` — π, ε and the absence rule.
+///
+/// # Returns
+/// The [`Posterior`]; its `covered` is true when every free cell with b₀(s) > 0 has been
+/// looked at.
+///
+/// # Errors
+/// [`BeliefError`] for a parameter out of range, inputs of different lengths, a negative or
+/// non-finite value, or a map without a free cell.
+///
+/// # Complexity
+/// O(cells).
+///
+/// # Example
+/// ```
+/// use sarex_core::search::belief::{posterior, BeliefParams, Looks};
+/// // Three free cells; all the value map's weight on cell 0.
+/// let params = BeliefParams { prior_in_house: 0.9, uniform_share: 0.0, ..BeliefParams::default() };
+/// let mut looks = Looks::new(3);
+/// looks.observe([(0, 0.75)]); // cell 0 looked at once, detector misses with 1/4
+/// let p = posterior(&[2.0, 0.0, 0.0], &[true; 3], &looks, &params).unwrap();
+/// assert_eq!(p.joint, vec![0.225, 0.0, 0.0]); // 0.9 · 1 · 0.25
+/// assert!((p.in_house() - 0.225 / 0.325).abs() < 1e-15);
+/// assert_eq!(p.belief(), vec![1.0, 0.0, 0.0]);
+/// ```
+pub fn posterior(
+    values: &[f64],
+    free: &[bool],
+    looks: &Looks,
+    params: &BeliefParams,
+) -> Result<Posterior, BeliefError> {
+    params.validate()?;
+    let cells = looks.cells();
+    for (what, actual) in [("value map", values.len()), ("free mask", free.len())] {
+        if actual != cells {
+            return Err(BeliefError::Length {
+                what,
+                expected: cells,
+                actual,
+            });
+        }
+    }
+    let mut total = 0.0;
+    let mut free_count = 0usize;
+    for (s, (&v, &f)) in values.iter().zip(free).enumerate() {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(BeliefError::Value { cell: s, value: v });
+        }
+        if f {
+            total += v;
+            free_count += 1;
+        }
+    }
+    if free_count == 0 {
+        return Err(BeliefError::NoFreeCell);
+    }
+    let pi = params.prior_in_house;
+    // With no value anywhere, the whole prior is uniform.
+    let (shaped, uniform) = if total > 0.0 {
+        (
+            (1.0 - params.uniform_share) * pi / total,
+            params.uniform_share * pi / free_count as f64,
+        )
+    } else {
+        (0.0, pi / free_count as f64)
+    };
+    let mut joint = vec![0.0; cells];
+    let mut mass = 0.0;
+    let mut covered = true;
+    for s in 0..cells {
+        if !free[s] {
+            continue;
+        }
+        let prior = shaped * values[s] + uniform;
+        if prior > 0.0 && !looks.looked()[s] {
+            covered = false;
+        }
+        joint[s] = prior * looks.miss()[s];
+        mass += joint[s];
+    }
+    Ok(Posterior {
+        joint,
+        mass,
+        prior_in_house: pi,
+        covered,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Brute-force Bayes on a small grid: the hypotheses "target at s" (prior b₀(s)) and
+    /// "target not in the house" (1 − π); each frame's looks are independent Bernoulli misses.
+    /// The likelihood of "no detection in any frame" under each hypothesis is the product over
+    /// frames of (1 − p_d,t(s)) if s was looked at in frame t, else 1. Computed frame by frame
+    /// over the hypotheses, with no use of [`Looks`].
+    #[test]
+    fn the_posterior_matches_brute_force_bayes_on_a_small_grid() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (w, h) = (5, 4);
+        let cells = w * h;
+        let free: Vec<bool> = (0..cells).map(|s| s % 7 != 3).collect();
+        let values: Vec<f64> = (0..cells).map(|_| rng.random_range(0.0..2.0)).collect();
+        let params = BeliefParams {
+            prior_in_house: 0.85,
+            uniform_share: 0.3,
+            ..BeliefParams::default()
+        };
+        // Prior by hand.
+        let n_free = free.iter().filter(|&&f| f).count() as f64;
+        let v_free: f64 = (0..cells).filter(|&s| free[s]).map(|s| values[s]).sum();
+        let prior: Vec<f64> = (0..cells)
+            .map(|s| {
+                if free[s] {
+                    0.85 * (0.7 * values[s] / v_free + 0.3 / n_free)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut looks = Looks::new(cells);
+        let mut likelihood = vec![1.0; cells];
+        for _frame in 0..6 {
+            let mut seen: Vec<(usize, f64)> = Vec::new();
+            for s in 0..cells {
+                if rng.random_bool(0.4) {
+                    seen.push((s, rng.random_range(0.3..0.95)));
+                }
+            }
+            for &(s, p) in &seen {
+                likelihood[s] *= 1.0 - p;
+            }
+            looks.observe(seen);
+        }
+        let p = posterior(&values, &free, &looks, &params).unwrap();
+        // P(no detection) = Σ_s b₀(s) L(s) + (1 − π) · 1.
+        let evidence: f64 = (0..cells).map(|s| prior[s] * likelihood[s]).sum::<f64>() + 0.15;
+        let in_house = (evidence - 0.15) / evidence;
+        assert!((p.in_house() - in_house).abs() < 1e-12);
+        let normalised = p.belief();
+        for s in 0..cells {
+            // P(at s | no detection, in house) = b₀(s) L(s) / Σ b₀ L
+            let want = prior[s] * likelihood[s] / (evidence - 0.15);
+            assert!((normalised[s] - want).abs() < 1e-12, "cell {s}");
+            assert!((p.joint[s] - prior[s] * likelihood[s]).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn absence_is_declared_exactly_when_the_threshold_is_crossed() {
+        // One free cell with all the prior: each look with p_d = 0.5 halves the mass.
+        // π = 0.8: mass after k looks 0.8 / 2^k, in_house = mass / (mass + 0.2).
+        let params = BeliefParams {
+            prior_in_house: 0.8,
+            uniform_share: 0.0,
+            absent_below: 0.05,
+            absence: Absence::Posterior,
+        };
+        let free = [true, false];
+        let mut looks = Looks::new(2);
+        let mut declared_at = None;
+        for k in 1..=10 {
+            looks.observe([(0, 0.5)]);
+            // (the cell has been looked at, so coverage is complete: test the threshold alone
+            // through a second, never-seen free cell with no value but uniform prior 0)
+            let p = posterior(&[1.0, 0.0], &free, &looks, &params).unwrap();
+            let mass = 0.8 / f64::powi(2.0, k);
+            assert!((p.mass - mass).abs() < 1e-15);
+            let in_house = mass / (mass + 0.2);
+            let below = in_house < 0.05;
+            if below && declared_at.is_none() {
+                declared_at = Some(k);
+            }
+            // Here every prior-weighted cell has been seen, so coverage declares it at once.
+            assert!(p.covered);
+        }
+        // 0.8/2^k / (0.8/2^k + 0.2) < 0.05  ⇔  2^k > 76  ⇔  k ≥ 7.
+        assert_eq!(declared_at, Some(7));
+
+        // Without coverage (a second free cell keeps a little uniform prior, never looked
+        // at), the threshold alone decides: below at exactly the look that crosses it.
+        let params = BeliefParams {
+            uniform_share: 1e-9,
+            ..params
+        };
+        let free = [true, true];
+        let mut looks = Looks::new(2);
+        for k in 1..=10 {
+            looks.observe([(0, 0.5)]);
+            let p = posterior(&[1.0, 0.0], &free, &looks, &params).unwrap();
+            assert!(!p.covered);
+            assert_eq!(p.is_absent(&params), p.in_house() < 0.05, "look {k}");
+            assert_eq!(p.is_absent(&params), k >= 7, "look {k}");
+        }
+        // The literal rule thresholds the mass: 0.8 / 2^k < 0.05 ⇔ k ≥ 5.
+        let mass_rule = BeliefParams {
+            absence: Absence::Mass,
+            ..params
+        };
+        let mut looks = Looks::new(2);
+        for k in 1..=10 {
+            looks.observe([(0, 0.5)]);
+            let p = posterior(&[1.0, 0.0], &free, &looks, &mass_rule).unwrap();
+            assert_eq!(p.is_absent(&mass_rule), k >= 5, "look {k}");
+        }
+    }
+
+    #[test]
+    fn a_value_map_of_zeros_gives_the_uniform_prior_and_bad_input_is_refused() {
+        let params = BeliefParams::default();
+        let looks = Looks::new(4);
+        let p = posterior(&[0.0; 4], &[true, true, false, true], &looks, &params).unwrap();
+        let each = params.prior_in_house / 3.0;
+        assert_eq!(p.joint, vec![each, each, 0.0, each]);
+        assert!(!p.covered);
+        assert!(matches!(
+            posterior(&[0.0; 3], &[true; 4], &looks, &params),
+            Err(BeliefError::Length { .. })
+        ));
+        assert!(matches!(
+            posterior(&[0.0, -1.0, 0.0, 0.0], &[true; 4], &looks, &params),
+            Err(BeliefError::Value { cell: 1, .. })
+        ));
+        assert!(matches!(
+            posterior(&[0.0; 4], &[false; 4], &looks, &params),
+            Err(BeliefError::NoFreeCell)
+        ));
+        let bad = BeliefParams {
+            prior_in_house: 0.0,
+            ..params
+        };
+        assert!(matches!(
+            posterior(&[0.0; 4], &[true; 4], &looks, &bad),
+            Err(BeliefError::Parameter {
+                name: "prior_in_house",
+                ..
+            })
+        ));
+    }
+}
