@@ -142,6 +142,39 @@ pub enum Learn {
     Semantics(LearnSemanticsArgs),
     /// Learn reward weights from demonstrations.
     Reward(LearnRewardArgs),
+    /// Learn the pipeline's reward weights from demonstrations of the search task: an
+    /// expert that knows where the targets are (the oracle policy) in generated households,
+    /// over the basis the value map stage builds (LfD-IRL).
+    Explore(LearnExploreArgs),
+}
+
+/// `sarex learn explore`
+#[derive(Debug, Args)]
+pub struct LearnExploreArgs {
+    /// The pipeline whose stages' parameters (basis, sensor, world) the demonstrations use.
+    #[arg(long, default_value = "pipelines/default.toml")]
+    pub pipeline: PathBuf,
+    /// Demonstration episodes (households).
+    #[arg(long, default_value_t = 32)]
+    pub episodes: usize,
+    /// Seed of the first household; keep the range apart from the seeds you evaluate on.
+    #[arg(long, default_value_t = 10_000)]
+    pub first_seed: u64,
+    /// Step budget per demonstration.
+    #[arg(long, default_value_t = 300)]
+    pub max_steps: u64,
+    /// Discount γ of the feature gains.
+    #[arg(long, default_value_t = 0.95)]
+    pub gamma: f64,
+    /// LfD-IRL initial step size.
+    #[arg(long, default_value_t = 0.05)]
+    pub alpha0: f64,
+    /// LfD-IRL gradient steps per demonstration.
+    #[arg(long, default_value_t = 5)]
+    pub steps: usize,
+    /// Output weights file.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `sarex learn semantics`
@@ -333,6 +366,12 @@ pub enum Eval {
     /// Object search: seeded episodes per policy through the stage libraries in one process;
     /// success rate and SPL with 95 % intervals (method.md §6).
     Explore(EvalExploreArgs),
+    /// The affordance fits (least squares, simplex) on held-out generated scenes: concept
+    /// accuracy and the plausibility of the semantic stage's targets from partial views.
+    Semantics(EvalSemanticsArgs),
+    /// One object-search episode, drawn: the map, what the camera looked at, the first open
+    /// target's belief, the objects and the robot's path (SVG or PNG by extension).
+    Episode(EvalEpisodeArgs),
 }
 
 /// `sarex eval explore`
@@ -364,6 +403,58 @@ pub struct EvalExploreArgs {
     /// Write every episode (targets, outcomes, path lengths, actions) as JSON lines here.
     #[arg(long)]
     pub episodes_out: Option<PathBuf>,
+    /// Draw success and SPL per policy with their 95 % intervals (SVG or PNG by extension).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print the table as JSON instead.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `sarex eval episode`
+#[derive(Debug, Args)]
+pub struct EvalEpisodeArgs {
+    /// The episode's seed (world, start pose, noise), as `sarex eval explore` numbers them.
+    #[arg(long)]
+    pub seed: u64,
+    /// Policy: lfd, lfd-static, projection, maxent, greedy, frontier, random, oracle.
+    #[arg(long, default_value = "lfd")]
+    pub policy: String,
+    /// The pipeline whose stages' parameters the episode uses.
+    #[arg(long, default_value = "pipelines/default.toml")]
+    pub pipeline: PathBuf,
+    /// Step budget.
+    #[arg(long, default_value_t = 300)]
+    pub max_steps: u64,
+    /// Draw the episode here (SVG or PNG by extension).
+    #[arg(long)]
+    pub plot: PathBuf,
+}
+
+/// `sarex eval semantics`
+#[derive(Debug, Args)]
+pub struct EvalSemanticsArgs {
+    /// Training scenes.
+    #[arg(long, default_value_t = 5000)]
+    pub train: usize,
+    /// Seed of the training scenes (1: the bundled model's).
+    #[arg(long, default_value_t = 1)]
+    pub train_seed: u64,
+    /// Test scenes.
+    #[arg(long, default_value_t = 2000)]
+    pub test: usize,
+    /// Seed of the test scenes and their partial views (not the training seed).
+    #[arg(long, default_value_t = 77)]
+    pub test_seed: u64,
+    /// Probability that each object of a test scene is observed, in (0, 1].
+    #[arg(long, default_value_t = 0.5)]
+    pub seen: f64,
+    /// Search targets per scene, chosen as the semantic stage chooses them.
+    #[arg(long, default_value_t = 2)]
+    pub targets: usize,
+    /// Confidence from which a class counts as found, in (0, 0.85].
+    #[arg(long, default_value_t = 0.5)]
+    pub tau: f64,
     /// Print the table as JSON instead.
     #[arg(long)]
     pub json: bool,
@@ -542,6 +633,10 @@ pub struct RunControl {
     /// swap the policy).
     #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
     pub set: Vec<String>,
+    /// Print the run report as JSON (every stage's state, stats and whole summary) instead
+    /// of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `sarex run --profile ...`

@@ -36,14 +36,23 @@ fn the_default_pipeline_runs_an_episode_to_completion_and_finds_its_targets() {
         String::from_utf8_lossy(&out.stderr)
     );
     let sensor = summary(&run_dir, "sensor");
-    assert_eq!(sensor["outcome"], "all targets found", "{sensor}");
-    let semantic = summary(&run_dir, "semantic");
-    assert_eq!(semantic["all_found"], true, "{semantic}");
-    let found = semantic["targets_found"].as_array().unwrap();
-    assert!(
-        !found.is_empty() && found.iter().all(|t| t["frame"].is_u64()),
-        "{semantic}"
+    assert_eq!(
+        sensor["outcome"], "every target found or declared absent",
+        "{sensor}"
     );
+    // Every target was found (a frame) or declared absent by the value map stage.
+    let semantic = summary(&run_dir, "semantic");
+    let absent = summary(&run_dir, "valuemap")["absent"].clone();
+    let found = semantic["targets_found"].as_array().unwrap();
+    assert!(!found.is_empty(), "{semantic}");
+    for t in found {
+        let declared = absent
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|a| a["class"] == t["class"]);
+        assert!(t["frame"].is_u64() || declared, "{t}: {semantic} {absent}");
+    }
     for stage in STAGES {
         assert_eq!(summary(&run_dir, stage)["counters"]["malformed"], 0, "{stage}");
     }
@@ -90,7 +99,10 @@ fn a_stage_killed_with_sigkill_is_restarted_and_the_episode_still_completes() {
         .parse()
         .unwrap();
     assert_ne!(restarted, victim, "a new adapter process wrote its pid");
-    assert_eq!(summary(&run_dir, "sensor")["outcome"], "all targets found");
+    assert_eq!(
+        summary(&run_dir, "sensor")["outcome"],
+        "every target found or declared absent"
+    );
     assert_clean(&run_dir, pid);
 }
 
@@ -218,7 +230,10 @@ fn a_stage_swapped_for_its_own_binary_runs_the_same_episode() {
     let pid = child.id();
     let out = wait_bounded(child, Duration::from_secs(240));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(summary(&run_dir, "sensor")["outcome"], "all targets found");
+    assert_eq!(
+        summary(&run_dir, "sensor")["outcome"],
+        "every target found or declared absent"
+    );
     assert_clean(&run_dir, pid);
 }
 

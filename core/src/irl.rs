@@ -291,14 +291,57 @@ impl LfdIrl {
                 expected: "within [0, 1]",
             });
         }
-        let n_b = basis.len();
+        let gains: Vec<Vec<f64>> = demos
+            .iter()
+            .map(|demo| Self::feature_gain(basis, demo, self.gamma))
+            .collect();
+        self.learn_gains(&gains)
+    }
+
+    /// Algorithm 1 on feature gains Δ_q computed elsewhere, in order: for a basis that changes
+    /// along a demonstration (the belief of method.md §6), Δ_q = Σ_t γ^t (φ_t(s'_t) − φ_t(s_t))
+    /// with φ_t the basis of step t, which [`LfdIrl::feature_gain`] cannot form from one
+    /// static basis.
+    ///
+    /// # Errors
+    /// [`LearnError::NoDemonstrations`] for no gains, [`LearnError::Parameter`] for gains of
+    /// different lengths (or none), a non-finite gain, or a step size or decay out of range.
+    pub fn learn_gains(&self, gains: &[Vec<f64>]) -> Result<Learned, LearnError> {
+        let Some(first) = gains.first() else {
+            return Err(LearnError::NoDemonstrations);
+        };
+        let n_b = first.len();
+        if n_b == 0
+            || gains
+                .iter()
+                .any(|g| g.len() != n_b || g.iter().any(|v| !v.is_finite()))
+        {
+            return Err(LearnError::Parameter {
+                name: "gains",
+                value: n_b as f64,
+                expected: "one finite gain per basis function, the same number in every demonstration",
+            });
+        }
+        if !(self.alpha0 > 0.0 && self.alpha0.is_finite()) {
+            return Err(LearnError::Parameter {
+                name: "alpha0",
+                value: self.alpha0,
+                expected: "a positive step size",
+            });
+        }
+        if !(0.0..=1.0).contains(&self.decay) {
+            return Err(LearnError::Parameter {
+                name: "decay",
+                value: self.decay,
+                expected: "within [0, 1]",
+            });
+        }
         let mut omega = vec![1.0 / n_b as f64; n_b];
         let mut alpha = self.alpha0;
         let mut stepped = vec![0.0; n_b];
-        for demo in demos {
-            let gain = Self::feature_gain(basis, demo, self.gamma);
+        for gain in gains {
             for _ in 0..self.steps {
-                for ((s, w), g) in stepped.iter_mut().zip(&omega).zip(&gain) {
+                for ((s, w), g) in stepped.iter_mut().zip(&omega).zip(gain) {
                     *s = w + alpha * g;
                 }
                 omega = project_simplex(&stepped);
@@ -308,7 +351,7 @@ impl LfdIrl {
         Ok(Learned {
             weights: omega,
             mdp_solves: 0,
-            iterations: demos.len(),
+            iterations: gains.len(),
         })
     }
 }

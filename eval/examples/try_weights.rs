@@ -19,6 +19,7 @@ fn main() {
     let setup =
         sarex_eval::episode::Setup::from_pipeline(std::path::Path::new("pipelines/default.toml"), &over)
             .unwrap();
+    eprintln!("method {:?}", setup.policy.method);
     let eps: Vec<_> = (first..first + n)
         .into_par_iter()
         .map(|s| sarex_eval::episode::run(&setup, s, 300, false).unwrap().0)
@@ -29,12 +30,17 @@ fn main() {
     );
     if std::env::var("SHOW").is_ok() {
         for e in &eps {
+            let mut d = e.path.clone();
+            d.sort_unstable();
+            d.dedup();
             println!(
-                "seed {} steps {} {} ok={} targets {:?}",
+                "seed {} steps {} {} ok={} distinct {} last {:?} targets {:?}",
                 e.seed,
                 e.steps,
                 e.ended,
                 e.success,
+                d.len(),
+                &e.path[e.path.len().saturating_sub(6)..],
                 e.targets
                     .iter()
                     .map(|t| format!(

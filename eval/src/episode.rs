@@ -251,6 +251,33 @@ pub fn run(
     max_steps: u64,
     trace: bool,
 ) -> Result<(Episode, Option<Trace>), EpisodeError> {
+    run_observed(setup, seed, max_steps, trace, &mut |_: &Step<'_>| {})
+}
+
+/// One step of an episode as an observer sees it: the basis the policy decided on, the cell
+/// it decided at, the action applied and the cell the robot reached.
+#[derive(Debug)]
+pub struct Step<'a> {
+    /// The frame.
+    pub frame: u64,
+    /// The basis of the frame.
+    pub basis: &'a sarex_ipc_types::BasisMaps,
+    /// The robot's cell when deciding.
+    pub from: usize,
+    /// The action applied.
+    pub action: Action,
+    /// The robot's cell after it.
+    pub to: usize,
+}
+
+/// [`run`], calling `observe` after every applied action.
+pub fn run_observed(
+    setup: &Setup,
+    seed: u64,
+    max_steps: u64,
+    trace: bool,
+    observe: &mut dyn FnMut(&Step<'_>),
+) -> Result<(Episode, Option<Trace>), EpisodeError> {
     let mut sim = Simulation::new(&setup.sensor, seed).map_err(stage_error("sensor-bridge"))?;
     let mut fusion = Fusion::new(setup.model.clone(), setup.semantic.tau, setup.semantic.targets)
         .map_err(|e| stage_error("semantic")(e.to_string()))?;
@@ -307,9 +334,7 @@ pub fn run(
         mapper
             .basis(frame, &state, &map, &mut basis)
             .map_err(|e| stage_error("valuemap")(e.to_string()))?;
-        let (status, decision) = policy
-            .step(&basis, pose.cell as usize)
-            .map_err(stage_error("policy"))?;
+        let (status, decision) = policy.step(&basis, &pose).map_err(stage_error("policy"))?;
         actions.push((decision.action.index() as u8, status));
         if status == STATUS_DONE {
             ended = "done";
@@ -317,7 +342,15 @@ pub fn run(
         }
         if status == STATUS_MOVING {
             sim.apply(decision.action);
-            path.push(sim.robot_pose().cell as usize);
+            let to = sim.robot_pose().cell as usize;
+            path.push(to);
+            observe(&Step {
+                frame,
+                basis: &basis,
+                from: pose.cell as usize,
+                action: decision.action,
+                to,
+            });
         }
         if u64::from(sim.steps()) >= max_steps {
             break;
@@ -386,7 +419,7 @@ pub fn run(
                 .collect()
         })
         .collect();
-    let start_heading = heading_of(start.yaw_rad);
+    let start_heading = sarex_policy_stage::heading_of(start.yaw_rad);
     let shortest_cells = metrics::shortest_tour(
         world.width(),
         world.height(),
@@ -432,20 +465,6 @@ pub fn run(
         },
         trace,
     ))
-}
-
-/// The grid heading (action index) closest to a yaw.
-fn heading_of(yaw_rad: f64) -> u8 {
-    Action::ALL
-        .iter()
-        .min_by(|a, b| {
-            let d = |x: &Action| {
-                (visibility::heading_yaw(*x) - yaw_rad).sin().abs()
-                    + (1.0 - (visibility::heading_yaw(*x) - yaw_rad).cos())
-            };
-            d(a).total_cmp(&d(b))
-        })
-        .map_or(0, |a| a.index() as u8)
 }
 
 fn top_concepts(fusion: &Fusion) -> Vec<(String, f64)> {

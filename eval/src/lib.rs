@@ -6,5 +6,8 @@
 //! (Anderson et al. 2018) with bootstrap intervals, per policy, over the same seeds
 //! (method.md §6).
 
+pub mod demos;
 pub mod episode;
 pub mod explore;
+pub mod plot;
+pub mod semantics;

@@ -195,6 +195,9 @@ pub struct BasisMaps {
     pub in_house: [f32; MAX_TARGETS],
     /// Occupancy (1 = blocked) per cell, so the policy needs no second input for it.
     pub blocked: [u8; MAX_MAP_CELLS],
+    /// 1 per free cell the camera has looked at so far (method.md §6), 0 elsewhere; all 0
+    /// when the value map stage keeps no looks (`belief` and `explore` both off).
+    pub looked: [u8; MAX_MAP_CELLS],
     /// `num_values + num_explore + num_costmaps` used rows of `width · height` used cells.
     pub features: [[f32; MAX_MAP_CELLS]; MAX_BASIS],
 }

@@ -344,6 +344,7 @@ pub const KINDS: &[KindSpec] = &[
             ),
             p("absence", ParamType::Enum(&["posterior", "mass"])),
             p("p_detect", float(PROBABILITY)),
+            p("p_near", float(PROBABILITY)),
             p("view_near_m", float(NON_NEGATIVE)),
             p("view_far_m", float(POSITIVE)),
             p("view_stride", int(1, 64)),

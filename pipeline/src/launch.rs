@@ -75,16 +75,6 @@ pub const SOURCE_WAIT: Duration = Duration::from_secs(5);
 const TICK: Duration = Duration::from_millis(20);
 /// How long to wait after the stop for the children's last output lines.
 const OUTPUT_DRAIN: Duration = Duration::from_secs(1);
-/// Top-level summary keys printed with their values.
-pub const SUMMARY_KEYS: &[&str] = &[
-    "detected",
-    "concepts",
-    "search_order",
-    "targets_found",
-    "steps",
-    "latency_ms",
-];
-
 /// How the launcher shows the stages' status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StatusMode {
@@ -369,6 +359,97 @@ pub struct RunReport {
     pub leftovers: Vec<PathBuf>,
 }
 
+impl RunReport {
+    /// The first stage summary's value under `key`, in file order.
+    fn summary_value(&self, key: &str) -> Option<&serde_json::Value> {
+        self.stages.iter().find_map(|s| s.summary.as_ref()?.get(key))
+    }
+
+    /// The episode as a person reads it, from the stages' summaries (none if no stage
+    /// reported targets): how it ended, each target's outcome with its frame, the inferred
+    /// activities.
+    pub fn episode_lines(&self) -> Option<String> {
+        use std::fmt::Write as _;
+        let targets = self.summary_value("targets_found")?.as_array()?;
+        let absent = self.summary_value("absent").and_then(|a| a.as_array());
+        let in_world: Option<Vec<&str>> = self
+            .summary_value("objects_in_world")
+            .and_then(|o| o.as_array())
+            .map(|o| o.iter().filter_map(|v| v.as_str()).collect());
+        let mut out = String::new();
+        let ended = self
+            .summary_value("outcome")
+            .and_then(|o| o.as_str())
+            .unwrap_or("?");
+        let steps = self
+            .summary_value("steps")
+            .map_or_else(|| "?".to_owned(), |s| s.to_string());
+        let _ = writeln!(out, "episode: {ended}, {steps} steps");
+        if targets.is_empty() {
+            let _ = writeln!(out, "  no search target was chosen");
+        } else {
+            let _ = writeln!(
+                out,
+                "  {:<14} {:<8} {:>6}  in the world",
+                "target", "outcome", "frame"
+            );
+        }
+        for t in targets {
+            let class = t["class"].as_str().unwrap_or("?");
+            let declared = absent.and_then(|a| a.iter().find(|d| d["class"].as_str() == Some(class)));
+            let (outcome, frame) = match (t["frame"].as_u64(), declared) {
+                (Some(f), _) => ("found", f.to_string()),
+                (None, Some(d)) => (
+                    "absent",
+                    d["frame"].as_u64().map_or("?".into(), |f| f.to_string()),
+                ),
+                (None, None) => ("missed", "-".into()),
+            };
+            let there = in_world
+                .as_ref()
+                .map_or("?", |w| if w.contains(&class) { "yes" } else { "no" });
+            let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}  {there}");
+        }
+        if let Some(concepts) = self.summary_value("concepts").and_then(|c| c.as_array()) {
+            let list: Vec<String> = concepts
+                .iter()
+                .filter_map(|c| Some(format!("{} {:.2}", c["name"].as_str()?, c["p"].as_f64()?)))
+                .collect();
+            if !list.is_empty() {
+                let _ = writeln!(out, "  activities: {}", list.join(", "));
+            }
+        }
+        Some(out)
+    }
+
+    /// The report as JSON, for scripts (`sarex run --json`): every stage with its state,
+    /// restarts, last exit, last stats and whole summary.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "pipeline": self.pipeline,
+            "outcome": self.outcome.to_string(),
+            "wall_time_s": self.wall_time.as_secs_f64(),
+            "prefix": self.prefix,
+            "run_dir": self.run_dir,
+            "stages": self.stages.iter().map(|s| serde_json::json!({
+                "name": s.name,
+                "state": s.state.to_string(),
+                "restarts": s.restarts,
+                "last_exit": s.last_exit.map(|e| describe_exit(&e)),
+                "error": s.error,
+                "stats": s.last_stats.map(|st| serde_json::json!({
+                    "rate_hz": st.rate_hz,
+                    "latency_p50_ms": st.latency_p50_ns as f64 / 1e6,
+                    "latency_p99_ms": st.latency_p99_ns as f64 / 1e6,
+                    "dropped": st.dropped,
+                })),
+                "summary": s.summary,
+            })).collect::<Vec<_>>(),
+            "leftovers": self.leftovers,
+        })
+    }
+}
+
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
@@ -378,46 +459,54 @@ impl fmt::Display for RunReport {
             self.outcome,
             self.wall_time.as_secs_f64()
         )?;
-        let width = self.stages.iter().map(|s| s.name.len()).max().unwrap_or(0);
+        if let Some(episode) = self.episode_lines() {
+            write!(f, "{episode}")?;
+        }
+        let width = self.stages.iter().map(|s| s.name.len()).max().unwrap_or(0).max(5);
+        writeln!(
+            f,
+            "  {:<width$}  {:<11} {:>8}  {:>8} {:>8} {:>8} {:>6}  last exit",
+            "stage", "state", "restarts", "rate Hz", "p50 ms", "p99 ms", "drops"
+        )?;
         for stage in &self.stages {
             let exit = stage
                 .last_exit
                 .map_or_else(|| "never ran".to_owned(), |s| describe_exit(&s));
+            let stats = stage.last_stats.map_or_else(
+                || format!("{:>8} {:>8} {:>8} {:>6}", "-", "-", "-", "-"),
+                |st| {
+                    format!(
+                        "{:>8.1} {:>8.2} {:>8.2} {:>6}",
+                        st.rate_hz,
+                        st.latency_p50_ns as f64 / 1e6,
+                        st.latency_p99_ns as f64 / 1e6,
+                        st.dropped
+                    )
+                },
+            );
             writeln!(
                 f,
-                "  {:<width$}  {:<10}  restarts {}  last exit: {exit}",
-                stage.name, stage.state, stage.restarts
+                "  {:<width$}  {:<11} {:>8}  {stats}  {exit}",
+                stage.name,
+                stage.state.to_string(),
+                stage.restarts
             )?;
             let pad = " ".repeat(width + 4);
-            if let Some(stats) = &stage.last_stats {
-                writeln!(
-                    f,
-                    "{pad}last stats: {:.1} Hz, latency p50 {:.1} ms, p99 {:.1} ms, drops {}",
-                    stats.rate_hz,
-                    stats.latency_p50_ns as f64 / 1e6,
-                    stats.latency_p99_ns as f64 / 1e6,
-                    stats.dropped
-                )?;
-            }
             if let Some(error) = &stage.error {
                 writeln!(f, "{pad}error: {error}")?;
             }
             match (&stage.summary, &stage.summary_error) {
-                (Some(summary), _) => {
-                    let keys: Vec<&str> = summary.keys().map(String::as_str).collect();
-                    writeln!(f, "{pad}summary keys: {}", keys.join(", "))?;
-                    for key in SUMMARY_KEYS {
-                        if let Some(value) = summary.get(*key) {
-                            writeln!(f, "{pad}{key}: {value}")?;
-                        }
-                    }
-                }
+                (Some(_), _) => {}
                 (None, Some(error)) => writeln!(f, "{pad}summary: {error}")?,
                 (None, None) => writeln!(f, "{pad}summary: none")?,
             }
         }
         if self.run_dir_kept {
-            writeln!(f, "run directory: {}", self.run_dir.display())?;
+            writeln!(
+                f,
+                "run directory: {} (every stage's whole summary: <stage>.summary.json)",
+                self.run_dir.display()
+            )?;
         }
         if self.leftovers.is_empty() {
             writeln!(f, "iceoryx2 prefix {}: nothing left", self.prefix)

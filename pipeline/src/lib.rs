@@ -38,13 +38,13 @@
 //! | `segmentation-adapter` | `depth`, `segmentation` | `detections` |
 //! | `semantic` | `detections` | `state` |
 //! | `valuemap` | `state`, `map`, (`depth`) | `basis`, `targets` |
-//! | `policy` | `basis`, `pose` | `action` |
+//! | `policy` | `basis`, `pose` | `action`, `values` |
 //!
 //! Every stage also has the output `stats` (`sarex/StageStats/v1`), which `sarex run` reads.
 //! An input must name an existing stage and output, must not name its own stage, and the
 //! output's payload type must be the one the input expects; every required input must be
 //! connected. A parameter may be omitted (the stage has a default), except `weights` of
-//! `policy`, required unless `method = "greedy"`. `model` and `weights` must be readable
+//! `policy`, required unless `method` is `greedy`, `frontier`, `random` or `oracle`. `model` and `weights` must be readable
 //! files, relative to the pipeline file's directory; in the loaded [`Pipeline`], path
 //! parameters are absolute and floats given as integers are floats.
 //!

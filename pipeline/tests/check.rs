@@ -562,7 +562,7 @@ fn invalid_enum_values_list_the_allowed_set() {
             "method = \"irl\"",
             49,
             10,
-            "expected one of `lfd`, `projection`, `maxent`, `greedy`",
+            "expected one of `lfd`, `projection`, `maxent`, `greedy`, `frontier`, `random`, `oracle`",
         ),
         (
             "clock = \"lockstep\"",

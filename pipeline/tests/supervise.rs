@@ -381,8 +381,14 @@ fn the_wall_time_limit_stops_the_run() {
 #[test]
 fn summaries_are_read_and_the_step_budget_is_recognised() {
     let setup = Setup::new(&[
-        source("exit_when = \"done\"\nsummary = { steps = 5, detected = [\"cup\", \"plate\"], extra = 1 }"),
-        stage("worker", "", "summary = { latency_ms = 3.5 }"),
+        source(
+            "exit_when = \"done\"\nsummary = { steps = 5, detected = [\"cup\", \"plate\"], extra = 1, outcome = \"step budget\", objects_in_world = [\"cup\"] }",
+        ),
+        stage(
+            "worker",
+            "",
+            "summary = { latency_ms = 3.5, targets_found = [{ class = \"cup\", frame = 3 }, { class = \"fork\" }, { class = \"pen\" }], absent = [{ class = \"fork\", frame = 4 }], concepts = [{ name = \"eating\", p = 0.75 }] }",
+        ),
         stage("silent", "", ""),
     ]);
     let mut options = setup.options();
@@ -399,21 +405,23 @@ fn summaries_are_read_and_the_step_budget_is_recognised() {
     assert_eq!(sensor["detected"], serde_json::json!(["cup", "plate"]));
     assert!(stage_report(&report, "silent").summary.is_none());
     let text = report.to_string();
+    // A person's table: the episode's targets with their outcome and frame, the activities,
+    // one line per stage; the whole summaries only in the JSON.
     for expected in [
         "run `fake` ended: step budget",
-        "summary keys: detected, extra, steps",
-        "steps: 5",
-        "detected: [\"cup\",\"plate\"]",
-        "latency_ms: 3.5",
+        "episode: step budget, 5 steps",
+        "  cup            found         3  yes",
+        "  fork           absent        4  no",
+        "  pen            missed        -  no",
+        "  activities: eating 0.75",
         "summary: none",
-        "restarts 0",
     ] {
         assert!(text.contains(expected), "`{expected}` not in\n{text}");
     }
-    assert!(
-        !text.contains("extra: 1"),
-        "only the known keys are printed with values:\n{text}"
-    );
+    assert!(!text.contains("extra"), "no dump of summary keys:\n{text}");
+    let json = report.to_json();
+    assert_eq!(json["stages"][0]["summary"]["extra"], 1, "{json}");
+    assert_eq!(json["stages"][1]["restarts"], 0, "{json}");
 }
 
 #[test]
@@ -437,9 +445,7 @@ fn each_stage_s_stats_topic_is_read() {
     assert!(stats.dropped >= 1);
     assert!(stage_report(&report, "sensor").last_stats.is_none());
     assert!(
-        report
-            .to_string()
-            .contains("last stats: 10.0 Hz, latency p50 1.0 ms, p99 2.0 ms"),
+        report.to_string().contains("    10.0     1.00     2.00"),
         "{report}"
     );
 }

@@ -13,8 +13,16 @@ concepts=eating,drinking,cooking,working,reading,cleaning
 sarex gen scenes --count 5000 --seed 1 --out "$tmp/scenes.jsonl"
 sarex learn semantics --scenes "$tmp/scenes.jsonl" --objects "$objects" --concepts "$concepts" --out household.json
 
-# Reward weights, one file per learner, from 32 expert demonstrations on a generated house.
+# The default pipeline's LfD-IRL weights: from demonstrations of the search task itself, the
+# oracle (which knows where the targets are) in 32 generated households, seeds 10000-10031
+# (apart from the seeds evaluated on), over the basis the value map stage builds. Needs the
+# semantic model above.
+sarex learn explore --pipeline ../default.toml --episodes 32 --first-seed 10000 --out weights-lfd.json
+
+# The projection and max-ent baselines' weights, from 32 expert demonstrations of a known
+# reward on one generated house over the seed's static basis (sarex gen demos). (Learning them
+# from the task's demonstrations too is open: both solve the MDP of one static basis.)
 sarex gen demos --seed 1 --count 32 --length 40 --out "$tmp/demos.jsonl" --basis-out "$tmp/basis.json"
-for method in lfd projection maxent; do
+for method in projection maxent; do
   sarex learn reward --method "$method" --demos "$tmp/demos.jsonl" --basis "$tmp/basis.json" --out "weights-$method.json"
 done

@@ -591,6 +591,9 @@ pub struct BasisWire<'a> {
     /// `width · height` blocked flags.
     #[serde(with = "bytes")]
     pub blocked: Cow<'a, [u8]>,
+    /// `width · height` looked-at flags.
+    #[serde(with = "bytes")]
+    pub looked: Cow<'a, [u8]>,
     /// `(K + E + H) · width · height` feature values, one basis function after the other.
     pub features: Cow<'a, [f32]>,
 }
@@ -609,6 +612,7 @@ impl Recordable for BasisMaps {
          absent: u64 length, then u16 × length\n\
          in_house: u64 length, then f32 × num_values\n\
          blocked: u64 length, then u8 × (width · height)\n\
+         looked: u64 length, then u8 × (width · height)\n\
          features: u64 length, then f32 × ((num_values + num_explore + num_costmaps) · width · height), \
          one basis function after the other\n";
     type Wire<'a> = BasisWire<'a>;
@@ -640,6 +644,7 @@ impl Recordable for BasisMaps {
             absent: Cow::Borrowed(prefix(&self.absent, usize::from(self.num_absent))),
             in_house: Cow::Borrowed(prefix(&self.in_house, usize::from(self.num_values))),
             blocked: Cow::Borrowed(prefix(&self.blocked, cells)),
+            looked: Cow::Borrowed(prefix(&self.looked, cells)),
             features,
         }
     }
@@ -661,11 +666,13 @@ impl Recordable for BasisMaps {
         expect_len("targets", w.targets.len(), usize::from(w.num_values))?;
         expect_len("in_house", w.in_house.len(), usize::from(w.num_values))?;
         expect_len("blocked", w.blocked.len(), cells)?;
+        expect_len("looked", w.looked.len(), cells)?;
         expect_len("features", w.features.len(), rows * cells)?;
         copy_into("targets", &mut self.targets, &w.targets)?;
         copy_into("absent", &mut self.absent, &w.absent)?;
         copy_into("in_house", &mut self.in_house, &w.in_house)?;
         copy_into("blocked", &mut self.blocked, &w.blocked)?;
+        copy_into("looked", &mut self.looked, &w.looked)?;
         if cells > 0 {
             for (row, values) in self.features.iter_mut().zip(w.features.chunks_exact(cells)) {
                 row[..cells].copy_from_slice(values);
@@ -854,6 +861,7 @@ mod tests {
         basis.num_absent = 1;
         basis.absent[0] = 11;
         basis.blocked[3] = 1;
+        basis.looked[5] = 1;
         for (r, row) in basis.features.iter_mut().take(4).enumerate() {
             for (c, v) in row.iter_mut().take(12).enumerate() {
                 *v = r as f32 + c as f32 / 16.0;
@@ -865,6 +873,7 @@ mod tests {
                 && a.absent_ids() == b.absent_ids()
                 && a.num_explore == b.num_explore
                 && a.blocked[..12] == b.blocked[..12]
+                && a.looked[..12] == b.looked[..12]
                 && (0..4).all(|r| a.features[r][..12] == b.features[r][..12])
         });
         let (_, Decoded::Basis(wire)) = decode(BasisMaps::TYPE_NAME, &bytes).unwrap() else {

@@ -891,6 +891,7 @@ mod tests {
             absent: Cow::Owned(vec![]),
             in_house: Cow::Owned(vec![1.0, 1.0]),
             blocked: Cow::Owned(vec![0; 12]),
+            looked: Cow::Owned(vec![0; 12]),
             features: Cow::Owned((0..48).map(|i| i as f32).collect()),
         });
         let m = &convert_checked(&mut c, "sarex/BasisMaps/v2", &basis)[0];

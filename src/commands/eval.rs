@@ -203,6 +203,9 @@ pub fn explore(args: &EvalExploreArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.csv {
         files::write_atomic(path, sarex_eval::explore::csv(&report.rows).as_bytes())?;
     }
+    if let Some(path) = &args.plot {
+        sarex_eval::plot::results(&report.rows, path)?;
+    }
     if let Some(path) = &args.episodes_out {
         let mut text = String::new();
         for (policy, episodes) in &report.episodes {
@@ -228,5 +231,77 @@ pub fn explore(args: &EvalExploreArgs) -> anyhow::Result<()> {
             started.elapsed().as_secs_f64()
         );
     }
+    Ok(())
+}
+
+/// `sarex eval semantics`: the two affordance fits on held-out scenes (sarex-eval does the
+/// work).
+pub fn semantics(args: &crate::cli::EvalSemanticsArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let rows = sarex_eval::semantics::evaluate(
+        args.train,
+        args.train_seed,
+        args.test,
+        args.test_seed,
+        args.seen,
+        args.targets,
+        args.tau,
+    )
+    .map_err(anyhow::Error::msg)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        print!("{}", sarex_eval::semantics::table(&rows));
+        eprintln!(
+            "trained on {} scenes (seed {}), tested on {} (seed {}, {} skipped), seen share {}, \
+             {} targets, tau {}, in {:.1} s",
+            args.train,
+            args.train_seed,
+            args.test,
+            args.test_seed,
+            rows.first().map_or(0, |r| r.skipped),
+            args.seen,
+            args.targets,
+            args.tau,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// `sarex eval episode`: one episode of a policy, traced and drawn (sarex-eval does the
+/// work); prints its targets and outcome.
+pub fn episode(args: &crate::cli::EvalEpisodeArgs) -> anyhow::Result<()> {
+    let over = sarex_eval::explore::overrides(&args.policy).ok_or_else(|| {
+        let known: Vec<&str> = sarex_eval::explore::POLICIES.iter().map(|p| p.0).collect();
+        anyhow::anyhow!("unknown policy `{}` (one of {})", args.policy, known.join(", "))
+    })?;
+    let setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &over)?;
+    let (episode, trace) = sarex_eval::episode::run(&setup, args.seed, args.max_steps, true)?;
+    let trace = trace.ok_or_else(|| anyhow::anyhow!("the episode returned no trace"))?;
+    sarex_eval::plot::episode(&trace, &episode, &args.plot)?;
+    println!(
+        "{} seed {}: {} steps, ended: {}, {}; path {:.2} m (shortest {:.2} m)",
+        args.policy,
+        episode.seed,
+        episode.steps,
+        episode.ended,
+        if episode.success { "success" } else { "failure" },
+        episode.taken_m,
+        episode.shortest_m
+    );
+    for t in &episode.targets {
+        let frame = t.frame.map_or_else(|| "-".to_owned(), |f| f.to_string());
+        println!(
+            "  {:<14} {:<8} {:<13} frame {frame}",
+            t.class,
+            if t.in_world { "present" } else { "absent" },
+            format!("{:?}", t.outcome)
+        );
+    }
+    if episode.targets.is_empty() {
+        println!("  no targets chosen");
+    }
+    eprintln!("wrote {}", args.plot.display());
     Ok(())
 }

@@ -1,10 +1,10 @@
-//! `sarex learn semantics`.
+//! `sarex learn semantics` and `sarex learn explore`.
 
 use std::time::Instant;
 
 use sarex_core::semantics::{LabelledScene, LearnError, SemanticModel};
 
-use crate::cli::LearnSemanticsArgs;
+use crate::cli::{LearnExploreArgs, LearnSemanticsArgs};
 use crate::files::{self, FileError};
 
 /// Learns the semantic model from a scenes file and writes `model.json`.
@@ -53,6 +53,48 @@ pub fn semantics(args: &LearnSemanticsArgs) -> anyhow::Result<()> {
         model.concepts.len(),
         model.affordance.fit,
         report.scenes,
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Learns the pipeline's LfD-IRL weights from the oracle's demonstrations of the search task.
+pub fn explore(args: &LearnExploreArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let expert = [("policy", "method", toml::Value::String("oracle".into()))];
+    let setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &expert)?;
+    let seeds = args.first_seed..args.first_seed + args.episodes as u64;
+    let demos = sarex_eval::demos::record(&setup, seeds, args.max_steps, args.gamma)?;
+    let learner = sarex_core::irl::LfdIrl {
+        gamma: args.gamma,
+        alpha0: args.alpha0,
+        steps: args.steps,
+        ..sarex_core::irl::LfdIrl::default()
+    };
+    let learned = sarex_eval::demos::learn_lfd(&demos, &learner)?;
+    let file = serde_json::json!({
+        "method": "lfd",
+        "names": demos.names,
+        "weights": learned.weights,
+        "demonstrations": {
+            "expert": "oracle",
+            "pipeline": args.pipeline.display().to_string(),
+            "episodes": args.episodes,
+            "first_seed": args.first_seed,
+            "transitions": demos.transitions,
+            "expert_successes": demos.successes,
+        },
+        "learner": learner,
+    });
+    files::write_json(&args.out, &file)?;
+    eprintln!(
+        "learned {} weights from {} expert episodes ({} transitions, seeds {}..{}) in {:.1} s -> {}",
+        demos.names.len(),
+        args.episodes,
+        demos.transitions,
+        args.first_seed,
+        args.first_seed + args.episodes as u64,
         started.elapsed().as_secs_f64(),
         args.out.display()
     );

@@ -73,7 +73,11 @@ pub fn run_loaded(
     }
     let report = sarex_pipeline::launch_with(pipeline, &options, &mut hooks)?;
     drop(hooks);
-    print!("{report}");
+    if args.control.json {
+        println!("{}", serde_json::to_string_pretty(&report.to_json())?);
+    } else {
+        print!("{report}");
+    }
     let recording = record.and_then(|hook| hook.report).transpose();
     if let Ok(Some(recording)) = &recording {
         print!("{recording}");

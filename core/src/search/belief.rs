@@ -23,8 +23,8 @@
 //! - **Absence.** Σ_s b_t(s) is the joint probability P(i in house ∧ not detected so far)
 //!   (method.md §6 calls it "P(i in house | not found so far)"); the conditional probability
 //!   that i is in the house given that it was not detected is, by Bayes' rule,
-//!   Σ b_t / (Σ b_t + 1 − π) ([`Posterior::in_house`]). [`Absence::Posterior`] (the default)
-//!   declares i absent when that falls below the threshold; [`Absence::Mass`] applies the
+//!   Σ b_t / (Σ b_t + 1 − π) ([`Posterior::in_house`]). [`Absence::Posterior`] declares i
+//!   absent when that falls below the threshold; [`Absence::Mass`] (the default) applies the
 //!   threshold to Σ b_t itself, method.md's literal reading. Either rule also declares i
 //!   absent once every free cell with prior weight has been looked at.
 //!
@@ -37,9 +37,11 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "lowercase")]
 pub enum Absence {
     /// P(i in house | not detected so far) = Σ b_t / (Σ b_t + 1 − π) (Bayes' rule).
-    #[default]
     Posterior,
-    /// Σ b_t, as method.md §6 writes it.
+    /// Σ b_t, as method.md §6 writes it (the default: with the posterior rule at 0.05 the
+    /// robot had to look at nearly the whole house twice, and declared no target absent
+    /// within 300 steps on the tuning seeds 2000–2019).
+    #[default]
     Mass,
 }
 
@@ -60,9 +62,9 @@ impl Default for BeliefParams {
     fn default() -> Self {
         BeliefParams {
             prior_in_house: 0.8,
-            uniform_share: 0.2,
+            uniform_share: 0.1,
             absent_below: 0.05,
-            absence: Absence::Posterior,
+            absence: Absence::Mass,
         }
     }
 }

@@ -66,12 +66,16 @@ impl GridGeometry {
 /// Where a look counts, and how likely it finds a target that is there.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ViewModel {
-    /// Cells nearer than this (m, horizontal) are not counted: below the image's lower edge.
+    /// Nearer than this (m, horizontal) a target may be below the image's lower edge: cells
+    /// there are looked at with `p_near`, and are no viewpoint of an object.
     pub near_m: f64,
     /// Cells farther than this (m) are not counted: the detector needs a target this close.
     pub far_m: f64,
-    /// Probability p_d that the detector reports a target standing in a counted cell.
+    /// Probability p_d that the detector reports a target standing in a counted cell between
+    /// `near_m` and `far_m`.
     pub p_detect: f64,
+    /// The same for a cell nearer than `near_m` (the robot's own cell included).
+    pub p_near: f64,
     /// Points higher than this (m) above the floor stop a column.
     pub floor_m: f64,
 }
@@ -87,7 +91,22 @@ impl Default for ViewModel {
             near_m: 0.5,
             far_m: 2.5,
             p_detect: 0.9,
+            p_near: 0.6,
             floor_m: 0.1,
+        }
+    }
+}
+
+impl ViewModel {
+    /// The detection probability at horizontal range `t_m`: `p_near` below `near_m`,
+    /// `p_detect` up to `far_m`, 0 beyond.
+    pub fn p_at(&self, t_m: f64) -> f64 {
+        if t_m > self.far_m {
+            0.0
+        } else if t_m < self.near_m {
+            self.p_near
+        } else {
+            self.p_detect
         }
     }
 }
@@ -161,10 +180,11 @@ pub fn column_rays(camera: &CameraView, depth_mm: &[u16], stride: usize, floor_m
     rays
 }
 
-/// The free cells the rays saw, each once, with its distance (m) from the camera: along each
-/// ray, the cells crossed between `view.near_m` and min(`clear_m`, `view.far_m`), sampled every
-/// quarter cell; a ray stops at the first occupied cell (the map's own occlusion, for rays
-/// whose depth return lies beyond a wall the map knows).
+/// The free cells the rays saw, each once, with its distance (m) from the camera (the nearest
+/// sample in it): along each ray, the cells crossed from the camera up to min(`clear_m`,
+/// `view.far_m`), sampled every quarter cell; a ray stops at the first occupied cell (the map's
+/// own occlusion, for rays whose depth return lies beyond a wall the map knows). Weigh each by
+/// [`ViewModel::p_at`].
 ///
 /// # Complexity
 /// O(rays · far_m / resolution) time, O(cells) scratch for the de-duplication.
@@ -188,7 +208,7 @@ pub fn seen_cells(
             if free.get(s) != Some(&true) {
                 break;
             }
-            if t >= view.near_m && !marked[s] {
+            if !marked[s] {
                 marked[s] = true;
                 seen.push((s, t));
             }
@@ -280,49 +300,108 @@ fn angle_difference(a: f64, b: f64) -> f64 {
     if d > PI { d - TAU } else { d }
 }
 
-/// What a look from each cell could see of `values`: the sum of `values` over the square
-/// annulus of cells s' with max(|Δrow|, |Δcol|) ≤ `outer` and not max(|Δrow|, |Δcol|) < `inner`
-/// around s (the cells between the look's near and far range, squared off; walls and heading
-/// are not modelled). A belief turned into this map rewards standing where the belief can be
-/// looked at, rather than standing on it — a cell the robot stands on is nearer than the
-/// look's near range and is never looked at from there.
-///
-/// # Complexity
-/// O(cells) with a summed-area table (Crow 1984), whatever the radii.
-///
-/// # Example
-/// ```
-/// use sarex_core::search::visibility::ring_sum;
-/// // A 5 × 1 row of ones: from cell 2, the ring 1 ≤ d ≤ 2 holds cells 0, 1, 3, 4.
-/// assert_eq!(ring_sum(5, 1, &[1.0; 5], 1, 2), vec![2.0, 3.0, 4.0, 3.0, 2.0]);
-/// ```
-pub fn ring_sum(width: usize, height: usize, values: &[f64], inner: usize, outer: usize) -> Vec<f64> {
-    let stride = width + 1;
-    let mut table = vec![0.0; stride * (height + 1)];
-    for row in 0..height {
-        let mut line = 0.0;
-        for col in 0..width {
-            line += values.get(row * width + col).copied().unwrap_or(0.0);
-            table[(row + 1) * stride + col + 1] = table[row * stride + col + 1] + line;
+/// For every free cell, the free cells a look from there could see, turning all the way
+/// round: those crossed by `rays` evenly spaced horizontal rays from the cell's centre between
+/// `near_m` and `far_m`, each ray stopping at the first occupied cell (as [`seen_cells`] does
+/// for one frame). Built once per map; [`VisibleSets::sum`] then turns a per-cell map (a
+/// belief, the unlooked cells) into what a look from each cell could see of it, so a reward
+/// built on it pays for standing where a target can be seen — not for standing on it, nor
+/// next to a wall with the belief on its far side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisibleSets {
+    start: Vec<u32>,
+    cells: Vec<u32>,
+}
+
+impl VisibleSets {
+    /// The sets of every free cell of `grid`.
+    ///
+    /// # Complexity
+    /// O(free cells · rays · far_m / resolution) time, O(Σ set sizes) memory (about
+    /// π (far² − near²) / resolution² cells per free cell in open space).
+    pub fn new(grid: &GridGeometry, free: &[bool], near_m: f64, far_m: f64, rays: usize) -> VisibleSets {
+        let cells = grid.cells();
+        let mut start = Vec::with_capacity(cells + 1);
+        let mut list = Vec::new();
+        let mut mark = vec![u32::MAX; cells];
+        let step = grid.resolution_m / 2.0;
+        let directions: Vec<(f64, f64)> = (0..rays.max(1))
+            .map(|k| (std::f64::consts::TAU * k as f64 / rays.max(1) as f64).sin_cos())
+            .collect();
+        for s in 0..cells {
+            start.push(list.len() as u32);
+            if free.get(s) != Some(&true) {
+                continue;
+            }
+            let from = grid.centre(s);
+            for &(sin, cos) in &directions {
+                let mut t = step;
+                while t <= far_m {
+                    let Some(c) = grid.cell_at([from[0] + t * cos, from[1] + t * sin]) else {
+                        break;
+                    };
+                    if !free[c] {
+                        break;
+                    }
+                    if t >= near_m && mark[c] != s as u32 {
+                        mark[c] = s as u32;
+                        list.push(c as u32);
+                    }
+                    t += step;
+                }
+            }
+        }
+        start.push(list.len() as u32);
+        VisibleSets { start, cells: list }
+    }
+
+    /// The cells a look from `s` could see.
+    pub fn of(&self, s: usize) -> &[u32] {
+        match (self.start.get(s), self.start.get(s + 1)) {
+            (Some(&a), Some(&b)) => &self.cells[a as usize..b as usize],
+            _ => &[],
         }
     }
-    // Sum over rows r0..r1 and cols c0..c1 (exclusive ends), clamped to the map.
-    let square = |row: usize, col: usize, radius: usize| {
-        let (r0, c0) = (row.saturating_sub(radius), col.saturating_sub(radius));
-        let (r1, c1) = ((row + radius + 1).min(height), (col + radius + 1).min(width));
-        table[r1 * stride + c1] - table[r0 * stride + c1] - table[r1 * stride + c0] + table[r0 * stride + c0]
-    };
-    (0..width * height)
-        .map(|s| {
-            let (row, col) = (s / width, s % width);
-            let all = square(row, col, outer);
-            if inner == 0 {
-                all
-            } else {
-                all - square(row, col, inner - 1)
+
+    /// Per cell s, Σ `values` over the cells a look from s could see (0 at occupied cells).
+    ///
+    /// # Complexity
+    /// O(Σ set sizes).
+    pub fn sum(&self, values: &[f64]) -> Vec<f64> {
+        self.sum_many(&[values]).pop().unwrap_or_default()
+    }
+
+    /// [`VisibleSets::sum`] of several maps at once: one pass over the sets for all of them
+    /// (the maps interleaved per cell), the cells split over rayon's threads.
+    ///
+    /// # Complexity
+    /// O(Σ set sizes · maps) additions, the sets read once.
+    pub fn sum_many(&self, maps: &[&[f64]]) -> Vec<Vec<f64>> {
+        use rayon::prelude::*;
+        let n = maps.len();
+        let cells = self.start.len().saturating_sub(1);
+        if n == 0 {
+            return Vec::new();
+        }
+        let mut interleaved = vec![0.0; cells * n];
+        for (k, map) in maps.iter().enumerate() {
+            for (c, &v) in map.iter().enumerate().take(cells) {
+                interleaved[c * n + k] = v;
             }
-        })
-        .collect()
+        }
+        let mut out = vec![0.0; cells * n];
+        out.par_chunks_mut(n).enumerate().for_each(|(s, acc)| {
+            for &c in self.of(s) {
+                let row = &interleaved[c as usize * n..c as usize * n + n];
+                for (a, v) in acc.iter_mut().zip(row) {
+                    *a += v;
+                }
+            }
+        });
+        (0..n)
+            .map(|k| (0..cells).map(|s| out[s * n + k]).collect())
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -342,15 +421,17 @@ mod tests {
     }
 
     #[test]
-    fn a_ray_sees_the_free_cells_between_near_and_the_nearer_of_clear_and_far() {
+    fn a_ray_sees_the_free_cells_up_to_the_nearer_of_clear_and_far() {
         let (grid, free) = open_grid(10, 3);
         let view = ViewModel {
             near_m: 0.5,
             far_m: 3.0,
             p_detect: 0.8,
+            p_near: 0.5,
             floor_m: 0.1,
         };
-        // From the centre of cell (0, 1) along +x: cells (1..=6, 1) lie between 0.5 and 3.0 m.
+        // From the centre of cell (0, 1) along +x: the robot's own cell 10, then cells
+        // (1..=6, 1) up to 3.0 m.
         let from = grid.centre(10);
         let ray = ColumnRay {
             bearing_rad: 0.0,
@@ -360,14 +441,17 @@ mod tests {
             .iter()
             .map(|c| c.0)
             .collect();
-        assert_eq!(cells, vec![11, 12, 13, 14, 15, 16]);
+        assert_eq!(cells, vec![10, 11, 12, 13, 14, 15, 16]);
+        assert_eq!(view.p_at(0.2), 0.5);
+        assert_eq!(view.p_at(1.0), 0.8);
+        assert_eq!(view.p_at(3.5), 0.0);
         // An obstacle return at 1.6 m (x = 1.85 m, in cell col 3) stops it there.
         let short = ColumnRay { clear_m: 1.6, ..ray };
         let cells: Vec<usize> = seen_cells(&grid, &free, from, &[short], &view)
             .iter()
             .map(|c| c.0)
             .collect();
-        assert_eq!(cells, vec![11, 12, 13]);
+        assert_eq!(cells, vec![10, 11, 12, 13]);
         // An occupied cell of the map stops it too.
         let mut walled = free.clone();
         walled[13] = false;
@@ -375,7 +459,7 @@ mod tests {
             .iter()
             .map(|c| c.0)
             .collect();
-        assert_eq!(cells, vec![11, 12]);
+        assert_eq!(cells, vec![10, 11, 12]);
     }
 
     #[test]
@@ -408,24 +492,34 @@ mod tests {
     }
 
     #[test]
-    fn ring_sums_match_a_brute_force() {
-        let (w, h) = (9, 7);
-        let values: Vec<f64> = (0..w * h).map(|s| ((s * 37) % 11) as f64 - 3.0).collect();
-        for (inner, outer) in [(0, 0), (0, 2), (1, 1), (2, 3), (3, 10)] {
-            let fast = ring_sum(w, h, &values, inner, outer);
-            for (s, &got) in fast.iter().enumerate() {
-                let (r, c) = ((s / w) as isize, (s % w) as isize);
-                let mut want = 0.0;
-                for (t, &v) in values.iter().enumerate() {
-                    let (rt, ct) = ((t / w) as isize, (t % w) as isize);
-                    let d = (r - rt).abs().max((c - ct).abs()) as usize;
-                    if d >= inner && d <= outer {
-                        want += v;
-                    }
-                }
-                assert!((got - want).abs() < 1e-9, "cell {s}, ring {inner}..={outer}");
+    fn visible_sets_hold_the_cells_in_range_and_stop_at_walls() {
+        let (grid, mut free) = open_grid(12, 9);
+        // A wall across column 7, rows 0..=8 except none: the right part is out of sight.
+        for row in 0..9 {
+            free[row * 12 + 7] = false;
+        }
+        let sets = VisibleSets::new(&grid, &free, 0.5, 2.0, 360);
+        let from = 4 * 12 + 4; // centre (2.25, 2.25)
+        let seen = sets.of(from);
+        let c = grid.centre(from);
+        for s in 0..grid.cells() {
+            let p = grid.centre(s);
+            let d = (p[0] - c[0]).hypot(p[1] - c[1]);
+            let listed = seen.contains(&(s as u32));
+            if listed {
+                assert!(free[s] && s % 12 < 7, "cell {s} behind the wall or blocked");
+                // (a cell is listed where a ray sample falls in it: its centre may be up to
+                // half a diagonal outside the range)
+                assert!(d >= 0.5 - 0.36 && d <= 2.0 + 0.36, "cell {s} at {d} m");
+            } else if free[s] && s % 12 < 7 && (0.9..=1.9).contains(&d) {
+                panic!("cell {s} at {d} m in open sight is missing");
             }
         }
+        // The sum is the sum over the set.
+        let values: Vec<f64> = (0..grid.cells()).map(|s| s as f64).collect();
+        let want: f64 = seen.iter().map(|&s| f64::from(s)).sum();
+        assert_eq!(sets.sum(&values)[from], want);
+        assert!(sets.of(7).is_empty(), "a wall cell sees nothing");
     }
 
     #[test]

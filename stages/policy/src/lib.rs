@@ -6,7 +6,7 @@
 //! action of the robot's cell (method.md §4). Baselines, on the same basis (method.md §6):
 //! - `greedy`: head for the arg-max of the first value map along a shortest path;
 //! - `frontier`: head for the nearest frontier cell, a free cell looked at next to a free
-//!   cell not looked at (Yamauchi 1997), read off the basis's exploration function;
+//!   cell not looked at (Yamauchi 1997), read off the basis's looked-at cells;
 //! - `random`: a random walk, seeded by the run's seed;
 //! - `oracle`: knows the world (regenerated from the run's seed and the sensor's world
 //!   parameters, which its own `world_*`, `resolution_m` and `drop_probability` must repeat)
@@ -173,6 +173,11 @@ pub struct Policy {
     last: Option<Solved>,
     rng: ChaCha8Rng,
     truth: Option<Truth>,
+    /// The robot's heading (action index) at the last step.
+    heading: u8,
+    /// The oracle's viewpoint states it stood in without detecting the target (a viewpoint
+    /// from which the detector missed is not tried again).
+    tried: std::collections::HashSet<(usize, u8)>,
 }
 
 /// What the oracle knows: where each object of the world is.
@@ -294,6 +299,8 @@ impl Policy {
             last: None,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             truth: None,
+            heading: 0,
+            tried: std::collections::HashSet::new(),
         })
     }
 
@@ -388,7 +395,9 @@ impl Policy {
     /// The stage's step: done when the basis says the episode is over (or the method ends
     /// it), idle while there is no basis function, else [`Policy::decide`]. Returns the
     /// action's status (`STATUS_*`) and the decision.
-    pub fn step(&mut self, basis: &BasisMaps, cell: usize) -> Result<(u8, Decision), String> {
+    pub fn step(&mut self, basis: &BasisMaps, pose: &RobotPose) -> Result<(u8, Decision), String> {
+        self.heading = heading_of(pose.yaw_rad);
+        let cell = pose.cell as usize;
         if basis.episode_done != 0 {
             return Ok((STATUS_DONE, Decision::plain(Action::Forward)));
         }
@@ -404,18 +413,12 @@ impl Policy {
         Ok((status, decision))
     }
 
-    /// The first step towards the nearest frontier cell, read off the exploration function
-    /// (a cell not looked at is above 0 there); a random step when no frontier is left (or
-    /// nothing was looked at yet, when the function is constant).
+    /// The first step towards the nearest frontier cell, read off the basis's looked-at
+    /// cells; a random step when no frontier is left (or nothing was looked at yet).
     fn frontier(&mut self, mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Result<Action, String> {
-        let Some(row) = basis.explore_row() else {
-            return Err(
-                "`frontier` needs the value map stage's exploration function (explore = true)".into(),
-            );
-        };
         let cells = mdp.num_cells();
         let free: Vec<bool> = (0..cells).map(|s| !mdp.is_blocked(s)).collect();
-        let observed: Vec<bool> = basis.features[row][..cells].iter().map(|&v| v <= 0.0).collect();
+        let observed: Vec<bool> = basis.looked[..cells].iter().map(|&l| l != 0).collect();
         Ok(
             metrics::nearest_frontier_step(mdp.width(), mdp.height(), &free, &observed, cell)
                 .and_then(|(_, a)| Action::from_index(usize::from(a)))
@@ -465,16 +468,35 @@ impl Policy {
                                 truth.half_fov_rad,
                             )
                         })
-                        .collect()
+                        .collect::<Vec<_>>()
                 })
             })
             .take(metrics::MAX_TOUR_TARGETS)
             .collect();
+        // No open target is in the world: the rest are absent, and the oracle knows it.
         if targets.is_empty() {
             return Ok(Decision {
                 finished: true,
                 ..Decision::plain(Action::Forward)
             });
+        }
+        // Standing in a viewpoint of a target still open: the detector missed it from here.
+        let here = (cell, self.heading);
+        if targets.iter().any(|vps| vps.contains(&here)) {
+            self.tried.insert(here);
+        }
+        let targets: Vec<Vec<(usize, u8)>> = targets
+            .into_iter()
+            .map(|vps| {
+                vps.into_iter()
+                    .filter(|v| !self.tried.contains(v))
+                    .collect::<Vec<_>>()
+            })
+            .filter(|vps| !vps.is_empty())
+            .collect();
+        if targets.is_empty() {
+            // (every viewpoint of the present targets tried: look around as frontier does)
+            return self.frontier(mdp, basis, cell).map(Decision::plain);
         }
         let best = Action::ALL
             .iter()
@@ -485,8 +507,23 @@ impl Policy {
                 Some((moved + tour.cells, a.index(), a))
             })
             .min();
-        Ok(Decision::plain(best.map_or(Action::Forward, |(_, _, a)| a)))
+        match best {
+            Some((_, _, a)) => Ok(Decision::plain(a)),
+            // (every viewpoint left tried or out of reach: look around as frontier does)
+            None => self.frontier(mdp, basis, cell).map(Decision::plain),
+        }
     }
+}
+
+/// The grid heading (action index) whose yaw is nearest `yaw_rad`.
+pub fn heading_of(yaw_rad: f64) -> u8 {
+    Action::ALL
+        .iter()
+        .max_by(|a, b| {
+            let c = |x: &Action| (visibility::heading_yaw(*x) - yaw_rad).cos();
+            c(a).total_cmp(&c(b))
+        })
+        .map_or(0, |a| a.index() as u8)
 }
 
 /// Shortest path (4-connected, free cells) towards the arg-max of the first value map; the
@@ -606,7 +643,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         };
         let stamp = basis.stamp();
         let b = basis.payload();
-        let (status, decision) = policy.step(b, pose.cell as usize).map_err(RuntimeError::Stage)?;
+        let (status, decision) = policy.step(b, &pose).map_err(RuntimeError::Stage)?;
         let num_targets = usize::from(b.num_values).min(MAX_TARGETS);
         let targets = b.targets;
         out.publish(rt, &stamp, |cmd| {
@@ -676,8 +713,10 @@ mod tests {
         assert_eq!(w.for_basis(3, 0, 1), vec![0.5, 0.3, 0.4, 0.1]);
         // A file without an exploration weight gives the exploration function 0.
         assert_eq!(w.for_basis(1, 1, 1), vec![0.5, 0.0, 0.1]);
-        let e = Weights::from_json(r#"{"names":["value_cup","explore","clearance_0.2m"],"weights":[0.6,0.3,0.1]}"#)
-            .unwrap();
+        let e = Weights::from_json(
+            r#"{"names":["value_cup","explore","clearance_0.2m"],"weights":[0.6,0.3,0.1]}"#,
+        )
+        .unwrap();
         assert_eq!(e.for_basis(2, 1, 1), vec![0.6, 0.6, 0.3, 0.1]);
         assert!(Weights::from_json(r#"{"names":["a"],"weights":[1,2]}"#).is_err());
     }

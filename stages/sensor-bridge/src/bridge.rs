@@ -364,7 +364,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                     return Ok(Flow::Continue);
                 };
                 if action.status == STATUS_DONE {
-                    finish(rt, &sim, frame, "all targets found");
+                    finish(rt, &sim, frame, "every target found or declared absent");
                     return Ok(Flow::Stop);
                 }
                 if action.status == STATUS_MOVING {
@@ -383,7 +383,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 next_frame += period;
                 if let Some(action) = latest_action.take() {
                     if action.status == STATUS_DONE {
-                        finish(rt, &sim, frame, "all targets found");
+                        finish(rt, &sim, frame, "every target found or declared absent");
                         return Ok(Flow::Stop);
                     }
                     if action.status == STATUS_MOVING {

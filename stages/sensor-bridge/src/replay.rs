@@ -96,7 +96,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
                 if published > 0 && a.header().frame == published - 1 {
                     acked = true;
                     if a.payload().status == STATUS_DONE {
-                        finish(rt, &player, published, "all targets found");
+                        finish(rt, &player, published, "every target found or declared absent");
                         return Ok(Flow::Stop);
                     }
                 }

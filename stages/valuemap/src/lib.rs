@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use sarex_core::costmap::{self, Basis};
 use sarex_core::search::belief::{self, Absence, BeliefParams, Looks};
-use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel};
+use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel, VisibleSets};
 use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
 use sarex_ipc_types::{
@@ -62,7 +62,9 @@ pub struct Params {
     pub absence: Absence,
     /// Probability that the detector reports a target standing in a cell the camera saw.
     pub p_detect: f64,
-    /// Cells nearer than this (m) do not count as seen.
+    /// The same for a cell nearer than `view_near_m`.
+    pub p_near: f64,
+    /// Range (m) below which a target may be under the image's lower edge.
     pub view_near_m: f64,
     /// Cells farther than this (m) do not count as seen.
     pub view_far_m: f64,
@@ -70,8 +72,8 @@ pub struct Params {
     pub view_stride: u32,
     /// With the belief: each target's basis function is the belief mass a look from the cell
     /// could see, and the exploration function the unlooked cells it could see
-    /// ([`visibility::ring_sum`] over the look's near..far range), rather than the belief and
-    /// the unlooked cells at the cell itself.
+    /// ([`visibility::VisibleSets`] over the look's near..far range), rather than the belief
+    /// and the unlooked cells at the cell itself.
     pub view_value: bool,
 }
 
@@ -91,6 +93,7 @@ impl Default for Params {
             absent_below: BeliefParams::default().absent_below,
             absence: Absence::default(),
             p_detect: ViewModel::default().p_detect,
+            p_near: ViewModel::default().p_near,
             view_near_m: ViewModel::default().near_m,
             view_far_m: ViewModel::default().far_m,
             view_stride: 2,
@@ -116,6 +119,7 @@ impl Params {
             near_m: self.view_near_m,
             far_m: self.view_far_m,
             p_detect: self.p_detect,
+            p_near: self.p_near,
             ..ViewModel::default()
         }
     }
@@ -218,6 +222,10 @@ fn map_key(map: &OccupancyMap) -> (u32, u32, u32, u64) {
     (map.width, map.height, map.resolution_m.to_bits(), checksum)
 }
 
+/// Rays of a [`VisibleSets`]: every 2.5°, which at the default far range of 2.5 m leaves no
+/// 0.125 m cell between two rays unvisited.
+pub const VISIBLE_SET_RAYS: usize = 144;
+
 /// The map's geometry as [`visibility`] takes it.
 pub fn grid_geometry(map: &OccupancyMap) -> GridGeometry {
     GridGeometry {
@@ -273,6 +281,8 @@ pub struct ValueMapper {
     values: Option<(BasisKey, Vec<Vec<f64>>)>,
     in_house: Vec<(usize, f64)>,
     rebuilt: u64,
+    /// What a look from each cell could see, for `view_value` (built per map).
+    visible: Option<VisibleSets>,
 }
 
 impl ValueMapper {
@@ -295,6 +305,7 @@ impl ValueMapper {
             values: None,
             in_house: Vec::new(),
             rebuilt: 0,
+            visible: None,
         })
     }
 
@@ -329,7 +340,17 @@ impl ValueMapper {
             if self.looks.as_ref().is_none_or(|l| l.cells() != cells) {
                 self.looks = Some(Looks::new(cells));
             }
-            self.map_basis = Some(MapBasis::new(map, &self.params)?);
+            let map_basis = MapBasis::new(map, &self.params)?;
+            if self.params.belief && self.params.view_value {
+                self.visible = Some(VisibleSets::new(
+                    &grid_geometry(map),
+                    &map_basis.free,
+                    0.0,
+                    self.view.far_m,
+                    VISIBLE_SET_RAYS,
+                ));
+            }
+            self.map_basis = Some(map_basis);
         }
         Ok(())
     }
@@ -363,8 +384,8 @@ impl ValueMapper {
             &rays,
             &self.view,
         );
-        let p = self.view.p_detect;
-        looks.observe(seen.into_iter().map(|(s, _)| (s, p)));
+        let view = self.view;
+        looks.observe(seen.into_iter().map(|(s, t)| (s, view.p_at(t))));
         Ok(())
     }
 
@@ -399,7 +420,7 @@ impl ValueMapper {
                     });
                 } else {
                     kept.0.push(t);
-                    kept.1.push(self.viewed(posterior.belief(), map));
+                    kept.1.push(posterior.belief());
                     kept.2.push(posterior.in_house());
                 }
             }
@@ -423,12 +444,17 @@ impl ValueMapper {
                 .zip(looks.looked())
                 .map(|(&f, &l)| if f && !l { 1.0 } else { 0.0 })
                 .collect();
-            let unlooked = if self.params.belief {
-                self.viewed(unlooked, map)
-            } else {
-                unlooked
-            };
             named.push(("explore".to_owned(), unlooked));
+        }
+        // With the belief, the maps become what a look from each cell could see of them (one
+        // pass over the visible sets for all of them).
+        if self.params.belief {
+            let raw: Vec<&[f64]> = named.iter().map(|(_, v)| v.as_slice()).collect();
+            if let Some(viewed) = self.viewed(&raw) {
+                for ((_, v), seen) in named.iter_mut().zip(viewed) {
+                    *v = seen;
+                }
+            }
         }
         let (w, h) = (map.width as usize, map.height as usize);
         let mut basis = Basis::build(
@@ -449,6 +475,15 @@ impl ValueMapper {
         for (k, &(_, p)) in self.in_house.iter().enumerate() {
             out.in_house[k] = p as f32;
         }
+        let cells = (map.width * map.height) as usize;
+        match self.looks.as_ref() {
+            Some(looks) => {
+                for (o, &l) in out.looked[..cells].iter_mut().zip(looks.looked()) {
+                    *o = u8::from(l);
+                }
+            }
+            None => out.looked[..cells].fill(0),
+        }
         let absent: Vec<usize> = self.absent.iter().map(|d| d.class).collect();
         out.num_absent = absent.len().min(MAX_TARGETS) as u16;
         for (slot, &a) in out.absent.iter_mut().zip(&absent) {
@@ -457,15 +492,13 @@ impl ValueMapper {
         Ok(targets)
     }
 
-    /// `per_cell` as what a look from each cell could see of it, with `view_value`.
-    fn viewed(&self, per_cell: Vec<f64>, map: &OccupancyMap) -> Vec<f64> {
-        if !self.params.view_value {
-            return per_cell;
+    /// What a look from each cell could see of each of `maps`, with `view_value` (None
+    /// without it).
+    fn viewed(&self, maps: &[&[f64]]) -> Option<Vec<Vec<f64>>> {
+        match (&self.visible, self.params.view_value) {
+            (Some(sets), true) => Some(sets.sum_many(maps)),
+            _ => None,
         }
-        let res = f64::from(map.resolution_m);
-        let inner = (self.view.near_m / res).round() as usize;
-        let outer = ((self.view.far_m / res).round() as usize).max(inner);
-        visibility::ring_sum(map.width as usize, map.height as usize, &per_cell, inner, outer)
     }
 
     /// The open targets of `state`: not found, not declared absent, at most `targets`.
