@@ -502,16 +502,16 @@ mod tests {
         let from = 4 * 12 + 4; // centre (2.25, 2.25)
         let seen = sets.of(from);
         let c = grid.centre(from);
-        for s in 0..grid.cells() {
+        for (s, &is_free) in free.iter().enumerate() {
             let p = grid.centre(s);
             let d = (p[0] - c[0]).hypot(p[1] - c[1]);
             let listed = seen.contains(&(s as u32));
             if listed {
-                assert!(free[s] && s % 12 < 7, "cell {s} behind the wall or blocked");
+                assert!(is_free && s % 12 < 7, "cell {s} behind the wall or blocked");
                 // (a cell is listed where a ray sample falls in it: its centre may be up to
                 // half a diagonal outside the range)
-                assert!(d >= 0.5 - 0.36 && d <= 2.0 + 0.36, "cell {s} at {d} m");
-            } else if free[s] && s % 12 < 7 && (0.9..=1.9).contains(&d) {
+                assert!((0.5 - 0.36..=2.0 + 0.36).contains(&d), "cell {s} at {d} m");
+            } else if is_free && s % 12 < 7 && (0.9..=1.9).contains(&d) {
                 panic!("cell {s} at {d} m in open sight is missing");
             }
         }

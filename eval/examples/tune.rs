@@ -1,4 +1,9 @@
-//! Development aid: episodes with a given weights file and value map overrides.
+//! Tuning aid: the LfD policy with a given weights file and parameter overrides, on seeds you
+//! name (keep them apart from the seeds you report on; the defaults were tuned on 2000-2039).
+//!
+//!     cargo run --release -p sarex-eval --example tune -- EPISODES FIRST_SEED WEIGHTS.json [stage.key=VALUE ...]
+//!
+//! With `SHOW=1` it prints every episode's targets and outcomes.
 use rayon::prelude::*;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -19,7 +24,6 @@ fn main() {
     let setup =
         sarex_eval::episode::Setup::from_pipeline(std::path::Path::new("pipelines/default.toml"), &over)
             .unwrap();
-    eprintln!("method {:?}", setup.policy.method);
     let eps: Vec<_> = (first..first + n)
         .into_par_iter()
         .map(|s| sarex_eval::episode::run(&setup, s, 300, false).unwrap().0)
