@@ -18,6 +18,7 @@ fn main() {
     let setup =
         sarex_eval::episode::Setup::from_pipeline(std::path::Path::new("pipelines/default.toml"), &[])
             .expect("pipelines/default.toml");
+    let small_only = std::env::var("SMALL").is_ok(); // only objects of at most 8 cm
     let mut seen_bins = [(0usize, 0usize); BINS];
     let mut viewpoint_bins = [(0usize, 0usize); BINS];
     let view = ViewModel {
@@ -58,6 +59,9 @@ fn main() {
                 .position(|&a| (visibility::heading_yaw(a) - pose.yaw_rad).cos() > 0.99)
                 .unwrap_or(0) as u8;
             for o in world.objects() {
+                if small_only && o.size_m > 0.085 {
+                    continue;
+                }
                 let p = [o.position[0], o.position[1]];
                 let detected = detections.iter().any(|d| d.class_id == o.class);
                 if let Some(&(_, t)) = grid

@@ -343,6 +343,8 @@ pub const KINDS: &[KindSpec] = &[
                 }),
             ),
             p("absence", ParamType::Enum(&["posterior", "mass"])),
+            p("absent_when_covered", ParamType::Bool),
+            p("miss_floor", float(PROBABILITY)),
             p("p_detect", float(PROBABILITY)),
             p("p_near", float(PROBABILITY)),
             p("view_near_m", float(NON_NEGATIVE)),

@@ -56,6 +56,17 @@ pub struct BeliefParams {
     pub absent_below: f64,
     /// What the threshold applies to.
     pub absence: Absence,
+    /// Also declare a target absent once every free cell with prior weight has been looked
+    /// at (at least once), whatever the threshold says. (On the tuning seeds 2000–2039 it
+    /// never decided an episode: with ε > 0 the threshold is crossed first.)
+    pub absent_when_covered: bool,
+    /// Floor on a cell's miss product m(s), in [0, 1]: the looks are not independent (an
+    /// object hidden behind a plate from one side stays hidden on the next look from there),
+    /// so however often a cell was looked at, a share of its prior stays. 0 (the default):
+    /// the independent looks of method.md §6. Measured on the tuning seeds 2000–2039 with the
+    /// default pipeline: success 0.93 at 0, 0.72 at 0.02 and 0.33 at 0.05 — with a floor the
+    /// absent targets are no longer declared within 300 steps.
+    pub miss_floor: f64,
 }
 
 impl Default for BeliefParams {
@@ -65,6 +76,8 @@ impl Default for BeliefParams {
             uniform_share: 0.1,
             absent_below: 0.05,
             absence: Absence::Mass,
+            absent_when_covered: true,
+            miss_floor: 0.0,
         }
     }
 }
@@ -123,7 +136,9 @@ impl BeliefParams {
         let e = self.uniform_share;
         check("uniform_share", e, (0.0..=1.0).contains(&e), "[0, 1]")?;
         let t = self.absent_below;
-        check("absent_below", t, (0.0..1.0).contains(&t), "[0, 1)")
+        check("absent_below", t, (0.0..1.0).contains(&t), "[0, 1)")?;
+        let f = self.miss_floor;
+        check("miss_floor", f, (0.0..=1.0).contains(&f), "[0, 1]")
     }
 }
 
@@ -226,7 +241,7 @@ impl Posterior {
             Absence::Posterior => self.in_house(),
             Absence::Mass => self.mass,
         };
-        p < params.absent_below || self.covered
+        p < params.absent_below || (params.absent_when_covered && self.covered)
     }
 }
 
@@ -314,7 +329,7 @@ pub fn posterior(
         if prior > 0.0 && !looks.looked()[s] {
             covered = false;
         }
-        joint[s] = prior * looks.miss()[s];
+        joint[s] = prior * looks.miss()[s].max(params.miss_floor);
         mass += joint[s];
     }
     Ok(Posterior {
@@ -397,6 +412,8 @@ mod tests {
             uniform_share: 0.0,
             absent_below: 0.05,
             absence: Absence::Posterior,
+            absent_when_covered: true,
+            miss_floor: 0.0,
         };
         let free = [true, false];
         let mut looks = Looks::new(2);
@@ -413,8 +430,14 @@ mod tests {
             if below && declared_at.is_none() {
                 declared_at = Some(k);
             }
-            // Here every prior-weighted cell has been seen, so coverage declares it at once.
-            assert!(p.covered);
+            // Here every prior-weighted cell has been seen, so coverage declares it at once;
+            // without the coverage rule, the threshold alone.
+            assert!(p.covered && p.is_absent(&params));
+            let threshold_only = BeliefParams {
+                absent_when_covered: false,
+                ..params
+            };
+            assert_eq!(p.is_absent(&threshold_only), k >= 7, "look {k}");
         }
         // 0.8/2^k / (0.8/2^k + 0.2) < 0.05  ⇔  2^k > 76  ⇔  k ≥ 7.
         assert_eq!(declared_at, Some(7));

@@ -60,6 +60,10 @@ pub struct Params {
     pub absent_below: f64,
     /// What the threshold applies to: `posterior` (P(in house | not seen)) or `mass`.
     pub absence: Absence,
+    /// Also declare a target absent once every free cell has been looked at.
+    pub absent_when_covered: bool,
+    /// Floor on a cell's miss product (the looks are not independent).
+    pub miss_floor: f64,
     /// Probability that the detector reports a target standing in a cell the camera saw.
     pub p_detect: f64,
     /// The same for a cell nearer than `view_near_m`.
@@ -92,6 +96,8 @@ impl Default for Params {
             uniform_share: BeliefParams::default().uniform_share,
             absent_below: BeliefParams::default().absent_below,
             absence: Absence::default(),
+            absent_when_covered: BeliefParams::default().absent_when_covered,
+            miss_floor: BeliefParams::default().miss_floor,
             p_detect: ViewModel::default().p_detect,
             p_near: ViewModel::default().p_near,
             view_near_m: ViewModel::default().near_m,
@@ -110,6 +116,8 @@ impl Params {
             uniform_share: self.uniform_share,
             absent_below: self.absent_below,
             absence: self.absence,
+            absent_when_covered: self.absent_when_covered,
+            miss_floor: self.miss_floor,
         }
     }
 
