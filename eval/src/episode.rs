@@ -478,3 +478,29 @@ fn top_concepts(fusion: &Fusion) -> Vec<(String, f64)> {
         })
         .unwrap_or_default()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The oracle of the real pipeline regenerates the world from the seed and its own world
+    /// parameters (`baseline-oracle.toml`): it must be the world the sensor simulates.
+    #[test]
+    fn the_oracle_s_regenerated_world_is_the_simulated_one() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/baseline-oracle.toml");
+        let setup = Setup::from_pipeline(&path, &[]).unwrap();
+        for seed in [1, 5, 9] {
+            let sim = Simulation::new(&setup.sensor, seed).unwrap();
+            let view = sarex_core::search::visibility::ViewModel::default();
+            let truth = Truth::household(&setup.policy, seed, view, 0.6).unwrap();
+            let simulated: Vec<(usize, [f64; 2])> = sim
+                .world()
+                .objects()
+                .iter()
+                .map(|o| (usize::from(o.class), [o.position[0], o.position[1]]))
+                .collect();
+            assert_eq!(truth.objects, simulated, "seed {seed}");
+            assert!(truth.opaque.iter().filter(|&&o| o).count() > 0);
+        }
+    }
+}

@@ -48,6 +48,20 @@ impl Default for WorldSpec {
     }
 }
 
+impl WorldSpec {
+    /// The simulator's household: every member of each room's activity placed, each left
+    /// out with `drop_probability` (what the sensor bridge simulates and the oracle knows).
+    pub fn complete(width: usize, height: usize, resolution_m: f64, drop_probability: f64) -> WorldSpec {
+        WorldSpec {
+            width,
+            height,
+            resolution_m,
+            complete_concepts: true,
+            drop_probability,
+        }
+    }
+}
+
 /// A piece of furniture: an axis-aligned block of occupied cells at which a concept happens.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Furniture {

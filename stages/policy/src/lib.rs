@@ -204,13 +204,12 @@ impl Truth {
         view: ViewModel,
         half_fov_rad: f64,
     ) -> Result<Truth, String> {
-        let spec = WorldSpec {
-            width: params.world_width,
-            height: params.world_height,
-            resolution_m: params.resolution_m,
-            complete_concepts: true,
-            drop_probability: params.drop_probability,
-        };
+        let spec = WorldSpec::complete(
+            params.world_width,
+            params.world_height,
+            params.resolution_m,
+            params.drop_probability,
+        );
         let world = World::generate(&Vocabulary::household(), &spec, seed).map_err(|e| e.to_string())?;
         let mut opaque = world.occupied.clone();
         for f in &world.furniture {

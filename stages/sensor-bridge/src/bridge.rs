@@ -165,13 +165,12 @@ impl Simulation {
         // a target the semantic stage infers from a room is there or known to be absent;
         // furniture is labelled with its class.
         let vocabulary = Vocabulary::household();
-        let spec = WorldSpec {
-            width: params.world_width,
-            height: params.world_height,
-            resolution_m: params.resolution_m,
-            complete_concepts: true,
-            drop_probability: params.drop_probability,
-        };
+        let spec = WorldSpec::complete(
+            params.world_width,
+            params.world_height,
+            params.resolution_m,
+            params.drop_probability,
+        );
         let world = World::generate(&vocabulary, &spec, seed).map_err(|e| e.to_string())?;
         let world = SimWorld::new(&world, &vocabulary)
             .map_err(|e| e.to_string())?
