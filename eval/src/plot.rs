@@ -18,8 +18,9 @@ use crate::explore::Row;
 /// The family the embedded font is registered as, and every text style uses.
 const FONT: &str = "sans-serif";
 
-/// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out), in row order.
-const PALETTE: [RGBColor; 7] = [
+/// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out, and a lilac), in
+/// row order: eight, one per policy `sarex eval explore` knows.
+const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 114, 178),
     RGBColor(230, 159, 0),
     RGBColor(0, 158, 115),
@@ -27,6 +28,7 @@ const PALETTE: [RGBColor; 7] = [
     RGBColor(86, 180, 233),
     RGBColor(213, 94, 0),
     RGBColor(110, 110, 110),
+    RGBColor(150, 110, 200),
 ];
 
 const OCCUPIED: RGBColor = RGBColor(70, 70, 70);
