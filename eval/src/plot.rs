@@ -4,19 +4,17 @@
 //! Text uses an embedded DejaVu Sans (the `dejavu` crate), so no system font is needed, and
 //! PNGs are encoded with the `png` crate from plotters' RGB buffer.
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use sarex_profile::canvas::{CanvasError, FONT, Figure, draw_error, render};
+
 use crate::episode::{Episode, Outcome, Trace};
 use crate::explore::Row;
-
-/// The family the embedded font is registered as, and every text style uses.
-const FONT: &str = "sans-serif";
 
 /// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out, and a lilac), in
 /// row order: eight, one per policy `sarex eval explore` knows.
@@ -44,12 +42,6 @@ const MISSED: RGBColor = RGBColor(240, 140, 0);
 /// Why a plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    /// The file name ends neither in `.svg` nor in `.png`.
-    #[error("cannot plot to {}: the file name must end in .svg or .png", path.display())]
-    UnsupportedExtension {
-        /// The path asked for.
-        path: PathBuf,
-    },
     /// One of the trace's per-cell maps does not have one value per cell of its map.
     #[error("the trace's {what} has {len} values, but its map has {cells} cells")]
     Shape {
@@ -68,38 +60,9 @@ pub enum PlotError {
         /// Cells of the map.
         cells: usize,
     },
-    /// The embedded font did not load (a broken build).
-    #[error("the plot's embedded font could not be loaded")]
-    Font,
-    /// Plotters failed to draw.
-    #[error("drawing the plot failed: {0}")]
-    Draw(String),
-    /// The PNG encoder failed.
-    #[error("encoding the PNG failed: {0}")]
-    Encode(#[from] png::EncodingError),
-    /// Writing the file failed.
-    #[error("cannot write {}: {source}", path.display())]
-    Write {
-        /// The file being written.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
-}
-
-fn draw_error<E: std::error::Error + Send + Sync>(error: DrawingAreaErrorKind<E>) -> PlotError {
-    PlotError::Draw(error.to_string())
-}
-
-/// Registers DejaVu Sans, regular and bold (embedded, so no system font is needed), as
-/// [`FONT`], once per process.
-fn register_fonts() -> Result<(), PlotError> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
-            && plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold()).is_ok()
-    });
-    if ok { Ok(()) } else { Err(PlotError::Font) }
+    /// Drawing or writing the file failed.
+    #[error(transparent)]
+    Canvas(#[from] CanvasError),
 }
 
 fn font(size: u32) -> FontDesc<'static> {
@@ -109,89 +72,6 @@ fn font(size: u32) -> FontDesc<'static> {
 fn bold(size: u32) -> FontDesc<'static> {
     // (not `font(size).style(Bold)`: that keeps the regular face's glyphs)
     FontDesc::new(FontFamily::Name(FONT), f64::from(size), FontStyle::Bold)
-}
-
-/// Something drawn at a fixed size onto any plotters backend.
-trait Figure {
-    /// Width and height, pixels.
-    fn size(&self) -> (u32, u32);
-    /// Draws onto `root`, which is [`Figure::size`] big.
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), PlotError>
-    where
-        DB::ErrorType: 'static;
-}
-
-enum Format {
-    Svg,
-    Png,
-}
-
-impl Format {
-    fn of(path: &Path) -> Result<Format, PlotError> {
-        match path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref()
-        {
-            Some("svg") => Ok(Format::Svg),
-            Some("png") => Ok(Format::Png),
-            _ => Err(PlotError::UnsupportedExtension {
-                path: path.to_path_buf(),
-            }),
-        }
-    }
-}
-
-/// Draws `figure` to `path`, SVG or PNG by its extension, whole or not at all (a temporary
-/// file renamed into place).
-fn render(figure: &impl Figure, path: &Path) -> Result<(), PlotError> {
-    let format = Format::of(path)?;
-    register_fonts()?;
-    let size = figure.size();
-    match format {
-        Format::Svg => {
-            let mut svg = String::new();
-            {
-                let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-                figure.draw(&root)?;
-                root.present().map_err(draw_error)?;
-            }
-            write_file(path, svg.as_bytes())
-        }
-        Format::Png => {
-            let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
-            {
-                let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
-                figure.draw(&root)?;
-                root.present().map_err(draw_error)?;
-            }
-            let mut encoded = Vec::new();
-            let mut encoder = png::Encoder::new(&mut encoded, size.0, size.1);
-            encoder.set_color(png::ColorType::Rgb);
-            encoder.set_depth(png::BitDepth::Eight);
-            let mut writer = encoder.write_header()?;
-            writer.write_image_data(&pixels)?;
-            writer.finish()?;
-            write_file(path, &encoded)
-        }
-    }
-}
-
-/// Writes `bytes` to a sibling temporary file, then renames it to `path`.
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    let write_error = |source| PlotError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut temporary = path.as_os_str().to_owned();
-    temporary.push(".tmp");
-    let temporary = PathBuf::from(temporary);
-    std::fs::write(&temporary, bytes).map_err(write_error)?;
-    std::fs::rename(&temporary, path).map_err(|e| {
-        let _ = std::fs::remove_file(&temporary);
-        write_error(e)
-    })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -227,6 +107,8 @@ impl Results<'_> {
 }
 
 impl Figure for Results<'_> {
+    type Error = PlotError;
+
     fn size(&self) -> (u32, u32) {
         let n = self.rows.len().max(1) as u32;
         ((2 * (90 + n * RESULTS_COLUMN)).max(900), RESULTS_HEIGHT)
@@ -256,9 +138,9 @@ impl Figure for Results<'_> {
             )
             .map_err(draw_error)?;
         if self.rows.is_empty() {
-            return body
-                .draw_text("no policies", &font(16).into_text_style(&body), (20, 20))
-                .map_err(draw_error);
+            body.draw_text("no policies", &font(16).into_text_style(&body), (20, 20))
+                .map_err(draw_error)?;
+            return Ok(());
         }
         let panels = body.split_evenly((1, 2));
         let success: Vec<(f64, (f64, f64))> = self
@@ -628,6 +510,8 @@ fn place_label(
 }
 
 impl Figure for EpisodePlot<'_> {
+    type Error = PlotError;
+
     fn size(&self) -> (u32, u32) {
         let legend_height = 10 + LINE * self.legend.len() as u32 + 10;
         (
@@ -887,6 +771,7 @@ pub fn episode(trace: &Trace, episode: &Episode, path: &Path) -> Result<(), Plot
 mod tests {
     use super::*;
     use crate::episode::TargetResult;
+    use std::path::PathBuf;
 
     fn rows() -> Vec<Row> {
         let row = |policy: &str, success: f64, spl: f64| Row {
@@ -1111,6 +996,9 @@ mod tests {
     #[test]
     fn plot_rejects_other_extensions() {
         let error = results(&rows(), Path::new("table.jpg")).unwrap_err();
-        assert!(matches!(error, PlotError::UnsupportedExtension { .. }));
+        assert!(matches!(
+            error,
+            PlotError::Canvas(CanvasError::UnsupportedExtension { .. })
+        ));
     }
 }

@@ -97,6 +97,7 @@
 //! println!("{report}");
 //! ```
 
+pub mod canvas;
 mod plot;
 mod profiler;
 mod report;

@@ -1,12 +1,11 @@
 //! Plots of the latency distributions: SVG or PNG.
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
+use crate::canvas::{FONT, Figure, draw_error, render};
 use crate::profiler::{Profiler, Series};
 use crate::report::Stats;
 
@@ -16,8 +15,6 @@ pub const PLOT_WIDTH: u32 = 1400;
 pub const PLOT_HEIGHT_PER_PANEL: u32 = 230;
 const TITLE_HEIGHT: u32 = 40;
 const BINS_PER_DECADE: f64 = 10.0;
-/// The family the embedded font is registered as, and every text style uses.
-const FONT: &str = "sans-serif";
 
 const QUEUEING: RGBColor = RGBColor(230, 159, 0);
 const PROCESSING: RGBColor = RGBColor(0, 114, 178);
@@ -26,46 +23,7 @@ const END_TO_END: RGBColor = RGBColor(170, 51, 119);
 const MAX_MARKER: RGBColor = RGBColor(120, 120, 120);
 
 /// Why [`Profiler::plot`] failed.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// The file name ends neither in `.svg` nor in `.png`.
-    #[error("cannot plot to {}: the file name must end in .svg or .png", path.display())]
-    UnsupportedExtension {
-        /// The path asked for.
-        path: PathBuf,
-    },
-    /// The embedded font did not load (a broken build).
-    #[error("the plot's embedded font could not be loaded")]
-    Font,
-    /// Plotters failed to draw.
-    #[error("drawing the plot failed: {0}")]
-    Draw(String),
-    /// The PNG encoder failed.
-    #[error("encoding the PNG failed: {0}")]
-    Encode(#[from] png::EncodingError),
-    /// Writing the file failed.
-    #[error("cannot write {}: {source}", path.display())]
-    Write {
-        /// The file being written.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
-}
-
-fn draw_error<E: std::error::Error + Send + Sync>(error: DrawingAreaErrorKind<E>) -> PlotError {
-    PlotError::Draw(error.to_string())
-}
-
-/// Registers DejaVu Sans (embedded, so no system font is needed) as [`FONT`], once per
-/// process.
-fn register_font() -> Result<(), PlotError> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
-    });
-    if ok { Ok(()) } else { Err(PlotError::Font) }
-}
+pub use crate::canvas::CanvasError as PlotError;
 
 /// One panel: a distribution.
 struct Panel<'a> {
@@ -289,25 +247,23 @@ where
     root.present().map_err(draw_error)
 }
 
-enum Format {
-    Svg,
-    Png,
-}
+/// The latency figure of a profiler, for [`render`].
+struct Latency<'a>(&'a Profiler);
 
-/// Writes `bytes` to a sibling temporary file, then renames it to `path`.
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    let write_error = |source| PlotError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut temporary = path.as_os_str().to_owned();
-    temporary.push(".tmp");
-    let temporary = PathBuf::from(temporary);
-    std::fs::write(&temporary, bytes).map_err(write_error)?;
-    std::fs::rename(&temporary, path).map_err(|e| {
-        let _ = std::fs::remove_file(&temporary);
-        write_error(e)
-    })
+impl Figure for Latency<'_> {
+    type Error = PlotError;
+
+    fn size(&self) -> (u32, u32) {
+        let rows = panel_rows(self.0).len().max(1) as u32;
+        (PLOT_WIDTH, TITLE_HEIGHT + rows * PLOT_HEIGHT_PER_PANEL)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), PlotError>
+    where
+        DB::ErrorType: 'static,
+    {
+        draw(root.clone(), self.0)
+    }
 }
 
 impl Profiler {
@@ -320,44 +276,6 @@ impl Profiler {
     ///
     /// The file is written whole or not at all (a temporary file renamed into place).
     pub fn plot(&self, path: &Path) -> Result<(), PlotError> {
-        let format = match path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref()
-        {
-            Some("svg") => Format::Svg,
-            Some("png") => Format::Png,
-            _ => {
-                return Err(PlotError::UnsupportedExtension {
-                    path: path.to_path_buf(),
-                });
-            }
-        };
-        register_font()?;
-        let rows = panel_rows(self).len().max(1) as u32;
-        let size = (PLOT_WIDTH, TITLE_HEIGHT + rows * PLOT_HEIGHT_PER_PANEL);
-        match format {
-            Format::Svg => {
-                let mut svg = String::new();
-                draw(SVGBackend::with_string(&mut svg, size).into_drawing_area(), self)?;
-                write_file(path, svg.as_bytes())
-            }
-            Format::Png => {
-                let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
-                draw(
-                    BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area(),
-                    self,
-                )?;
-                let mut encoded = Vec::new();
-                let mut encoder = png::Encoder::new(&mut encoded, size.0, size.1);
-                encoder.set_color(png::ColorType::Rgb);
-                encoder.set_depth(png::BitDepth::Eight);
-                let mut writer = encoder.write_header()?;
-                writer.write_image_data(&pixels)?;
-                writer.finish()?;
-                write_file(path, &encoded)
-            }
-        }
+        render(&Latency(self), path)
     }
 }
