@@ -73,6 +73,8 @@ pub struct Setup {
     pub model: SemanticModel,
     /// The value map stage's model, when it names another file.
     pub valuemap_model: SemanticModel,
+    /// The value map stage's detection model.
+    pub detector: sarex_core::search::detector::DetectorModel,
     /// The policy's weights, when its method needs them.
     pub weights: Option<Weights>,
     /// The pipeline file's directory: relative paths resolve against it.
@@ -144,6 +146,8 @@ impl Setup {
         };
         let model = load(&configs[2], &semantic.model, "semantic")?;
         let valuemap_model = load(&configs[3], &valuemap.model, "valuemap")?;
+        let detector = sarex_valuemap_stage::load_detector(&configs[3], &valuemap)
+            .map_err(|e| stage_error("valuemap")(e.to_string()))?;
         let weights = match &policy.weights {
             Some(file) if policy.method.needs_weights() => {
                 let file = configs[4].resolve(file);
@@ -164,6 +168,7 @@ impl Setup {
             policy,
             model,
             valuemap_model,
+            detector,
             weights,
             base_dir: pipeline.dir().to_path_buf(),
         })
@@ -281,7 +286,11 @@ pub fn run_observed(
     let mut sim = Simulation::new(&setup.sensor, seed).map_err(stage_error("sensor-bridge"))?;
     let mut fusion = Fusion::new(setup.model.clone(), setup.semantic.tau, setup.semantic.targets)
         .map_err(|e| stage_error("semantic")(e.to_string()))?;
-    let mut mapper = ValueMapper::new(setup.valuemap_model.clone(), setup.valuemap.clone())
+    let mut mapper = ValueMapper::new(
+        setup.valuemap_model.clone(),
+        setup.valuemap.clone(),
+        setup.detector.clone(),
+    )
         .map_err(|e| stage_error("valuemap")(e.to_string()))?;
     let mut policy =
         Policy::new(&setup.policy, setup.weights.clone(), seed).map_err(stage_error("policy"))?;

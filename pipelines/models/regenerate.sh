@@ -13,6 +13,11 @@ concepts=eating,drinking,cooking,working,reading,cleaning
 sarex gen scenes --count 5000 --seed 1 --out "$tmp/scenes.jsonl"
 sarex learn semantics --scenes "$tmp/scenes.jsonl" --objects "$objects" --concepts "$concepts" --out household.json
 
+# The detection model of the value map stage (per class p_d by range, on the floor and on a
+# table's top): measured on random walks in generated households, seeds 2000-2059 (apart from
+# the seeds evaluated on). The weights below are learned over the basis it shapes.
+cargo run --quiet --release -p sarex-eval --example calibrate -- detector.json ../default.toml
+
 # The default pipeline's LfD-IRL weights: from demonstrations of the search task itself, the
 # oracle (which knows where the targets are) in 32 generated households, seeds 10000-10031
 # (apart from the seeds evaluated on), over the basis the value map stage builds. Needs the

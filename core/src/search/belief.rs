@@ -32,6 +32,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::detector::RANGE_CODES;
+
 /// Which quantity the absence threshold applies to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -144,11 +146,23 @@ impl BeliefParams {
 
 /// The looks so far: per cell the product of the miss probabilities of every look at it, and
 /// whether it was looked at at all.
+///
+/// With direction bins ([`Looks::with_bins`]) a look is kept as its range code
+/// ([`DetectorModel::range_code`]) per cell and bin (a side the cell is seen from, and a range
+/// band), and a cell's looks from one bin count once, with the best detection probability
+/// among their range codes: looks from the same side miss for the same reason (the same
+/// object in front, the same angle on a small one), so treating them as independent makes
+/// the belief certain of an absence after one pass. The miss product is then per class
+/// ([`Looks::miss_with`]), from the class's row of the detection model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Looks {
     miss: Vec<f64>,
     looked: Vec<bool>,
     count: usize,
+    /// Bins per cell (0: every look counts).
+    bins: usize,
+    /// Per cell and bin, the range codes looked from it, as bits (cells · bins).
+    codes: Vec<u16>,
 }
 
 impl Looks {
@@ -158,7 +172,23 @@ impl Looks {
             miss: vec![1.0; cells],
             looked: vec![false; cells],
             count: 0,
+            bins: 0,
+            codes: Vec::new(),
         }
+    }
+
+    /// No look yet, with `bins` direction bins per cell ([`Looks::observe_from`]).
+    pub fn with_bins(cells: usize, bins: usize) -> Looks {
+        Looks {
+            bins,
+            codes: vec![0; cells * bins],
+            ..Looks::new(cells)
+        }
+    }
+
+    /// Direction bins per cell (0: none, every look counts).
+    pub fn bins(&self) -> usize {
+        self.bins
     }
 
     /// Number of cells.
@@ -182,6 +212,55 @@ impl Looks {
                 }
             }
         }
+    }
+
+    /// One frame's looks, each (cell, range code, bin): records the code for the cell's bin
+    /// (a bin ≥ [`Looks::bins`] counts as the last one). Without bins this only marks the
+    /// cells looked at; use [`Looks::observe`].
+    ///
+    /// # Complexity
+    /// O(cells looked at).
+    pub fn observe_from(&mut self, looks: impl IntoIterator<Item = (usize, usize, usize)>) {
+        let bins = self.bins;
+        for (s, code, bin) in looks {
+            if s >= self.looked.len() || code >= RANGE_CODES {
+                continue;
+            }
+            if bins > 0 {
+                self.codes[s * bins + bin.min(bins - 1)] |= 1 << code;
+            }
+            if !self.looked[s] {
+                self.looked[s] = true;
+                self.count += 1;
+            }
+        }
+    }
+
+    /// m(s) for a class whose p_d per range code is `p`: with bins, Π over the cell's bins of
+    /// (1 − the largest p of the codes looked from the bin); without bins, the product
+    /// [`Looks::observe`] kept (`p` unused).
+    ///
+    /// # Complexity
+    /// O(cells · bins · codes looked from a bin).
+    pub fn miss_with(&self, p: &[f64; RANGE_CODES]) -> Vec<f64> {
+        if self.bins == 0 {
+            return self.miss.clone();
+        }
+        self.codes
+            .chunks_exact(self.bins)
+            .map(|row| {
+                row.iter()
+                    .filter(|&&mask| mask != 0)
+                    .map(|&mask| {
+                        let best = (0..RANGE_CODES)
+                            .filter(|&c| mask & (1 << c) != 0)
+                            .map(|c| p[c].clamp(0.0, 1.0))
+                            .fold(0.0, f64::max);
+                        1.0 - best
+                    })
+                    .product()
+            })
+            .collect()
     }
 
     /// m(s) = Π (1 − p_d(s)) over the looks at s (1 for a cell never looked at).
@@ -283,9 +362,28 @@ pub fn posterior(
     looks: &Looks,
     params: &BeliefParams,
 ) -> Result<Posterior, BeliefError> {
+    posterior_given(values, free, looks.miss(), looks.looked(), params)
+}
+
+/// [`posterior`] from a class's miss products `miss` ([`Looks::miss_with`]) and the cells
+/// looked at, one of each per cell.
+///
+/// # Errors
+/// As [`posterior`], and for `miss` or `looked` of another length than `values`.
+pub fn posterior_given(
+    values: &[f64],
+    free: &[bool],
+    miss: &[f64],
+    looked: &[bool],
+    params: &BeliefParams,
+) -> Result<Posterior, BeliefError> {
     params.validate()?;
-    let cells = looks.cells();
-    for (what, actual) in [("value map", values.len()), ("free mask", free.len())] {
+    let cells = looked.len();
+    for (what, actual) in [
+        ("value map", values.len()),
+        ("free mask", free.len()),
+        ("miss products", miss.len()),
+    ] {
         if actual != cells {
             return Err(BeliefError::Length {
                 what,
@@ -326,10 +424,10 @@ pub fn posterior(
             continue;
         }
         let prior = shaped * values[s] + uniform;
-        if prior > 0.0 && !looks.looked()[s] {
+        if prior > 0.0 && !looked[s] {
             covered = false;
         }
-        joint[s] = prior * looks.miss()[s].max(params.miss_floor);
+        joint[s] = prior * miss[s].max(params.miss_floor);
         mass += joint[s];
     }
     Ok(Posterior {
@@ -345,6 +443,33 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn looks_from_one_bin_count_once_with_their_best_probability() {
+        let mut p = [0.0; RANGE_CODES];
+        (p[0], p[1], p[2]) = (0.5, 0.8, 0.3);
+        let mut looks = Looks::with_bins(3, 4);
+        looks.observe_from([(0, 0, 1), (1, 1, 2)]);
+        looks.observe_from([(0, 0, 1), (0, 1, 1), (2, 2, 9)]);
+        // Cell 0: bin 1 three times, best code 1 (0.8); cell 1: one look; cell 2: bin 9 is 3.
+        let miss = looks.miss_with(&p);
+        assert!((miss[0] - 0.2).abs() < 1e-15);
+        assert!((miss[1] - 0.2).abs() < 1e-15);
+        assert!((miss[2] - 0.7).abs() < 1e-15);
+        // Another bin multiplies: cell 0 from bin 0 with code 0 (0.5).
+        looks.observe_from([(0, 0, 0), (0, 2, 1)]);
+        assert!((looks.miss_with(&p)[0] - 0.2 * 0.5).abs() < 1e-15);
+        assert_eq!(looks.looked_count(), 3);
+        // Another class reads the same looks with its own probabilities.
+        let mut q = [0.0; RANGE_CODES];
+        (q[0], q[1], q[2]) = (0.1, 0.2, 0.9);
+        let miss = looks.miss_with(&q);
+        assert!((miss[0] - 0.9 * 0.1).abs() < 1e-15, "bin 0: 1 − 0.1; bin 1: 1 − 0.9");
+        // Without bins every look counts, as `observe` kept it.
+        let mut plain = Looks::new(1);
+        plain.observe([(0, 0.5), (0, 0.5)]);
+        assert!((plain.miss_with(&p)[0] - 0.25).abs() < 1e-15);
+    }
 
     /// Brute-force Bayes on a small grid: the hypotheses "target at s" (prior b₀(s)) and
     /// "target not in the house" (1 − π); each frame's looks are independent Bernoulli misses.

@@ -9,9 +9,11 @@
 //! | module | method.md | what it holds |
 //! |---|---|---|
 //! | [`belief`] | §6 prior, observation, absence | the per-target posterior and the looks it rests on |
+//! | [`detector`] | §6 p_d(s) | the detector's probability of reporting a seen object, per class and range |
 //! | [`visibility`] | §6 "the free cells the camera saw" | the cells a depth frame saw, and the viewpoints of an object |
 //! | [`metrics`] | §6 evaluation | success intervals (Wilson), SPL (Anderson et al. 2018), the shortest tour, frontier cells (Yamauchi 1997) |
 
 pub mod belief;
+pub mod detector;
 pub mod metrics;
 pub mod visibility;

@@ -76,37 +76,37 @@ pub struct ViewModel {
     pub p_detect: f64,
     /// The same for a cell nearer than `near_m` (the robot's own cell included).
     pub p_near: f64,
+    /// The most it is on an obstacle's top (`surface_m`), where the objects standing together
+    /// on a table hide one another more often than on the floor.
+    pub p_surface: f64,
     /// Points higher than this (m) above the floor stop a column.
     pub floor_m: f64,
+    /// How far (m) a look that reaches an obstacle sees across it: the top of furniture
+    /// lower than the camera, where objects stand on a table. The obstacle's cells up to this
+    /// far past the first one count as seen; 0 counts free cells only.
+    pub surface_m: f64,
 }
 
 impl Default for ViewModel {
     /// Defaults for the simulator's 320 × 240, 70° camera and its labeller with the adapter's
-    /// `min_pixels` = 8 at stride 2, measured (`eval/examples/calibrate.rs`, 30 random-walk
-    /// episodes of seeds 2000–2029, 150 frames each): of the objects standing in a cell the
-    /// look counted, the adapter reported 0.94, 0.87, 0.96 and 0.98 in the range bins
-    /// 0.5–1, 1–1.5, 1.5–2 and 2–2.5 m, 0.79 at 2.5–3 m and 0.16–0.32 beyond; 0.62 below 0.5 m.
+    /// `min_pixels` = 8 at stride 2, measured on random walks in generated households (seeds
+    /// 2000–2029, 150 frames each): of the objects standing in a free cell the look counted,
+    /// the adapter reported 0.94, 0.87, 0.96 and 0.98 in the range bins 0.5–1, 1–1.5, 1.5–2
+    /// and 2–2.5 m, 0.79 at 2.5–3 m and 0.16–0.32 beyond; 0.62 below 0.5 m; of the small
+    /// objects (≤ 8 cm) on a table's top 0.73–0.84 at 0.5–2.5 m (`p_surface`). These are the
+    /// flat model; the per-class one (`eval/examples/calibrate.rs`,
+    /// `pipelines/models/detector.json`) replaces them where a pipeline names it.
+    /// `surface_m` is the depth of the generator's furniture (0.6 m), whose tops (at most
+    /// 0.76 m) are below the camera (1 m).
     fn default() -> Self {
         ViewModel {
             near_m: 0.5,
             far_m: 2.5,
             p_detect: 0.9,
             p_near: 0.6,
+            p_surface: 0.75,
             floor_m: 0.1,
-        }
-    }
-}
-
-impl ViewModel {
-    /// The detection probability at horizontal range `t_m`: `p_near` below `near_m`,
-    /// `p_detect` up to `far_m`, 0 beyond.
-    pub fn p_at(&self, t_m: f64) -> f64 {
-        if t_m > self.far_m {
-            0.0
-        } else if t_m < self.near_m {
-            self.p_near
-        } else {
-            self.p_detect
+            surface_m: 0.6,
         }
     }
 }
@@ -180,11 +180,14 @@ pub fn column_rays(camera: &CameraView, depth_mm: &[u16], stride: usize, floor_m
     rays
 }
 
-/// The free cells the rays saw, each once, with its distance (m) from the camera (the nearest
-/// sample in it): along each ray, the cells crossed from the camera up to min(`clear_m`,
-/// `view.far_m`), sampled every quarter cell; a ray stops at the first occupied cell (the map's
-/// own occlusion, for rays whose depth return lies beyond a wall the map knows). Weigh each by
-/// [`ViewModel::p_at`].
+/// The cells the rays saw, each once, with its distance (m) from the camera (the nearest
+/// sample in it): along each ray, the free cells crossed from the camera up to
+/// min(`clear_m`, `view.far_m`), sampled every quarter cell. A ray that reaches an occupied
+/// cell there (or within one cell past `clear_m`, where the depth return was the obstacle's
+/// edge) also sees the obstacle's cells up to `view.surface_m` past the first, and stops at
+/// the next free cell; a ray also stops at an occupied cell the map knows before its depth
+/// return (a wall beyond which the return lies). Weigh each by the detection model
+/// ([`super::detector::DetectorModel::range_code`]).
 ///
 /// # Complexity
 /// O(rays · far_m / resolution) time, O(cells) scratch for the de-duplication.
@@ -200,12 +203,45 @@ pub fn seen_cells(
     let step = grid.resolution_m / 4.0;
     for ray in rays {
         let (sin, cos) = ray.bearing_rad.sin_cos();
+        let at = |t: f64| grid.cell_at([from_m[0] + t * cos, from_m[1] + t * sin]);
         let end = ray.clear_m.min(view.far_m);
+        // The free part, up to the depth return.
         let mut t = 0.0;
+        let mut entry = None;
         while t <= end {
-            let p = [from_m[0] + t * cos, from_m[1] + t * sin];
-            let Some(s) = grid.cell_at(p) else { break };
+            let Some(s) = at(t) else { break };
             if free.get(s) != Some(&true) {
+                entry = Some(t);
+                break;
+            }
+            if !marked[s] {
+                marked[s] = true;
+                seen.push((s, t));
+            }
+            t += step;
+        }
+        if view.surface_m <= 0.0 {
+            continue;
+        }
+        // The return was an obstacle's edge: look for it just past the return.
+        if entry.is_none() && ray.clear_m <= view.far_m {
+            while t <= end + grid.resolution_m {
+                match at(t) {
+                    Some(s) if free.get(s) == Some(&true) => t += step,
+                    Some(_) => {
+                        entry = Some(t);
+                        break;
+                    }
+                    None => break,
+                }
+            }
+        }
+        // Across the obstacle's top.
+        let Some(first) = entry else { continue };
+        let mut t = first;
+        while t <= (first + view.surface_m).min(view.far_m) {
+            let Some(s) = at(t) else { break };
+            if free.get(s) == Some(&true) {
                 break;
             }
             if !marked[s] {
@@ -309,97 +345,145 @@ fn angle_difference(a: f64, b: f64) -> f64 {
 /// next to a wall with the belief on its far side.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisibleSets {
+    /// Per cell, where its runs start in `runs` (one more entry than cells).
     start: Vec<u32>,
-    cells: Vec<u32>,
+    /// Each set as runs of consecutive cell indices `[first, end)`, in order.
+    runs: Vec<(u32, u32)>,
 }
 
 impl VisibleSets {
-    /// The sets of every free cell of `grid`.
+    /// The sets of every free cell of `grid`; with `surface_m` > 0 a ray that meets an
+    /// occupied cell also holds the obstacle's cells up to `surface_m` past it, as
+    /// [`seen_cells`] counts them.
     ///
     /// # Complexity
-    /// O(free cells · rays · far_m / resolution) time, O(Σ set sizes) memory (about
-    /// π (far² − near²) / resolution² cells per free cell in open space).
-    pub fn new(grid: &GridGeometry, free: &[bool], near_m: f64, far_m: f64, rays: usize) -> VisibleSets {
+    /// O(free cells · rays · far_m / resolution) time; O(runs) memory, about
+    /// 4 far / resolution runs per free cell in open space.
+    pub fn new(
+        grid: &GridGeometry,
+        free: &[bool],
+        near_m: f64,
+        far_m: f64,
+        surface_m: f64,
+        rays: usize,
+    ) -> VisibleSets {
         let cells = grid.cells();
-        let mut start = Vec::with_capacity(cells + 1);
-        let mut list = Vec::new();
-        let mut mark = vec![u32::MAX; cells];
+        let (w, h) = (grid.width as i64, grid.height as i64);
+        // Every cell's centre sits at the same place within its cell, so the cells a ray
+        // from a centre crosses are the same (column, row) offsets whatever the cell: walk
+        // each ray once, from a centre at the origin, and keep its offsets in order (with the
+        // distance of the first sample in each).
         let step = grid.resolution_m / 2.0;
-        let directions: Vec<(f64, f64)> = (0..rays.max(1))
-            .map(|k| (std::f64::consts::TAU * k as f64 / rays.max(1) as f64).sin_cos())
-            .collect();
-        for s in 0..cells {
-            start.push(list.len() as u32);
-            if free.get(s) != Some(&true) {
-                continue;
-            }
-            let from = grid.centre(s);
-            for &(sin, cos) in &directions {
+        let rays = rays.max(1);
+        let offsets: Vec<Vec<(i64, i64, f64)>> = (0..rays)
+            .map(|k| {
+                let (sin, cos) = (std::f64::consts::TAU * k as f64 / rays as f64).sin_cos();
+                let mut ray: Vec<(i64, i64, f64)> = Vec::new();
                 let mut t = step;
                 while t <= far_m {
-                    let Some(c) = grid.cell_at([from[0] + t * cos, from[1] + t * sin]) else {
-                        break;
-                    };
-                    if !free[c] {
-                        break;
-                    }
-                    if t >= near_m && mark[c] != s as u32 {
-                        mark[c] = s as u32;
-                        list.push(c as u32);
+                    let dx = (0.5 + t * cos / grid.resolution_m).floor() as i64;
+                    let dy = (0.5 + t * sin / grid.resolution_m).floor() as i64;
+                    if ray.last().is_none_or(|last| (last.0, last.1) != (dx, dy)) {
+                        ray.push((dx, dy, t));
                     }
                     t += step;
                 }
+                ray
+            })
+            .collect();
+        // (a cell counts where some sample in it is at least `near_m` away: the last one is)
+        let reaches_near = |ray: &[(i64, i64, f64)], i: usize| {
+            ray.get(i + 1).map_or(far_m, |next| next.2 - step) >= near_m
+        };
+        let mut start = Vec::with_capacity(cells + 1);
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        let (mut list, mut set) = (Vec::new(), Vec::new());
+        let mut mark = vec![u32::MAX; cells];
+        for s in 0..cells {
+            start.push(runs.len() as u32);
+            if free.get(s) != Some(&true) {
+                continue;
+            }
+            let (col, row) = ((s % grid.width) as i64, (s / grid.width) as i64);
+            let first = runs.len();
+            for ray in &offsets {
+                let mut entry: Option<f64> = None;
+                for (i, &(dx, dy, t)) in ray.iter().enumerate() {
+                    let (c, r) = (col + dx, row + dy);
+                    if c < 0 || r < 0 || c >= w || r >= h {
+                        break;
+                    }
+                    let cell = (r * w + c) as usize;
+                    match (free[cell], entry) {
+                        (true, None) => {}
+                        (true, Some(_)) => break,
+                        (false, None) if surface_m > 0.0 => entry = Some(t),
+                        (false, None) => break,
+                        (false, Some(first)) if t > first + surface_m => break,
+                        (false, Some(_)) => {}
+                    }
+                    if reaches_near(ray, i) && mark[cell] != s as u32 {
+                        mark[cell] = s as u32;
+                        list.push(cell as u32);
+                    }
+                }
+            }
+            // As runs of consecutive indices: a disc of r cells' radius is about 2r runs
+            // rather than π r² cells, and a sum over a run is a difference of prefix sums.
+            set.clear();
+            set.extend(list.drain(..));
+            set.sort_unstable();
+            for &c in &set {
+                let extends = runs.len() > first && runs.last().is_some_and(|run| run.1 == c);
+                match runs.last_mut() {
+                    Some(run) if extends => run.1 = c + 1,
+                    _ => runs.push((c, c + 1)),
+                }
             }
         }
-        start.push(list.len() as u32);
-        VisibleSets { start, cells: list }
+        start.push(runs.len() as u32);
+        VisibleSets { start, runs }
     }
 
-    /// The cells a look from `s` could see.
-    pub fn of(&self, s: usize) -> &[u32] {
+    /// The number of cells the sets are over.
+    pub fn cells(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+
+
+    /// The cells a look from `s` could see, in increasing order.
+    pub fn of(&self, s: usize) -> Vec<u32> {
+        self.runs_of(s).iter().flat_map(|&(a, b)| a..b).collect()
+    }
+
+    fn runs_of(&self, s: usize) -> &[(u32, u32)] {
         match (self.start.get(s), self.start.get(s + 1)) {
-            (Some(&a), Some(&b)) => &self.cells[a as usize..b as usize],
+            (Some(&a), Some(&b)) => &self.runs[a as usize..b as usize],
             _ => &[],
         }
     }
 
-    /// Per cell s, Σ `values` over the cells a look from s could see (0 at occupied cells).
+    /// Per cell s, Σ `values` over the cells a look from s could see (0 at occupied cells);
+    /// `values` shorter than the grid counts as 0 beyond its end.
     ///
     /// # Complexity
-    /// O(Σ set sizes).
+    /// O(cells + runs): one prefix sum, then a difference of it per run.
     pub fn sum(&self, values: &[f64]) -> Vec<f64> {
-        self.sum_many(&[values]).pop().unwrap_or_default()
-    }
-
-    /// [`VisibleSets::sum`] of several maps at once: one pass over the sets for all of them
-    /// (the maps interleaved per cell), the cells split over rayon's threads.
-    ///
-    /// # Complexity
-    /// O(Σ set sizes · maps) additions, the sets read once.
-    pub fn sum_many(&self, maps: &[&[f64]]) -> Vec<Vec<f64>> {
-        use rayon::prelude::*;
-        let n = maps.len();
-        let cells = self.start.len().saturating_sub(1);
-        if n == 0 {
-            return Vec::new();
+        let cells = self.cells();
+        let mut prefix = Vec::with_capacity(cells + 1);
+        let mut total = 0.0;
+        prefix.push(0.0);
+        for c in 0..cells {
+            total += values.get(c).copied().unwrap_or(0.0);
+            prefix.push(total);
         }
-        let mut interleaved = vec![0.0; cells * n];
-        for (k, map) in maps.iter().enumerate() {
-            for (c, &v) in map.iter().enumerate().take(cells) {
-                interleaved[c * n + k] = v;
-            }
-        }
-        let mut out = vec![0.0; cells * n];
-        out.par_chunks_mut(n).enumerate().for_each(|(s, acc)| {
-            for &c in self.of(s) {
-                let row = &interleaved[c as usize * n..c as usize * n + n];
-                for (a, v) in acc.iter_mut().zip(row) {
-                    *a += v;
-                }
-            }
-        });
-        (0..n)
-            .map(|k| (0..cells).map(|s| out[s * n + k]).collect())
+        (0..cells)
+            .map(|s| {
+                self.runs_of(s)
+                    .iter()
+                    .map(|&(a, b)| prefix[b as usize] - prefix[a as usize])
+                    .sum()
+            })
             .collect()
     }
 }
@@ -428,7 +512,9 @@ mod tests {
             far_m: 3.0,
             p_detect: 0.8,
             p_near: 0.5,
+            p_surface: 0.5,
             floor_m: 0.1,
+            surface_m: 0.0,
         };
         // From the centre of cell (0, 1) along +x: the robot's own cell 10, then cells
         // (1..=6, 1) up to 3.0 m.
@@ -442,9 +528,6 @@ mod tests {
             .map(|c| c.0)
             .collect();
         assert_eq!(cells, vec![10, 11, 12, 13, 14, 15, 16]);
-        assert_eq!(view.p_at(0.2), 0.5);
-        assert_eq!(view.p_at(1.0), 0.8);
-        assert_eq!(view.p_at(3.5), 0.0);
         // An obstacle return at 1.6 m (x = 1.85 m, in cell col 3) stops it there.
         let short = ColumnRay { clear_m: 1.6, ..ray };
         let cells: Vec<usize> = seen_cells(&grid, &free, from, &[short], &view)
@@ -460,6 +543,56 @@ mod tests {
             .map(|c| c.0)
             .collect();
         assert_eq!(cells, vec![10, 11, 12]);
+    }
+
+    #[test]
+    fn a_ray_that_reaches_furniture_sees_its_top_up_to_surface_m() {
+        let (grid, mut free) = open_grid(12, 3);
+        // A table two cells (1 m) deep at columns 4 and 5 of row 1, free floor behind it.
+        free[12 + 4] = false;
+        free[12 + 5] = false;
+        let view = ViewModel {
+            near_m: 0.5,
+            far_m: 4.0,
+            surface_m: 0.6,
+            ..ViewModel::default()
+        };
+        let from = grid.centre(12);
+        let cells = |clear_m: f64, view: &ViewModel| -> Vec<usize> {
+            let ray = ColumnRay {
+                bearing_rad: 0.0,
+                clear_m,
+            };
+            seen_cells(&grid, &free, from, &[ray], view).iter().map(|c| c.0).collect()
+        };
+        // The depth return is the table's edge at x = 2.0 m (1.75 m from the camera): the
+        // floor up to it, then the table's cells up to 0.6 m past its edge (x ≤ 2.6 m: both),
+        // and not the floor behind it.
+        assert_eq!(cells(1.75, &view), vec![12, 13, 14, 15, 16, 17]);
+        // A return a little short of the edge (the depth's rounding) finds the edge too.
+        assert_eq!(cells(1.6, &view), vec![12, 13, 14, 15, 16, 17]);
+        // A shallower surface: only the first of the two table cells.
+        let shallow = ViewModel {
+            surface_m: 0.3,
+            ..view
+        };
+        assert_eq!(cells(1.75, &shallow), vec![12, 13, 14, 15, 16]);
+        // Without it, the floor only; and a return well before the table (a chair at 1 m)
+        // sees no table at all.
+        let off = ViewModel {
+            surface_m: 0.0,
+            ..view
+        };
+        assert_eq!(cells(1.75, &off), vec![12, 13, 14, 15]);
+        assert_eq!(cells(1.0, &view), vec![12, 13, 14]);
+        // The visible sets agree: from cell 12, the table cells within 0.6 m of the edge, not
+        // the floor beyond.
+        let sets = VisibleSets::new(&grid, &free, 0.0, 4.0, 0.6, 720);
+        let from_12 = sets.of(12);
+        assert!(from_12.contains(&16) && from_12.contains(&17));
+        assert!(!from_12.contains(&18) && !from_12.contains(&19));
+        let without = VisibleSets::new(&grid, &free, 0.0, 4.0, 0.0, 720);
+        assert!(!without.of(12).contains(&16));
     }
 
     #[test]
@@ -498,7 +631,7 @@ mod tests {
         for row in 0..9 {
             free[row * 12 + 7] = false;
         }
-        let sets = VisibleSets::new(&grid, &free, 0.5, 2.0, 360);
+        let sets = VisibleSets::new(&grid, &free, 0.5, 2.0, 0.0, 360);
         let from = 4 * 12 + 4; // centre (2.25, 2.25)
         let seen = sets.of(from);
         let c = grid.centre(from);
@@ -520,6 +653,28 @@ mod tests {
         let want: f64 = seen.iter().map(|&s| f64::from(s)).sum();
         assert_eq!(sets.sum(&values)[from], want);
         assert!(sets.of(7).is_empty(), "a wall cell sees nothing");
+    }
+
+    #[test]
+    fn a_sum_over_runs_is_the_sum_over_each_set() {
+        let (grid, mut free) = open_grid(14, 11);
+        for row in 2..9 {
+            free[row * 14 + 6] = false;
+        }
+        let sets = VisibleSets::new(&grid, &free, 0.0, 2.5, 0.0, 180);
+        // Values of every magnitude, so a prefix-sum cancellation would show.
+        let values: Vec<f64> = (0..grid.cells())
+            .map(|c| ((c * 7919) % 101) as f64 * 10f64.powi((c % 9) as i32 - 6))
+            .collect();
+        let sums = sets.sum(&values);
+        for (s, got) in sums.iter().enumerate() {
+            let want: f64 = sets.of(s).iter().map(|&c| values[c as usize]).sum();
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "cell {s}: {got} vs {want}");
+        }
+        // Beside the wall: no wall cell, and not the cell straight behind it.
+        let beside = sets.of(5 * 14 + 5);
+        assert!(beside.iter().all(|&c| free[c as usize]));
+        assert!(beside.contains(&(5 * 14 + 3)) && !beside.contains(&(5 * 14 + 8)));
     }
 
     #[test]

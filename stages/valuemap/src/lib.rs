@@ -21,11 +21,12 @@ use std::time::Duration;
 
 use sarex_core::costmap::{self, Basis};
 use sarex_core::search::belief::{self, Absence, BeliefParams, Looks};
+use sarex_core::search::detector::DetectorModel;
 use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel, VisibleSets};
 use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
 use sarex_ipc_types::{
-    BasisMaps, CELL_FREE, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS, OccupancyMap,
+    BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS, OccupancyMap,
     SemanticState, TargetEstimate, TargetEstimates, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Input, Output, Received, Runtime, RuntimeError, StageConfig};
@@ -68,12 +69,26 @@ pub struct Params {
     pub p_detect: f64,
     /// The same for a cell nearer than `view_near_m`.
     pub p_near: f64,
+    /// The most it is on an obstacle's top (a table's, seen across `view_surface_m`).
+    pub p_surface: f64,
     /// Range (m) below which a target may be under the image's lower edge.
     pub view_near_m: f64,
     /// Cells farther than this (m) do not count as seen.
     pub view_far_m: f64,
+    /// How far (m) a look that reaches an obstacle sees across its top (objects on a table):
+    /// the belief then spans the occupied cells too. 0: free cells only.
+    pub view_surface_m: f64,
     /// Every `view_stride`-th image column is a ray of the look.
     pub view_stride: u32,
+    /// The detection model file (per class p_d by range, on the floor and on a surface;
+    /// [`DetectorModel`]), relative to the pipeline file. Without it: `p_near`, `p_detect`
+    /// and `p_surface` for every class. Needs `look_sectors` ≥ 1.
+    pub detector: Option<String>,
+    /// Sides a cell can be seen from (each of two range bands, nearer or farther than the
+    /// middle of `view_near_m`..`view_far_m`): the looks at a cell from one side and band count
+    /// once, with their best detection probability ([`Looks::with_bins`]). 0: every look
+    /// counts as independent.
+    pub look_sectors: u32,
     /// With the belief: each target's basis function is the belief mass a look from the cell
     /// could see, and the exploration function the unlooked cells it could see
     /// ([`visibility::VisibleSets`] over the look's near..far range), rather than the belief
@@ -100,9 +115,13 @@ impl Default for Params {
             miss_floor: BeliefParams::default().miss_floor,
             p_detect: ViewModel::default().p_detect,
             p_near: ViewModel::default().p_near,
+            p_surface: ViewModel::default().p_surface,
             view_near_m: ViewModel::default().near_m,
             view_far_m: ViewModel::default().far_m,
+            view_surface_m: ViewModel::default().surface_m,
             view_stride: 2,
+            detector: None,
+            look_sectors: 8,
             view_value: true,
         }
     }
@@ -121,6 +140,22 @@ impl Params {
         }
     }
 
+    /// Direction bins per cell of the looks: `look_sectors` sides times two range bands.
+    pub fn look_bins(&self) -> usize {
+        self.look_sectors as usize * 2
+    }
+
+    /// The flat detection model of `p_near`, `p_detect` and `p_surface`.
+    pub fn flat_detector(&self) -> DetectorModel {
+        DetectorModel::flat(
+            self.view_near_m,
+            self.view_far_m,
+            self.p_near,
+            self.p_detect,
+            self.p_surface,
+        )
+    }
+
     /// The look's parameters.
     pub fn view_model(&self) -> ViewModel {
         ViewModel {
@@ -128,6 +163,8 @@ impl Params {
             far_m: self.view_far_m,
             p_detect: self.p_detect,
             p_near: self.p_near,
+            p_surface: self.p_surface,
+            surface_m: self.view_surface_m,
             ..ViewModel::default()
         }
     }
@@ -191,6 +228,9 @@ impl BasisKey {
 pub struct MapBasis {
     key: (u32, u32, u32, u64),
     free: Vec<bool>,
+    /// Where a target can be: the free cells, and with `view_surface_m` > 0 the occupied
+    /// ones too (a table's top, where a look across it sees).
+    support: Vec<bool>,
     distance: Vec<f64>,
     clearances: Basis,
 }
@@ -201,6 +241,10 @@ impl MapBasis {
         let (w, h) = (map.width as usize, map.height as usize);
         let occupied: Vec<bool> = map.cells[..w * h].iter().map(|&c| c != CELL_FREE).collect();
         let free: Vec<bool> = occupied.iter().map(|o| !o).collect();
+        let support: Vec<bool> = map.cells[..w * h]
+            .iter()
+            .map(|&c| c == CELL_FREE || (params.view_surface_m > 0.0 && c == CELL_OCCUPIED))
+            .collect();
         let stage = |e: &dyn std::fmt::Display| RuntimeError::Stage(e.to_string());
         let distance = costmap::distance_transform(w, h, &occupied, f64::from(map.resolution_m))
             .map_err(|e| stage(&e))?;
@@ -209,6 +253,7 @@ impl MapBasis {
         Ok(MapBasis {
             key: map_key(map),
             free,
+            support,
             distance,
             clearances,
         })
@@ -280,6 +325,7 @@ pub struct ValueMapper {
     params: Params,
     belief: BeliefParams,
     view: ViewModel,
+    detector: DetectorModel,
     map_basis: Option<MapBasis>,
     looks: Option<Looks>,
     /// Frame of the newest depth frame looked through.
@@ -294,16 +340,25 @@ pub struct ValueMapper {
 }
 
 impl ValueMapper {
-    /// A mapper; errors if a parameter is out of range.
-    pub fn new(model: SemanticModel, params: Params) -> Result<ValueMapper, RuntimeError> {
+    /// A mapper with `detector` as the detection model; errors if a parameter is out of range.
+    pub fn new(model: SemanticModel, params: Params, detector: DetectorModel) -> Result<ValueMapper, RuntimeError> {
         let belief = params.belief_params();
         belief
             .validate()
             .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+        detector
+            .validate()
+            .map_err(|e| RuntimeError::Stage(format!("detection model: {e}")))?;
+        if params.detector.is_some() && params.look_sectors == 0 {
+            return Err(RuntimeError::Stage(
+                "a detection model file needs look_sectors ≥ 1 (the looks keep their ranges per side)".into(),
+            ));
+        }
         validate_capacity("value maps", params.targets, MAX_TARGETS)?;
         Ok(ValueMapper {
             model,
             view: params.view_model(),
+            detector,
             belief,
             params,
             map_basis: None,
@@ -346,7 +401,7 @@ impl ValueMapper {
         if self.map_basis.as_ref().is_none_or(|m| !m.is_for(map)) {
             let cells = (map.width * map.height) as usize;
             if self.looks.as_ref().is_none_or(|l| l.cells() != cells) {
-                self.looks = Some(Looks::new(cells));
+                self.looks = Some(Looks::with_bins(cells, self.params.look_bins()));
             }
             let map_basis = MapBasis::new(map, &self.params)?;
             if self.params.belief && self.params.view_value {
@@ -355,6 +410,7 @@ impl ValueMapper {
                     &map_basis.free,
                     0.0,
                     self.view.far_m,
+                    self.view.surface_m,
                     VISIBLE_SET_RAYS,
                 ));
             }
@@ -392,8 +448,28 @@ impl ValueMapper {
             &rays,
             &self.view,
         );
-        let view = self.view;
-        looks.observe(seen.into_iter().map(|(s, t)| (s, view.p_at(t))));
+        let free = &map_basis.free;
+        let detector = &self.detector;
+        let coded = seen
+            .into_iter()
+            .filter_map(|(s, t)| Some((s, detector.range_code(t, !free[s])?, t)));
+        let sectors = self.params.look_sectors as usize;
+        if sectors == 0 {
+            // Every look counts, with the default row's probability.
+            let p = detector.codes("");
+            looks.observe(coded.map(|(s, code, _)| (s, p[code])));
+            return Ok(());
+        }
+        let grid = grid_geometry(map);
+        let band_m = (self.view.near_m + self.view.far_m) / 2.0;
+        looks.observe_from(coded.map(|(s, code, t)| {
+            // The side the cell is seen from, and whether from near or far.
+            let c = grid.centre(s);
+            let bearing = (camera.y_m - c[1]).atan2(camera.x_m - c[0]);
+            let turn = (bearing / std::f64::consts::TAU).rem_euclid(1.0);
+            let sector = ((turn * sectors as f64) as usize).min(sectors - 1);
+            (s, code, sector + sectors * usize::from(t >= band_m))
+        }));
         Ok(())
     }
 
@@ -418,8 +494,10 @@ impl ValueMapper {
             };
             let mut kept = (Vec::new(), Vec::new(), Vec::new());
             for (&t, values) in targets.iter().zip(&maps) {
-                let posterior = belief::posterior(values, &map_basis.free, looks, &self.belief)
-                    .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+                let miss = looks.miss_with(&self.detector.codes(&self.model.objects[t]));
+                let posterior =
+                    belief::posterior_given(values, &map_basis.support, &miss, looks.looked(), &self.belief)
+                        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
                 if posterior.is_absent(&self.belief) {
                     self.absent.push(Declared {
                         class: t,
@@ -504,7 +582,7 @@ impl ValueMapper {
     /// without it).
     fn viewed(&self, maps: &[&[f64]]) -> Option<Vec<Vec<f64>>> {
         match (&self.visible, self.params.view_value) {
-            (Some(sets), true) => Some(sets.sum_many(maps)),
+            (Some(sets), true) => Some(maps.iter().map(|m| sets.sum(m)).collect()),
             _ => None,
         }
     }
@@ -670,6 +748,18 @@ fn frame_or_nearest<T>(kept: &VecDeque<T>, frame_of: impl Fn(&T) -> u64, frame: 
     kept.iter().rev().find(|d| frame_of(d) <= frame).or(kept.front())
 }
 
+/// The detection model `params` name (resolved against the pipeline file), or the flat one
+/// of their `p_*` parameters.
+pub fn load_detector(config: &StageConfig, params: &Params) -> Result<DetectorModel, RuntimeError> {
+    let Some(file) = &params.detector else {
+        return Ok(params.flat_detector());
+    };
+    let path = config.resolve(file);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| RuntimeError::Stage(format!("{}: {e}", path.display())))?;
+    DetectorModel::from_json(&text).map_err(|e| RuntimeError::Stage(format!("{}: {e}", path.display())))
+}
+
 /// Runs the stage: one basis per semantic state (with the latest map). Each depth frame is
 /// looked through once, as it arrives; a state waits until the depth of its own frame has been
 /// looked through (when there is a depth input), so a lockstep episode is the same whatever
@@ -677,7 +767,8 @@ fn frame_or_nearest<T>(kept: &VecDeque<T>, frame_of: impl Fn(&T) -> u64, frame: 
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     let model = sarex_semantic_stage::load_model(&config.resolve(&params.model))?;
-    let mut mapper = ValueMapper::new(model, params)?;
+    let detector = load_detector(&config, &params)?;
+    let mut mapper = ValueMapper::new(model, params, detector)?;
     let mut rt = Runtime::new(config)?;
     let mut state_in = Input::<SemanticState>::open(&mut rt, "state")?;
     let mut map_in = Input::<OccupancyMap>::open(&mut rt, "map")?;
