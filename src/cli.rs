@@ -172,6 +172,18 @@ pub struct LearnExploreArgs {
     /// LfD-IRL gradient steps per demonstration.
     #[arg(long, default_value_t = 5)]
     pub steps: usize,
+    /// The learner: `lfd` (the seed's LfD-IRL on the demonstrations' feature gains),
+    /// `projection` (Abbeel & Ng 2004) or `maxent` (Ziebart et al. 2008), both matching
+    /// feature expectations by running the policy on the demonstrations' households.
+    #[arg(long, default_value = "lfd", value_parser = ["lfd", "projection", "maxent"])]
+    pub method: String,
+    /// Candidates the projection method and max-ent IRL try (each runs the policy once per
+    /// demonstration household).
+    #[arg(long, default_value_t = 8)]
+    pub iterations: usize,
+    /// Max-ent IRL step size (divided by √(i + 1) at iteration i).
+    #[arg(long, default_value_t = 0.5)]
+    pub rate: f64,
     /// Output weights file.
     #[arg(long)]
     pub out: PathBuf,
@@ -611,6 +623,15 @@ pub struct RunArgs {
     /// Profile the run's latency from its start; print the table after the run report.
     #[command(flatten)]
     pub profiling: RunProfileArgs,
+    /// After the run, draw the episode to this file, `.svg` or `.png`: the map, walls and
+    /// furniture, the objects with their labels, the robot's path, what it saw, each open
+    /// target's belief at the end and where each target was found (from a recording of the
+    /// run: `--record FILE`, or `episode.mcap` in the run directory).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// The recording a replay plays, for the plot's title (set by `sarex play`).
+    #[arg(skip)]
+    pub replaying: Option<String>,
 }
 
 /// How a pipeline run is bounded, shown and parameterised (`sarex run` and `sarex play`).
@@ -716,6 +737,10 @@ pub struct PlayArgs {
     /// Profiling of the replayed run.
     #[command(flatten)]
     pub profiling: RunProfileArgs,
+    /// After the replay, draw its episode to this file, `.svg` or `.png` (as `sarex run
+    /// --plot`; the objects come from the recording's world truth, when it has one).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
 }
 
 /// `sarex record`
@@ -779,14 +804,20 @@ pub struct ProfileArgs {
 pub struct ExportArgs {
     /// The MCAP recording to read.
     pub file: PathBuf,
-    /// The file to write: an MCAP file, or JSON lines with --jsonl.
-    #[arg(short, long)]
-    pub output: PathBuf,
-    /// Topics to export, comma-separated: `stage.output`, or `stage.*` (default: all).
+    /// The file to write: an MCAP file, or JSON lines with --jsonl (optional with --plot).
+    #[arg(short, long, required_unless_present = "plot")]
+    pub output: Option<PathBuf>,
+    /// Draw the recorded episode to this file, `.svg` or `.png`: the map, the objects with
+    /// their labels (from the recording's world truth), the path, the looks, the beliefs at
+    /// the end and each target's outcome (what the recording lacks, the legend says).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// Topics to export, comma-separated: `stage.output`, or `stage.*` (default: all; the plot
+    /// reads the topics it needs whatever this says).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
     /// Write one JSON object per message instead of an MCAP file.
-    #[arg(long)]
+    #[arg(long, requires = "output")]
     pub jsonl: bool,
     /// With --jsonl: add each message's `log_time_ns` (off by default, so two runs of one
     /// seed export the same lines).

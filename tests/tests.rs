@@ -4,6 +4,7 @@
 mod bench_hop;
 mod bench_pipeline;
 mod common;
+mod episode_plot;
 mod explore;
 mod export_cli;
 mod info_cli;

@@ -242,6 +242,11 @@ pub struct Trace {
     pub occupied: Vec<bool>,
     /// Every object of the world: class name, planar position (m).
     pub objects: Vec<(String, [f64; 2])>,
+    /// The world's furniture: class name, footprint `[x0, y0, x1, y1]` (m).
+    pub furniture: Vec<(String, [f64; 4])>,
+    /// Where each found target was detected: class name, planar position (m) of the semantic
+    /// stage's most confident detection of it.
+    pub detected: Vec<(String, [f64; 2])>,
     /// Cells looked at, at the end.
     pub looked: Vec<bool>,
     /// Each open target's normalised belief at the end (class name, one value per cell).
@@ -291,7 +296,7 @@ pub fn run_observed(
         setup.valuemap.clone(),
         setup.detector.clone(),
     )
-        .map_err(|e| stage_error("valuemap")(e.to_string()))?;
+    .map_err(|e| stage_error("valuemap")(e.to_string()))?;
     let mut policy =
         Policy::new(&setup.policy, setup.weights.clone(), seed).map_err(stage_error("policy"))?;
     let view = setup.valuemap.view_model();
@@ -444,6 +449,24 @@ pub fn run_observed(
         resolution_m: resolution,
         occupied: world.occupancy().to_vec(),
         objects: objects.iter().map(|&(c, p)| (names[c].clone(), p)).collect(),
+        furniture: world
+            .furniture()
+            .iter()
+            .map(|f| {
+                let [c0, r0, c1, r1] = f.cells;
+                let [c1, r1] = [c1.min(world.width()), r1.min(world.height())];
+                let m = |c: usize| c as f64 * resolution;
+                (names[f.class].clone(), [m(c0), m(r0), m(c1), m(r1)])
+            })
+            .collect(),
+        detected: (0..usize::from(state.targets_len).min(MAX_TARGETS))
+            .filter(|&k| state.found_frame[k] != u64::MAX)
+            .map(|k| {
+                let class = usize::from(state.targets[k]);
+                let [x, y, _] = state.position_m[class];
+                (names[class].clone(), [f64::from(x), f64::from(y)])
+            })
+            .collect(),
         looked: mapper.looks().map_or_else(
             || vec![false; world.width() * world.height()],
             |l| l.looked().to_vec(),

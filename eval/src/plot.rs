@@ -1,5 +1,6 @@
 //! Plots of object search, SVG or PNG by the file's extension: the success rate and SPL per
-//! policy with their 95 % intervals ([`results`]), and one episode on its map ([`episode`]).
+//! policy with their 95 % intervals ([`results`]), and one episode on its map ([`episode_view`]
+//! of an [`EpisodeView`], from an in-process episode or a recording).
 //!
 //! Text uses an embedded DejaVu Sans (the `dejavu` crate), so no system font is needed, and
 //! PNGs are encoded with the `png` crate from plotters' RGB buffer.
@@ -15,6 +16,7 @@ use sarex_profile::canvas::{CanvasError, FONT, Figure, draw_error, render};
 
 use crate::episode::{Episode, Outcome, Trace};
 use crate::explore::Row;
+use crate::view::{Cell, EpisodeView};
 
 /// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out, and a lilac), in
 /// row order: eight, one per policy `sarex eval explore` knows.
@@ -29,7 +31,9 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(150, 110, 200),
 ];
 
-const OCCUPIED: RGBColor = RGBColor(70, 70, 70);
+const WALL: RGBColor = RGBColor(70, 70, 70);
+const FURNITURE: RGBColor = RGBColor(150, 124, 98);
+const UNKNOWN: RGBColor = RGBColor(200, 200, 200);
 const FREE: RGBColor = RGBColor(242, 242, 242);
 const LOOKED: RGBColor = RGBColor(196, 222, 242);
 const BELIEF: RGBColor = RGBColor(120, 40, 170);
@@ -259,15 +263,18 @@ const MAP_X_LABELS: u32 = 44;
 const MAP_Y_LABELS: u32 = 54;
 const LEGEND_WIDTH: u32 = 400;
 const LINE: u32 = 20;
+/// Characters of a legend note per line (13-pixel text in the legend's width).
+const NOTE_CHARS: usize = 50;
 
 struct EpisodePlot<'a> {
-    trace: &'a Trace,
-    episode: &'a Episode,
+    view: &'a EpisodeView,
     cell_px: u32,
-    /// The caption's lines (seed, steps, success; then the targets).
+    /// The caption's lines (the view's title; then the targets).
     caption: Vec<String>,
     /// The legend's entries.
     legend: Vec<(Swatch, String)>,
+    /// Per cell: whether it lies in a piece of furniture's footprint.
+    furniture: Vec<bool>,
 }
 
 /// What a legend entry shows beside its text.
@@ -280,6 +287,7 @@ enum Swatch {
     End,
     Dot(RGBColor),
     Ring(RGBColor),
+    Cross(RGBColor),
     /// No swatch: a bold heading.
     Heading,
     /// No swatch: a plain line.
@@ -294,32 +302,38 @@ fn outcome_color(outcome: Outcome) -> RGBColor {
     }
 }
 
-fn describe(target: &crate::episode::TargetResult) -> String {
-    let at = target.frame.map_or(String::new(), |f| format!(" at frame {f}"));
-    match target.outcome {
-        Outcome::Found => format!("{}: found{at}", target.class),
-        Outcome::Absent => format!("{}: declared absent{at} (correct)", target.class),
-        Outcome::FalseAbsent => format!("{}: declared absent{at}, but present", target.class),
-        Outcome::Missed => format!(
-            "{}: missed ({})",
-            target.class,
-            if target.in_world {
-                "present"
-            } else {
-                "absent, not declared"
-            }
-        ),
+fn target_swatch(outcome: Outcome) -> Swatch {
+    match outcome {
+        Outcome::Absent | Outcome::FalseAbsent => Swatch::Ring(DECLARED),
+        outcome => Swatch::Dot(outcome_color(outcome)),
     }
 }
 
+/// `text` in lines of at most `width` characters, broken at spaces.
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("a line");
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width {
+            lines.push(word.to_owned());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
+}
+
 /// Width of the map's part of an episode plot, pixels: margins, y labels and the cells.
-fn map_width_px(trace: &Trace, cell_px: u32) -> u32 {
-    2 * MAP_MARGIN + MAP_Y_LABELS + trace.width.max(1) as u32 * cell_px
+fn map_width_px(view: &EpisodeView, cell_px: u32) -> u32 {
+    2 * MAP_MARGIN + MAP_Y_LABELS + view.width.max(1) as u32 * cell_px
 }
 
 impl<'a> EpisodePlot<'a> {
-    fn new(trace: &'a Trace, episode: &'a Episode) -> Result<Self, PlotError> {
-        let cells = trace.width * trace.height;
+    fn new(view: &'a EpisodeView) -> Result<Self, PlotError> {
+        let cells = view.width * view.height;
         let check = |what: &str, len: usize| {
             if len == cells {
                 Ok(())
@@ -331,30 +345,28 @@ impl<'a> EpisodePlot<'a> {
                 })
             }
         };
-        check("occupied", trace.occupied.len())?;
-        check("looked", trace.looked.len())?;
-        for (class, belief) in &trace.beliefs {
+        check("map", view.cells.len())?;
+        if let Some(looked) = &view.looked {
+            check("looked", looked.len())?;
+        }
+        for (class, belief) in &view.beliefs {
             check(&format!("belief of {class}"), belief.len())?;
         }
-        if let Some(&cell) = episode.path.iter().find(|&&c| c >= cells) {
+        if let Some(&cell) = view.path.iter().find(|&&c| c >= cells) {
             return Err(PlotError::OutsideMap { cell, cells });
         }
-        let side = trace.width.max(trace.height).max(1) as u32;
+        let side = view.width.max(view.height).max(1) as u32;
         let cell_px = (MAP_SIDE / side).clamp(2, 40);
 
-        let verdict = if episode.success { "success" } else { "failure" };
-        let mut caption = vec![format!(
-            "SAREx episode, seed {}: {} steps, ended: {}, {verdict}; path {:.2} m (shortest {:.2} m)",
-            episode.seed, episode.steps, episode.ended, episode.taken_m, episode.shortest_m
-        )];
-        if episode.targets.is_empty() {
+        let mut caption = vec![view.title.clone()];
+        if view.targets.is_empty() {
             caption.push("targets: none chosen".to_owned());
         } else {
             // (wrapped at about 8 pixels a character, so that four targets fit too)
-            let room = (map_width_px(trace, cell_px) + LEGEND_WIDTH - 24) as usize / 8;
+            let room = (map_width_px(view, cell_px) + LEGEND_WIDTH - 24) as usize / 8;
             let mut line = "targets:".to_owned();
-            for (i, target) in episode.targets.iter().enumerate() {
-                let text = describe(target) + if i + 1 < episode.targets.len() { ";" } else { "" };
+            for (i, target) in view.targets.iter().enumerate() {
+                let text = target.describe() + if i + 1 < view.targets.len() { ";" } else { "" };
                 if line.chars().count() + 1 + text.chars().count() > room && line.len() > "targets:".len() {
                     caption.push(std::mem::replace(&mut line, "  ".to_owned()));
                 }
@@ -364,40 +376,78 @@ impl<'a> EpisodePlot<'a> {
             caption.push(line);
         }
 
-        let mut legend = vec![
-            (Swatch::Fill(OCCUPIED), "occupied".to_owned()),
-            (Swatch::Fill(FREE), "free".to_owned()),
-            (Swatch::Fill(LOOKED), "free, looked at by the camera".to_owned()),
-        ];
-        match trace.beliefs.first() {
+        // Furniture: the cells whose centre lies in a footprint.
+        let res = view.resolution_m;
+        let footprints = view.furniture.as_deref().unwrap_or_default();
+        let furniture: Vec<bool> = (0..cells)
+            .map(|s| {
+                let x = ((s % view.width.max(1)) as f64 + 0.5) * res;
+                let y = ((s / view.width.max(1)) as f64 + 0.5) * res;
+                footprints
+                    .iter()
+                    .any(|(_, [x0, y0, x1, y1])| (*x0..*x1).contains(&x) && (*y0..*y1).contains(&y))
+            })
+            .collect();
+
+        let truth = view.objects.is_some();
+        let mut legend = Vec::new();
+        if view.furniture.is_some() {
+            legend.push((Swatch::Fill(WALL), "wall".to_owned()));
+            legend.push((Swatch::Fill(FURNITURE), "furniture".to_owned()));
+        } else {
+            legend.push((Swatch::Fill(WALL), "occupied (walls and furniture)".to_owned()));
+        }
+        legend.push((Swatch::Fill(FREE), "free".to_owned()));
+        if view.cells.contains(&Cell::Unknown) {
+            legend.push((Swatch::Fill(UNKNOWN), "not observed".to_owned()));
+        }
+        if view.looked.is_some() {
+            legend.push((Swatch::Fill(LOOKED), "free, looked at by the camera".to_owned()));
+        }
+        match view.beliefs.first() {
             Some((class, _)) => legend.push((
                 Swatch::Gradient(BELIEF),
                 format!("belief over {class}'s cell, low → high"),
             )),
-            None => legend.push((Swatch::Note, "(no open target at the end: no belief)".to_owned())),
+            None if view.looked.is_some() => {
+                legend.push((Swatch::Note, "(no open target at the end: no belief)".to_owned()));
+            }
+            None => {}
         }
         legend.extend([
             (
                 Swatch::Line(PATH),
-                format!("robot's path ({} frames)", episode.path.len()),
+                format!("robot's path ({} frames)", view.path.len()),
             ),
             (Swatch::Start, "start".to_owned()),
             (Swatch::End, "end".to_owned()),
-            (Swatch::Dot(OBJECT), "object (not a target)".to_owned()),
-            (Swatch::Dot(FOUND), "target found".to_owned()),
-            (
-                Swatch::Ring(DECLARED),
-                "target declared absent, but present".to_owned(),
-            ),
-            (Swatch::Dot(MISSED), "target missed".to_owned()),
-            (Swatch::Heading, "targets".to_owned()),
         ]);
-        for target in &episode.targets {
-            let swatch = match target.outcome {
-                Outcome::Absent | Outcome::FalseAbsent => Swatch::Ring(DECLARED),
-                outcome => Swatch::Dot(outcome_color(outcome)),
-            };
-            legend.push((swatch, describe(target)));
+        if truth {
+            legend.extend([
+                (Swatch::Dot(OBJECT), "object (not a target)".to_owned()),
+                (Swatch::Dot(FOUND), "target found".to_owned()),
+                (Swatch::Cross(FOUND), "where it was detected".to_owned()),
+                (
+                    Swatch::Ring(DECLARED),
+                    "target declared absent, but present".to_owned(),
+                ),
+                (Swatch::Dot(MISSED), "target missed".to_owned()),
+            ]);
+        } else {
+            legend.push((
+                Swatch::Cross(FOUND),
+                "target found, where it was detected".to_owned(),
+            ));
+        }
+        legend.push((Swatch::Heading, "targets".to_owned()));
+        for target in &view.targets {
+            legend.push((target_swatch(target.outcome), target.describe()));
+        }
+        if !view.notes.is_empty() {
+            legend.push((Swatch::Heading, "not shown".to_owned()));
+            for note in &view.notes {
+                legend.extend(wrap(note, NOTE_CHARS).into_iter().map(|l| (Swatch::Note, l)));
+            }
         }
         legend.extend([
             (Swatch::Heading, "axes".to_owned()),
@@ -411,18 +461,18 @@ impl<'a> EpisodePlot<'a> {
             ),
         ]);
         Ok(EpisodePlot {
-            trace,
-            episode,
+            view,
             cell_px,
             caption,
             legend,
+            furniture,
         })
     }
 
     fn map_px(&self) -> (u32, u32) {
         (
-            self.trace.width.max(1) as u32 * self.cell_px,
-            self.trace.height.max(1) as u32 * self.cell_px,
+            self.view.width.max(1) as u32 * self.cell_px,
+            self.view.height.max(1) as u32 * self.cell_px,
         )
     }
 
@@ -435,13 +485,18 @@ impl<'a> EpisodePlot<'a> {
         12 + LINE * self.caption.len() as u32
     }
 
-    /// The colour of cell `s`: occupied dark; free light, tinted when looked at, then
-    /// shaded towards [`BELIEF`] by the first belief over its largest free value.
+    /// The colour of cell `s`: walls dark, furniture brown, unobserved grey; free light,
+    /// tinted when looked at, then shaded towards [`BELIEF`] by the first belief over its
+    /// largest free value.
     fn cell_color(&self, s: usize, belief: Option<(&[f64], f64)>) -> RGBColor {
-        if self.trace.occupied[s] {
-            return OCCUPIED;
+        match self.view.cells[s] {
+            Cell::Occupied if self.furniture[s] => return FURNITURE,
+            Cell::Occupied => return WALL,
+            Cell::Unknown => return UNKNOWN,
+            Cell::Free => {}
         }
-        let base = if self.trace.looked[s] { LOOKED } else { FREE };
+        let looked = self.view.looked.as_ref().is_some_and(|l| l[s]);
+        let base = if looked { LOOKED } else { FREE };
         match belief {
             Some((values, top)) if top > 0.0 && values[s] > 0.0 => {
                 // (quantised to 32 levels, so runs of equal cells merge into one rectangle)
@@ -457,6 +512,25 @@ impl<'a> EpisodePlot<'a> {
 fn mix(a: RGBColor, b: RGBColor, t: f64) -> RGBColor {
     let channel = |x: u8, y: u8| (f64::from(x) + (f64::from(y) - f64::from(x)) * t).round() as u8;
     RGBColor(channel(a.0, b.0), channel(a.1, b.1), channel(a.2, b.2))
+}
+
+/// A cross (×) of half-size `r` at `(x, y)`, drawn over a white one so it shows on any cell.
+fn cross<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    (x, y): (i32, i32),
+    r: i32,
+    color: RGBColor,
+) -> Result<(), PlotError>
+where
+    DB::ErrorType: 'static,
+{
+    for (style, grow) in [(WHITE.stroke_width(4), 1), (color.stroke_width(2), 0)] {
+        let r = r + grow;
+        area.draw(&PathElement::new(vec![(x - r, y - r), (x + r, y + r)], style))
+            .and_then(|()| area.draw(&PathElement::new(vec![(x - r, y + r), (x + r, y - r)], style)))
+            .map_err(draw_error)?;
+    }
+    Ok(())
 }
 
 /// A label's box, pixels: left, top, right, bottom.
@@ -515,7 +589,7 @@ impl Figure for EpisodePlot<'_> {
     fn size(&self) -> (u32, u32) {
         let legend_height = 10 + LINE * self.legend.len() as u32 + 10;
         (
-            map_width_px(self.trace, self.cell_px) + LEGEND_WIDTH,
+            map_width_px(self.view, self.cell_px) + LEGEND_WIDTH,
             self.header_px() + self.map_height_px().max(legend_height),
         )
     }
@@ -524,7 +598,7 @@ impl Figure for EpisodePlot<'_> {
     where
         DB::ErrorType: 'static,
     {
-        let trace = self.trace;
+        let view = self.view;
         root.fill(&WHITE).map_err(draw_error)?;
         let (header, body) = root.split_vertically(self.header_px());
         for (i, line) in self.caption.iter().enumerate() {
@@ -538,12 +612,12 @@ impl Figure for EpisodePlot<'_> {
                 .map_err(draw_error)?;
         }
         let (map_w, map_h) = self.map_px();
-        let map_width = map_width_px(trace, self.cell_px);
+        let map_width = map_width_px(view, self.cell_px);
         let (map_area, legend_area) = body.split_horizontally(map_width);
         // (exactly the map's height, so that cells stay square when the legend is taller)
         let map_area = map_area.shrink((0, 0), (map_width, self.map_height_px()));
-        let res = trace.resolution_m;
-        let (width_m, height_m) = (trace.width as f64 * res, trace.height as f64 * res);
+        let res = view.resolution_m;
+        let (width_m, height_m) = (view.width as f64 * res, view.height as f64 * res);
         // y runs down, so that row 0 is at the top as in an image.
         let mut chart = ChartBuilder::on(&map_area)
             .margin(MAP_MARGIN)
@@ -562,22 +636,22 @@ impl Figure for EpisodePlot<'_> {
             .map_err(draw_error)?;
 
         // Cells, one rectangle per run of equal colour in a row.
-        let belief = trace.beliefs.first().map(|(_, values)| {
+        let belief = view.beliefs.first().map(|(_, values)| {
             let top = values
                 .iter()
-                .zip(&trace.occupied)
-                .filter(|&(v, &o)| !o && v.is_finite())
+                .zip(&view.cells)
+                .filter(|&(v, &c)| c == Cell::Free && v.is_finite())
                 .map(|(&v, _)| v)
                 .fold(0.0, f64::max);
             (values.as_slice(), top)
         });
         let mut runs = Vec::new();
-        for row in 0..trace.height {
+        for row in 0..view.height {
             let mut col = 0;
-            while col < trace.width {
-                let color = self.cell_color(row * trace.width + col, belief);
+            while col < view.width {
+                let color = self.cell_color(row * view.width + col, belief);
                 let start = col;
-                while col < trace.width && self.cell_color(row * trace.width + col, belief) == color {
+                while col < view.width && self.cell_color(row * view.width + col, belief) == color {
                     col += 1;
                 }
                 runs.push(Rectangle::new(
@@ -594,11 +668,11 @@ impl Figure for EpisodePlot<'_> {
         // The path, start and end.
         let centre = |cell: usize| {
             (
-                ((cell % trace.width.max(1)) as f64 + 0.5) * res,
-                ((cell / trace.width.max(1)) as f64 + 0.5) * res,
+                ((cell % view.width.max(1)) as f64 + 0.5) * res,
+                ((cell / view.width.max(1)) as f64 + 0.5) * res,
             )
         };
-        let mut points: Vec<(f64, f64)> = self.episode.path.iter().map(|&c| centre(c)).collect();
+        let mut points: Vec<(f64, f64)> = view.path.iter().map(|&c| centre(c)).collect();
         points.dedup();
         let px = |p: (f64, f64)| chart.backend_coord(&p);
         let marker = (self.cell_px as i32 / 2).clamp(5, 9);
@@ -634,11 +708,13 @@ impl Figure for EpisodePlot<'_> {
             taken.push((ex - marker, ey - marker, ex + marker, ey + marker));
         }
 
-        // Objects: targets first, so that their labels get the best places.
-        let target_of = |class: &str| self.episode.targets.iter().find(|t| t.class == class);
-        let mut objects: Vec<(&str, (i32, i32), Option<Outcome>)> = trace
+        // Objects: targets first, so that their labels get the best places; then a cross
+        // where each found target was detected (labelled when no object shows the class).
+        let target_of = |class: &str| view.targets.iter().find(|t| t.class == class);
+        let mut objects: Vec<(&str, (i32, i32), Option<Outcome>)> = view
             .objects
             .iter()
+            .flatten()
             .map(|(class, p)| {
                 (
                     class.as_str(),
@@ -653,8 +729,22 @@ impl Figure for EpisodePlot<'_> {
             let r = dot(outcome.is_some());
             taken.push((x - r, y - r, x + r, y + r));
         }
+        let crosses: Vec<(&str, (i32, i32))> = view
+            .targets
+            .iter()
+            .filter_map(|t| Some((t.class.as_str(), px(t.detected_m.map(|p| (p[0], p[1]))?))))
+            .collect();
+        let arm = 8;
+        for &(_, (x, y)) in &crosses {
+            taken.push((x - arm, y - arm, x + arm, y + arm));
+        }
         let (plot_x, plot_y) = chart.plotting_area().get_base_pixel();
         let inside = (plot_x, plot_y, plot_x + map_w as i32, plot_y + map_h as i32);
+        let mut labels: Vec<(&str, (i32, i32), i32, TextStyle<'_>)> = Vec::new();
+        // (the crosses first: a detection on its object shows its arms around the dot)
+        for &(_, (x, y)) in &crosses {
+            cross(root, (x, y), arm, FOUND)?;
+        }
         for &(class, (x, y), outcome) in &objects {
             let r = dot(outcome.is_some());
             match outcome {
@@ -671,6 +761,14 @@ impl Figure for EpisodePlot<'_> {
                 None => font(12).color(&RGBColor(40, 40, 40)),
                 Some(o) => bold(13).color(&mix(outcome_color(o), BLACK, 0.35)),
             };
+            labels.push((class, (x, y), r, style));
+        }
+        for &(class, (x, y)) in &crosses {
+            if !objects.iter().any(|o| o.0 == class) {
+                labels.push((class, (x, y), arm, bold(13).color(&mix(FOUND, BLACK, 0.35))));
+            }
+        }
+        for (class, (x, y), r, style) in labels {
             let (w, h) = root.estimate_text_size(class, &style).map_err(draw_error)?;
             let (bounds, far) = place_label((x, y), r, (w as i32 + 4, h as i32 + 2), &taken, inside);
             taken.push(bounds);
@@ -735,6 +833,10 @@ impl EpisodePlot<'_> {
                     .draw(&Circle::new((x + 11, mid), 6, c.filled()))
                     .and_then(|()| area.draw(&Circle::new((x + 11, mid), 6, BLACK.stroke_width(1)))),
                 Swatch::Ring(c) => area.draw(&Circle::new((x + 11, mid), 6, c.stroke_width(3))),
+                Swatch::Cross(c) => {
+                    cross(area, (x + 11, mid), 6, c)?;
+                    Ok(())
+                }
                 Swatch::Heading | Swatch::Note => Ok(()),
             };
             shape.map_err(draw_error)?;
@@ -750,21 +852,31 @@ impl EpisodePlot<'_> {
     }
 }
 
-/// Draws one episode to `path`, SVG or PNG by its extension: the map (occupied cells dark,
-/// free cells light, those the camera looked at tinted blue), the first open target's belief
-/// ([`Trace::beliefs`]) as a purple heat over the free cells (scaled to its largest free
-/// value), every object as a dot with its class (targets larger and coloured by outcome:
-/// found green, declared absent though present a red ring, missed orange), and the robot's
-/// path from start (open circle) to end (filled square). A caption gives the seed, steps,
-/// success and each target's outcome and frame; a legend beside the map explains the marks.
+/// Draws one episode to `path`, SVG or PNG by its extension ([`episode_view`] of
+/// [`EpisodeView::from_episode`]).
+///
+/// The file is written whole or not at all (a temporary file renamed into place).
+pub fn episode(trace: &Trace, episode: &Episode, path: &Path) -> Result<(), PlotError> {
+    episode_view(&EpisodeView::from_episode(trace, episode), path)
+}
+
+/// Draws the view of an episode to `path`, SVG or PNG by its extension: the map (walls dark,
+/// furniture brown, free cells light, those the camera looked at tinted blue), the first open
+/// target's belief ([`EpisodeView::beliefs`]) as a purple heat over the free cells (scaled to
+/// its largest free value), every object as a dot with its class (targets larger and coloured
+/// by outcome: found green, declared absent though present a red ring, missed orange), a
+/// green cross where each found target was detected, and the robot's path from start (open
+/// circle) to end (filled square). A caption gives the view's title and each target's outcome
+/// and frame; a legend beside the map explains the marks and says what the view could not
+/// show ([`EpisodeView::notes`]: no ground truth, no looks).
 ///
 /// Cells are square, 720 pixels over the map's longer side (2 to 40 pixels each). The x axis
 /// runs right along columns and the y axis down along rows, both in metres: row 0 is at the
 /// top, as in an image.
 ///
 /// The file is written whole or not at all (a temporary file renamed into place).
-pub fn episode(trace: &Trace, episode: &Episode, path: &Path) -> Result<(), PlotError> {
-    render(&EpisodePlot::new(trace, episode)?, path)
+pub fn episode_view(view: &EpisodeView, path: &Path) -> Result<(), PlotError> {
+    render(&EpisodePlot::new(view)?, path)
 }
 
 #[cfg(test)]
@@ -815,6 +927,8 @@ mod tests {
                 ("plant".to_owned(), [2.75, 1.75]),
                 ("chair".to_owned(), [1.25, 1.25]),
             ],
+            furniture: Vec::new(),
+            detected: vec![("cup".to_owned(), [0.8, 0.3])],
             looked,
             beliefs: vec![("plant".to_owned(), belief)],
         };
@@ -913,7 +1027,8 @@ mod tests {
         super::episode(&trace, &episode, &path).unwrap();
         let size = png_size(&path);
         std::fs::remove_file(&path).unwrap();
-        let plot = EpisodePlot::new(&trace, &episode).unwrap();
+        let view = EpisodeView::from_episode(&trace, &episode);
+        let plot = EpisodePlot::new(&view).unwrap();
         assert_eq!(size, plot.size());
         // 720 px over the longer side (6 cells), clamped to 40 px a cell.
         assert_eq!(plot.cell_px, 40);
@@ -927,7 +1042,8 @@ mod tests {
         super::episode(&trace, &episode, &path).unwrap();
         let (width, _, pixels) = decode(&path);
         std::fs::remove_file(&path).unwrap();
-        let plot = EpisodePlot::new(&trace, &episode).unwrap();
+        let view = EpisodeView::from_episode(&trace, &episode);
+        let plot = EpisodePlot::new(&view).unwrap();
         // The centre pixel of cell (col, row): the cells start after the margin and the y
         // labels, below the caption.
         let at = |col: u32, row: u32| {
@@ -937,10 +1053,10 @@ mod tests {
             RGBColor(pixels[i], pixels[i + 1], pixels[i + 2])
         };
         // The wall is column 3, rows 2 and 3: the lower half of the map.
-        assert_eq!(at(3, 2), OCCUPIED);
-        assert_eq!(at(3, 3), OCCUPIED);
-        assert_ne!(at(3, 1), OCCUPIED);
-        assert_ne!(at(3, 0), OCCUPIED);
+        assert_eq!(at(3, 2), WALL);
+        assert_eq!(at(3, 3), WALL);
+        assert_ne!(at(3, 1), WALL);
+        assert_ne!(at(3, 0), WALL);
         // Free cells shade towards the belief's colour as the belief grows (it grows with
         // the cell index, so down the rows): row 3 of column 0 more than row 1.
         let purple = |c: RGBColor| i32::from(c.0) + i32::from(c.2) - 2 * i32::from(c.1);
@@ -963,7 +1079,8 @@ mod tests {
                 frame: Some(123),
             });
         }
-        let plot = EpisodePlot::new(&trace, &episode).unwrap();
+        let view = EpisodeView::from_episode(&trace, &episode);
+        let plot = EpisodePlot::new(&view).unwrap();
         let room = (plot.size().0 as usize - 24) / 8;
         assert!(plot.caption.len() > 2, "{:?}", plot.caption);
         // (the first line, seed and outcome, is not wrapped)

@@ -19,7 +19,7 @@ mod payloads;
 mod validate;
 
 pub use payloads::*;
-pub use validate::{CapacityError, PayloadError, Validate, validate_capacity};
+pub use validate::{CapacityError, PayloadError, Validate, class_name_bytes, validate_capacity};
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use serde::{Deserialize, Serialize};
@@ -52,6 +52,15 @@ pub const MAX_BASIS: usize = MAX_TARGETS + MAX_EXPLORE + MAX_COSTMAPS;
 pub const MAX_TRACE_HOPS: usize = 8;
 /// Class id meaning "no class" (a background pixel).
 pub const NO_CLASS: u16 = u16::MAX;
+/// Objects a [`WorldTruth`] holds; a world with more has the rest left out (its
+/// `total_objects` still counts them).
+pub const MAX_TRUTH_OBJECTS: usize = 256;
+/// Pieces of furniture a [`WorldTruth`] holds; a world with more has the rest left out (its
+/// `total_furniture` still counts them).
+pub const MAX_TRUTH_FURNITURE: usize = 16;
+/// Bytes of one class name in a [`WorldTruth`] (UTF-8, NUL-padded; a longer name is cut at
+/// the last character boundary that fits).
+pub const CLASS_NAME_BYTES: usize = 32;
 
 /// Times one stage recorded for a sample, monotonic clock, nanoseconds.
 #[derive(

@@ -3,7 +3,10 @@
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use serde::{Deserialize, Serialize};
 
-use crate::{MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_DETECTIONS, MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS};
+use crate::{
+    CLASS_NAME_BYTES, MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_DETECTIONS, MAX_MAP_CELLS, MAX_PIXELS,
+    MAX_TARGETS, MAX_TRUTH_FURNITURE, MAX_TRUTH_OBJECTS,
+};
 
 /// Pinhole intrinsics of the depth camera (pixels), and the image size.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
@@ -102,6 +105,74 @@ pub struct OccupancyMap {
     pub _reserved: u32,
     /// [`CELL_FREE`], [`CELL_OCCUPIED`] or [`CELL_UNKNOWN`] per cell.
     pub cells: [u8; MAX_MAP_CELLS],
+}
+
+/// The type name of [`WorldTruth`]: the one constant every other crate uses (the pipeline's
+/// port contract, the recording codec, the Foxglove view).
+pub const WORLD_TRUTH_TYPE: &str = "sarex/WorldTruth/v1";
+
+/// One object of a simulated world, as the simulator placed it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("sarex/TruthObject/v1")]
+pub struct TruthObject {
+    /// Class id (index into [`WorldTruth::class_names`]).
+    pub class_id: u16,
+    /// Explicit padding.
+    pub _reserved: u16,
+    /// Centre (m) in the map frame: x along the map's columns, y along its rows, z up.
+    pub position_m: [f32; 3],
+}
+
+/// One piece of furniture of a simulated world: an occupied block of the map that is not a
+/// wall (a table, a stove), with the class of the object it stands for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("sarex/TruthFurniture/v1")]
+pub struct TruthFurniture {
+    /// Class id (index into [`WorldTruth::class_names`]).
+    pub class_id: u16,
+    /// Explicit padding.
+    pub _reserved: u16,
+    /// Height of its top (m).
+    pub height_m: f32,
+    /// Lower corner (m, map frame) of its footprint.
+    pub min_m: [f32; 2],
+    /// Upper corner (m, map frame) of its footprint.
+    pub max_m: [f32; 2],
+}
+
+/// The ground truth of a simulated world: every object with its class and position, the
+/// furniture, and the name of every class, so that a recording names its objects without the
+/// simulator or a model file. The sensor bridge's `sim` source publishes it with the map.
+///
+/// Beyond capacity: a world with more than [`MAX_TRUTH_OBJECTS`] objects (or
+/// [`MAX_TRUTH_FURNITURE`] pieces of furniture) has the first ones, in the world's order, in
+/// the payload and the rest left out; `total_objects` (`total_furniture`) still counts them
+/// all, so a reader can tell. A class name longer than [`CLASS_NAME_BYTES`] is cut at the last
+/// UTF-8 character boundary that fits.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[repr(C)]
+#[type_name("sarex/WorldTruth/v1")]
+pub struct WorldTruth {
+    /// Objects of the world, including any beyond capacity.
+    pub total_objects: u32,
+    /// Used entries of `objects`: `total_objects`, at most [`MAX_TRUTH_OBJECTS`].
+    pub num_objects: u32,
+    /// Pieces of furniture of the world, including any beyond capacity.
+    pub total_furniture: u32,
+    /// Used entries of `furniture`: `total_furniture`, at most [`MAX_TRUTH_FURNITURE`].
+    pub num_furniture: u32,
+    /// Used entries of `class_names`: the classes of the world's vocabulary.
+    pub num_classes: u32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// The objects, in the world's order.
+    pub objects: [TruthObject; MAX_TRUTH_OBJECTS],
+    /// The furniture, in the world's order.
+    pub furniture: [TruthFurniture; MAX_TRUTH_FURNITURE],
+    /// Name of each class id, UTF-8, padded with NUL bytes.
+    pub class_names: [[u8; CLASS_NAME_BYTES]; MAX_CLASSES],
 }
 
 /// One detected object.

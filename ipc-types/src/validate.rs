@@ -3,8 +3,9 @@
 
 use crate::payloads::*;
 use crate::{
-    MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_COSTMAPS, MAX_DETECTIONS, MAX_EXPLORE, MAX_IMAGE_HEIGHT,
-    MAX_IMAGE_WIDTH, MAX_MAP_SIDE, MAX_TARGETS, NO_CLASS,
+    CLASS_NAME_BYTES, MAX_BASIS, MAX_CLASSES, MAX_CONCEPTS, MAX_COSTMAPS, MAX_DETECTIONS, MAX_EXPLORE,
+    MAX_IMAGE_HEIGHT, MAX_IMAGE_WIDTH, MAX_MAP_SIDE, MAX_TARGETS, MAX_TRUTH_FURNITURE, MAX_TRUTH_OBJECTS,
+    NO_CLASS,
 };
 
 /// Why a received sample is malformed. The stage counts it and drops it.
@@ -158,6 +159,130 @@ impl Validate for OccupancyMap {
             });
         }
         Ok(())
+    }
+}
+
+/// `name` as a NUL-padded [`CLASS_NAME_BYTES`]-byte string, cut at the last character
+/// boundary that fits.
+pub fn class_name_bytes(name: &str) -> [u8; CLASS_NAME_BYTES] {
+    let mut end = name.len().min(CLASS_NAME_BYTES);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    let mut bytes = [0; CLASS_NAME_BYTES];
+    bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+    bytes
+}
+
+/// The name in a NUL-padded byte string: up to the first NUL; `None` if that is not UTF-8.
+fn padded_str(bytes: &[u8]) -> Option<&str> {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    std::str::from_utf8(&bytes[..end]).ok()
+}
+
+impl WorldTruth {
+    /// The used objects.
+    pub fn objects(&self) -> &[TruthObject] {
+        &self.objects[..(self.num_objects as usize).min(MAX_TRUTH_OBJECTS)]
+    }
+
+    /// The used furniture.
+    pub fn furniture(&self) -> &[TruthFurniture] {
+        &self.furniture[..(self.num_furniture as usize).min(MAX_TRUTH_FURNITURE)]
+    }
+
+    /// The name of class `id`; `None` past `num_classes` or for a name that is not UTF-8.
+    pub fn class_name(&self, id: u16) -> Option<&str> {
+        let used = (self.num_classes as usize).min(MAX_CLASSES);
+        self.class_names[..used]
+            .get(usize::from(id))
+            .and_then(|b| padded_str(b))
+    }
+
+    /// Sets the objects: the first [`MAX_TRUTH_OBJECTS`] are kept, `total_objects` counts all.
+    pub fn set_objects(&mut self, objects: &[TruthObject]) {
+        let kept = objects.len().min(MAX_TRUTH_OBJECTS);
+        self.objects[..kept].copy_from_slice(&objects[..kept]);
+        self.num_objects = kept as u32;
+        self.total_objects = u32::try_from(objects.len()).unwrap_or(u32::MAX);
+    }
+
+    /// Sets the furniture: the first [`MAX_TRUTH_FURNITURE`] are kept, `total_furniture`
+    /// counts all.
+    pub fn set_furniture(&mut self, furniture: &[TruthFurniture]) {
+        let kept = furniture.len().min(MAX_TRUTH_FURNITURE);
+        self.furniture[..kept].copy_from_slice(&furniture[..kept]);
+        self.num_furniture = kept as u32;
+        self.total_furniture = u32::try_from(furniture.len()).unwrap_or(u32::MAX);
+    }
+
+    /// Sets the class names (each cut to [`CLASS_NAME_BYTES`], see [`class_name_bytes`]).
+    ///
+    /// # Errors
+    /// More than [`MAX_CLASSES`] names; nothing is written then.
+    pub fn set_class_names<S: AsRef<str>>(&mut self, names: &[S]) -> Result<(), CapacityError> {
+        validate_capacity("class names", names.len(), MAX_CLASSES)?;
+        for (slot, name) in self.class_names.iter_mut().zip(names) {
+            *slot = class_name_bytes(name.as_ref());
+        }
+        self.num_classes = names.len() as u32;
+        Ok(())
+    }
+}
+
+impl Validate for WorldTruth {
+    fn validate(&self) -> Result<(), PayloadError> {
+        capacity("num_objects", self.num_objects as usize, MAX_TRUTH_OBJECTS)?;
+        capacity(
+            "num_objects",
+            self.num_objects as usize,
+            self.total_objects as usize,
+        )?;
+        capacity("num_furniture", self.num_furniture as usize, MAX_TRUTH_FURNITURE)?;
+        capacity(
+            "num_furniture",
+            self.num_furniture as usize,
+            self.total_furniture as usize,
+        )?;
+        let classes = self.num_classes as usize;
+        capacity("num_classes", classes, MAX_CLASSES)?;
+        if self.class_names[..classes]
+            .iter()
+            .any(|b| padded_str(b).is_none())
+        {
+            return Err(PayloadError::Invalid {
+                field: "class_names",
+                what: "a name is not UTF-8",
+            });
+        }
+        let ids = self
+            .objects()
+            .iter()
+            .map(|o| ("objects.class_id", o.class_id))
+            .chain(
+                self.furniture()
+                    .iter()
+                    .map(|f| ("furniture.class_id", f.class_id)),
+            );
+        for (field, id) in ids {
+            if usize::from(id) >= classes {
+                return Err(PayloadError::ClassOutOfRange {
+                    field,
+                    id,
+                    limit: classes,
+                });
+            }
+        }
+        finite(
+            "objects.position_m",
+            self.objects().iter().flat_map(|o| o.position_m.map(f64::from)),
+        )?;
+        finite(
+            "furniture",
+            self.furniture()
+                .iter()
+                .flat_map(|f| [f.height_m, f.min_m[0], f.min_m[1], f.max_m[0], f.max_m[1]].map(f64::from)),
+        )
     }
 }
 
@@ -391,6 +516,81 @@ mod tests {
         g.values[2] = 0.0;
         g.width = 513;
         assert!(matches!(g.validate(), Err(PayloadError::OverCapacity { .. })));
+    }
+
+    /// `WorldTruth` as `#[repr(C)]` lays it out: what a reader of the shared memory in another
+    /// language relies on (the recording codec has its own layout, `sarex-record::codec`).
+    #[test]
+    fn world_truth_layout_is_stable() {
+        use core::mem::{align_of, offset_of, size_of};
+        assert_eq!(size_of::<TruthObject>(), 16);
+        assert_eq!(offset_of!(TruthObject, position_m), 4);
+        assert_eq!(size_of::<TruthFurniture>(), 24);
+        assert_eq!(offset_of!(TruthFurniture, height_m), 4);
+        assert_eq!(offset_of!(TruthFurniture, min_m), 8);
+        assert_eq!(offset_of!(TruthFurniture, max_m), 16);
+        assert_eq!(offset_of!(WorldTruth, num_objects), 4);
+        assert_eq!(offset_of!(WorldTruth, num_classes), 16);
+        assert_eq!(offset_of!(WorldTruth, objects), 24);
+        assert_eq!(offset_of!(WorldTruth, furniture), 24 + 16 * MAX_TRUTH_OBJECTS);
+        assert_eq!(
+            offset_of!(WorldTruth, class_names),
+            24 + 16 * MAX_TRUTH_OBJECTS + 24 * MAX_TRUTH_FURNITURE
+        );
+        assert_eq!(
+            size_of::<WorldTruth>(),
+            24 + 16 * MAX_TRUTH_OBJECTS + 24 * MAX_TRUTH_FURNITURE + CLASS_NAME_BYTES * MAX_CLASSES
+        );
+        assert_eq!(align_of::<WorldTruth>(), 4);
+    }
+
+    #[test]
+    fn the_world_truth_type_name_is_its_constant() {
+        use iceoryx2::prelude::ZeroCopySend;
+        // SAFETY: `type_name` only returns the `#[type_name]` literal.
+        let declared = unsafe { <WorldTruth as ZeroCopySend>::type_name() };
+        assert_eq!(declared, WORLD_TRUTH_TYPE);
+    }
+
+    #[test]
+    fn world_truth_keeps_what_fits_and_counts_the_rest() {
+        let mut truth = crate::boxed_default::<WorldTruth>();
+        let long = format!("{}é", "a".repeat(31));
+        truth
+            .set_class_names(&["cup", "cutting_board", long.as_str()])
+            .unwrap();
+        assert_eq!(truth.class_name(1), Some("cutting_board"));
+        // 33 bytes, a two-byte character across the 32nd: cut before it
+        assert_eq!(truth.class_name(2), Some("a".repeat(31).as_str()));
+        assert_eq!(truth.class_name(3), None);
+        let objects: Vec<TruthObject> = (0..MAX_TRUTH_OBJECTS + 5)
+            .map(|i| TruthObject {
+                class_id: (i % 2) as u16,
+                position_m: [i as f32, 1.0, 0.5],
+                ..TruthObject::default()
+            })
+            .collect();
+        truth.set_objects(&objects);
+        assert_eq!(truth.objects().len(), MAX_TRUTH_OBJECTS);
+        assert_eq!(truth.total_objects as usize, MAX_TRUTH_OBJECTS + 5);
+        assert_eq!(truth.objects()[7], objects[7]);
+        assert!(truth.validate().is_ok());
+        truth.objects[3].class_id = 3;
+        assert!(matches!(
+            truth.validate(),
+            Err(PayloadError::ClassOutOfRange { id: 3, limit: 3, .. })
+        ));
+        truth.objects[3].class_id = 0;
+        truth.objects[4].position_m[2] = f32::INFINITY;
+        assert!(matches!(truth.validate(), Err(PayloadError::NonFinite { .. })));
+        truth.objects[4].position_m[2] = 0.0;
+        truth.total_objects = 10;
+        assert!(matches!(truth.validate(), Err(PayloadError::OverCapacity { .. })));
+        truth.total_objects = MAX_TRUTH_OBJECTS as u32;
+        truth.class_names[0][0] = 0xff;
+        assert!(matches!(truth.validate(), Err(PayloadError::Invalid { .. })));
+        let too_many = vec!["x"; MAX_CLASSES + 1];
+        assert!(truth.set_class_names(&too_many).is_err());
     }
 
     #[test]

@@ -16,6 +16,8 @@ pub const SEGMENTATION_FRAME: &str = "sarex/SegmentationFrame/v1";
 pub const ROBOT_POSE: &str = "sarex/RobotPose/v1";
 /// `sarex/OccupancyMap/v1`
 pub const OCCUPANCY_MAP: &str = "sarex/OccupancyMap/v1";
+/// `sarex/WorldTruth/v1`
+pub const WORLD_TRUTH: &str = sarex_ipc_types::WORLD_TRUTH_TYPE;
 /// `sarex/Detections/v1`
 pub const DETECTIONS: &str = "sarex/Detections/v1";
 /// `sarex/SemanticState/v1`
@@ -222,13 +224,14 @@ const fn output(name: &'static str, type_name: &'static str) -> OutputSpec {
 pub const KINDS: &[KindSpec] = &[
     KindSpec {
         name: "sensor-bridge",
-        summary: "the robot or the simulator: depth, segmentation, pose and map out, actions in",
+        summary: "the robot or the simulator: depth, segmentation, pose, map and the world's truth out, actions in",
         inputs: &[input("action", ACTION_COMMAND, false)],
         outputs: &[
             output("depth", DEPTH_FRAME),
             output("segmentation", SEGMENTATION_FRAME),
             output("pose", ROBOT_POSE),
             output("map", OCCUPANCY_MAP),
+            output("truth", WORLD_TRUTH),
         ],
         params: &[
             p("source", ParamType::Enum(&["sim", "replay"])),

@@ -34,7 +34,7 @@
 //!
 //! | kind | inputs (optional ones in parentheses) | outputs |
 //! |---|---|---|
-//! | `sensor-bridge` | (`action`) | `depth`, `segmentation`, `pose`, `map` |
+//! | `sensor-bridge` | (`action`) | `depth`, `segmentation`, `pose`, `map`, `truth` |
 //! | `segmentation-adapter` | `depth`, `segmentation` | `detections` |
 //! | `semantic` | `detections` | `state` |
 //! | `valuemap` | `state`, `map`, (`depth`) | `basis`, `targets` |

@@ -90,6 +90,12 @@ impl Format {
     }
 }
 
+/// Checks that `path` names a file [`render`] can write (it ends in `.svg` or `.png`, in any
+/// case): for a command to refuse a plot path before doing the work the plot is of.
+pub fn check_path(path: &Path) -> Result<(), CanvasError> {
+    Format::of(path).map(|_| ())
+}
+
 /// Draws `figure` to `path`, SVG or PNG by its extension, whole or not at all (a temporary
 /// file renamed into place).
 pub fn render<F: Figure>(figure: &F, path: &Path) -> Result<(), F::Error> {

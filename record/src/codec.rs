@@ -16,9 +16,10 @@ use std::fmt::Debug;
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, CameraIntrinsics, DepthFrame, Detection, Detections, MAX_BASIS, MAX_EXPLORE,
-    MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader, SegmentationFrame,
-    SemanticState, StageStats, TargetEstimate, TargetEstimates, Validate, ValueGrid,
+    ActionCommand, BasisMaps, CLASS_NAME_BYTES, CameraIntrinsics, DepthFrame, Detection, Detections,
+    MAX_BASIS, MAX_EXPLORE, MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader,
+    SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, TruthFurniture,
+    TruthObject, Validate, ValueGrid, WorldTruth,
 };
 use sarex_stage_runtime::{Loaned, Output, RuntimeError};
 use serde::de::DeserializeOwned;
@@ -163,6 +164,7 @@ pub const TYPE_NAMES: &[&str] = &[
     <SegmentationFrame as Recordable>::TYPE_NAME,
     <RobotPose as Recordable>::TYPE_NAME,
     <OccupancyMap as Recordable>::TYPE_NAME,
+    <WorldTruth as Recordable>::TYPE_NAME,
     <Detections as Recordable>::TYPE_NAME,
     <SemanticState as Recordable>::TYPE_NAME,
     <BasisMaps as Recordable>::TYPE_NAME,
@@ -179,6 +181,7 @@ pub fn visit_type<V: PayloadVisitor>(type_name: &str, visitor: V) -> Option<V::O
         n if n == SegmentationFrame::TYPE_NAME => visitor.visit::<SegmentationFrame>(),
         n if n == RobotPose::TYPE_NAME => visitor.visit::<RobotPose>(),
         n if n == OccupancyMap::TYPE_NAME => visitor.visit::<OccupancyMap>(),
+        n if n == WorldTruth::TYPE_NAME => visitor.visit::<WorldTruth>(),
         n if n == Detections::TYPE_NAME => visitor.visit::<Detections>(),
         n if n == SemanticState::TYPE_NAME => visitor.visit::<SemanticState>(),
         n if n == BasisMaps::TYPE_NAME => visitor.visit::<BasisMaps>(),
@@ -202,6 +205,8 @@ pub enum Decoded {
     Pose(RobotPose),
     /// `sarex/OccupancyMap/v1`
     Map(MapWire<'static>),
+    /// `sarex/WorldTruth/v1`
+    Truth(TruthWire<'static>),
     /// `sarex/Detections/v1`
     Detections(DetectionsWire<'static>),
     /// `sarex/SemanticState/v1`
@@ -467,6 +472,90 @@ impl Recordable for OccupancyMap {
         self.resolution_m = wire.resolution_m;
         self.origin_x_m = wire.origin_x_m;
         self.origin_y_m = wire.origin_y_m;
+        Ok(())
+    }
+}
+
+/// [`WorldTruth`] on the wire: the used objects and furniture, and the class names as
+/// strings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthWire<'a> {
+    /// Objects of the world, including any the payload had no room for.
+    pub total_objects: u32,
+    /// The objects it holds.
+    pub objects: Cow<'a, [TruthObject]>,
+    /// Pieces of furniture of the world, including any the payload had no room for.
+    pub total_furniture: u32,
+    /// The furniture it holds.
+    pub furniture: Cow<'a, [TruthFurniture]>,
+    /// The name of each class id.
+    pub class_names: Vec<String>,
+}
+
+impl TruthWire<'_> {
+    /// The name of class `id`, if the message names it.
+    pub fn class_name(&self, id: u16) -> Option<&str> {
+        self.class_names.get(usize::from(id)).map(String::as_str)
+    }
+}
+
+impl Recordable for WorldTruth {
+    fn decoded(wire: Self::Wire<'static>) -> Decoded {
+        Decoded::Truth(wire)
+    }
+
+    const TYPE_NAME: &'static str = sarex_ipc_types::WORLD_TRUTH_TYPE;
+    const LAYOUT: &'static str = "total_objects u32\n\
+         objects: u64 length, then TruthObject × length, each \
+         { class_id u16, _reserved u16, position_m [f32; 3] } (m, map frame)\n\
+         total_furniture u32\n\
+         furniture: u64 length, then TruthFurniture × length, each \
+         { class_id u16, _reserved u16, height_m f32, min_m [f32; 2], max_m [f32; 2] }\n\
+         class_names: u64 length, then per class a u64 length and that many UTF-8 bytes (at most 32)\n";
+    type Wire<'a> = TruthWire<'a>;
+
+    fn wire(&self) -> TruthWire<'_> {
+        let classes = (self.num_classes as usize).min(self.class_names.len());
+        TruthWire {
+            total_objects: self.total_objects,
+            objects: Cow::Borrowed(self.objects()),
+            total_furniture: self.total_furniture,
+            furniture: Cow::Borrowed(self.furniture()),
+            class_names: self.class_names[..classes]
+                .iter()
+                .map(|b| {
+                    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                    String::from_utf8_lossy(&b[..end]).into_owned()
+                })
+                .collect(),
+        }
+    }
+
+    fn fill(&mut self, w: TruthWire<'_>) -> Result<(), CodecError> {
+        copy_into("objects", &mut self.objects, &w.objects)?;
+        copy_into("furniture", &mut self.furniture, &w.furniture)?;
+        if w.class_names.len() > self.class_names.len() {
+            return Err(CodecError::Length {
+                field: "class_names",
+                len: w.class_names.len(),
+                capacity: self.class_names.len(),
+            });
+        }
+        if let Some(long) = w.class_names.iter().find(|n| n.len() > CLASS_NAME_BYTES) {
+            return Err(CodecError::Length {
+                field: "class_names",
+                len: long.len(),
+                capacity: CLASS_NAME_BYTES,
+            });
+        }
+        for (slot, name) in self.class_names.iter_mut().zip(&w.class_names) {
+            *slot = sarex_ipc_types::class_name_bytes(name);
+        }
+        self.total_objects = w.total_objects;
+        self.num_objects = w.objects.len() as u32;
+        self.total_furniture = w.total_furniture;
+        self.num_furniture = w.furniture.len() as u32;
+        self.num_classes = w.class_names.len() as u32;
         Ok(())
     }
 }
@@ -930,6 +1019,61 @@ mod tests {
             ..RobotPose::default()
         };
         round_trip(&pose, |a, b| a == b);
+    }
+
+    #[test]
+    fn world_truth_round_trips_with_its_names_and_refuses_a_name_too_long() {
+        let mut t = boxed_default::<WorldTruth>();
+        t.set_class_names(&["table", "cup", "cutting_board"]).unwrap();
+        t.set_objects(&[
+            TruthObject {
+                class_id: 1,
+                position_m: [1.5, 2.25, 0.8],
+                ..TruthObject::default()
+            },
+            TruthObject {
+                class_id: 2,
+                position_m: [0.5, 0.25, 0.9],
+                ..TruthObject::default()
+            },
+        ]);
+        t.set_furniture(&[TruthFurniture {
+            class_id: 0,
+            height_m: 0.75,
+            min_m: [1.0, 2.0],
+            max_m: [2.0, 2.5],
+            ..TruthFurniture::default()
+        }]);
+        t.total_objects = 300; // (as if 298 had not fitted)
+        let bytes = round_trip(&*t, |a, b| {
+            a.objects() == b.objects()
+                && a.furniture() == b.furniture()
+                && a.total_objects == b.total_objects
+                && b.class_name(2) == Some("cutting_board")
+                && b.num_classes == 3
+        });
+        let (_, Decoded::Truth(wire)) = decode(WorldTruth::TYPE_NAME, &bytes).unwrap() else {
+            panic!("not a truth")
+        };
+        assert_eq!(wire.class_name(1), Some("cup"));
+        assert_eq!(wire.total_objects, 300);
+        // header 288 + total 4 + (8 + 2 · 16) + total 4 + (8 + 24) + 8 + (8 + 5) + (8 + 3) + (8 + 13)
+        assert_eq!(bytes.len(), 288 + 4 + 40 + 4 + 32 + 8 + 13 + 11 + 21);
+
+        let long = TruthWire {
+            class_names: vec!["x".repeat(CLASS_NAME_BYTES + 1)],
+            ..wire
+        };
+        let mut bytes = Vec::new();
+        bincode::serde::encode_into_std_write(header(), &mut bytes, config()).unwrap();
+        bincode::serde::encode_into_std_write(&long, &mut bytes, config()).unwrap();
+        assert!(matches!(
+            decode_into(&bytes, &mut *t),
+            Err(CodecError::Length {
+                field: "class_names",
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -14,6 +14,7 @@
 //! | `DepthFrame` | `<topic>/foxglove` | `foxglove.RawImage`, `16UC1` (mm) |
 //! | `SegmentationFrame` | `<topic>/foxglove`, `<topic>/confidence` | `foxglove.RawImage`, class ids `16UC1` (65535 background); confidence `mono8` |
 //! | `RobotPose` | `<topic>/foxglove` | `foxglove.PoseInFrame` |
+//! | `WorldTruth` | `<topic>/foxglove` | `foxglove.SceneUpdate`: one entity `world_truth`, a sphere and a text label (the class name) per object, a cube per piece of furniture |
 //! | detections, semantic state, target estimates, actions, stats | `<topic>/foxglove` | `sarex.json.<Type>` (plain JSON, schema below) |
 //!
 //! One Grid per basis message, with a field per function, rather than a channel per
@@ -87,6 +88,8 @@ fn outputs(type_name: &str) -> Vec<(&'static str, &'static str, Value)> {
         ]
     } else if name("sarex/RobotPose/v1") {
         vec![("foxglove", "foxglove.PoseInFrame", pose_in_frame_schema())]
+    } else if name(sarex_ipc_types::WORLD_TRUTH_TYPE) {
+        vec![("foxglove", "foxglove.SceneUpdate", scene_update_schema())]
     } else if name("sarex/Detections/v1") {
         vec![("foxglove", "sarex.json.Detections", detections_schema())]
     } else if name("sarex/SemanticState/v1") {
@@ -244,6 +247,7 @@ impl Converter {
                     },
                 })]
             }
+            Decoded::Truth(t) => vec![truth_scene(&ts, t)],
             Decoded::State(st) => {
                 let mut payload = decoded.to_json();
                 // "not found yet" is u64::MAX, which JavaScript numbers cannot hold: null.
@@ -259,6 +263,90 @@ impl Converter {
             }
         }
     }
+}
+
+/// Diameter (m) of the sphere that marks an object in the truth's scene.
+const OBJECT_SPHERE_M: f64 = 0.08;
+
+/// The world truth as a `foxglove.SceneUpdate`: one entity (`world_truth`, replacing the
+/// previous one), a sphere at each object and its class name above it, and a box per piece of
+/// furniture from the floor to its top. The message carries every field of the schema, the
+/// unused lists empty.
+fn truth_scene(ts: &Value, t: &codec::TruthWire<'_>) -> Value {
+    let rgba = |r: f64, g: f64, b: f64, a: f64| json!({"r": r, "g": g, "b": b, "a": a});
+    let at = |x: f64, y: f64, z: f64| {
+        json!({
+            "position": {"x": x, "y": y, "z": z},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        })
+    };
+    let name = |id: u16| {
+        t.class_name(id)
+            .map_or_else(|| format!("class {id}"), str::to_owned)
+    };
+    let spheres: Vec<Value> = t
+        .objects
+        .iter()
+        .map(|o| {
+            let [x, y, z] = o.position_m.map(f64::from);
+            json!({
+                "pose": at(x, y, z),
+                "size": {"x": OBJECT_SPHERE_M, "y": OBJECT_SPHERE_M, "z": OBJECT_SPHERE_M},
+                "color": rgba(0.9, 0.4, 0.0, 1.0),
+            })
+        })
+        .collect();
+    let texts: Vec<Value> = t
+        .objects
+        .iter()
+        .map(|o| {
+            let [x, y, z] = o.position_m.map(f64::from);
+            json!({
+                "pose": at(x, y, z + OBJECT_SPHERE_M),
+                "billboard": true,
+                "font_size": 14.0,
+                "scale_invariant": true,
+                "color": rgba(1.0, 1.0, 1.0, 1.0),
+                "text": name(o.class_id),
+            })
+        })
+        .collect();
+    let cubes: Vec<Value> = t
+        .furniture
+        .iter()
+        .map(|f| {
+            let [x0, y0] = f.min_m.map(f64::from);
+            let [x1, y1] = f.max_m.map(f64::from);
+            let h = f64::from(f.height_m);
+            json!({
+                "pose": at((x0 + x1) / 2.0, (y0 + y1) / 2.0, h / 2.0),
+                "size": {"x": x1 - x0, "y": y1 - y0, "z": h},
+                "color": rgba(0.55, 0.45, 0.35, 0.6),
+            })
+        })
+        .collect();
+    json!({
+        "deletions": [],
+        "entities": [{
+            "timestamp": ts,
+            "frame_id": MAP_FRAME,
+            "id": "world_truth",
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": true,
+            "metadata": [
+                {"key": "total_objects", "value": t.total_objects.to_string()},
+                {"key": "total_furniture", "value": t.total_furniture.to_string()},
+            ],
+            "arrows": [],
+            "cubes": cubes,
+            "spheres": spheres,
+            "cylinders": [],
+            "lines": [],
+            "triangles": [],
+            "texts": texts,
+            "models": [],
+        }],
+    })
 }
 
 /// A message time as Foxglove's `{sec, nsec}`.
@@ -463,6 +551,85 @@ fn pose_in_frame_schema() -> Value {
         "type": "object",
         "properties": {"timestamp": time_schema(), "frame_id": {"type": "string"}, "pose": pose_schema()},
         "required": ["timestamp", "frame_id", "pose"],
+    })
+}
+
+/// The `foxglove.SceneUpdate` schema (the fields sarex fills; the primitive lists it leaves
+/// empty are arrays of any items).
+fn scene_update_schema() -> Value {
+    let color = json!({
+        "title": "foxglove.Color",
+        "type": "object",
+        "properties": {"r": {"type": "number"}, "g": {"type": "number"}, "b": {"type": "number"}, "a": {"type": "number"}},
+    });
+    let shape = |title: &str| {
+        json!({
+            "type": "array",
+            "items": {
+                "title": title,
+                "type": "object",
+                "properties": {"pose": pose_schema(), "size": xyz(), "color": color},
+                "required": ["pose", "size", "color"],
+            },
+        })
+    };
+    let text = json!({
+        "type": "array",
+        "items": {
+            "title": "foxglove.TextPrimitive",
+            "type": "object",
+            "properties": {
+                "pose": pose_schema(),
+                "billboard": {"type": "boolean"},
+                "font_size": {"type": "number"},
+                "scale_invariant": {"type": "boolean"},
+                "color": color,
+                "text": {"type": "string"},
+            },
+            "required": ["pose", "billboard", "font_size", "scale_invariant", "color", "text"],
+        },
+    });
+    let unused = json!({"type": "array", "description": "not used by sarex"});
+    let key_value = json!({
+        "type": "array",
+        "items": {
+            "title": "foxglove.KeyValuePair",
+            "type": "object",
+            "properties": {"key": {"type": "string"}, "value": {"type": "string"}},
+        },
+    });
+    json!({
+        "title": "foxglove.SceneUpdate",
+        "description": "The simulated world's ground truth: objects (spheres, labelled with their class) and furniture (boxes)",
+        "type": "object",
+        "properties": {
+            "deletions": unused,
+            "entities": {
+                "type": "array",
+                "items": {
+                    "title": "foxglove.SceneEntity",
+                    "type": "object",
+                    "properties": {
+                        "timestamp": time_schema(),
+                        "frame_id": {"type": "string"},
+                        "id": {"type": "string"},
+                        "lifetime": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+                        "frame_locked": {"type": "boolean"},
+                        "metadata": key_value,
+                        "arrows": unused,
+                        "cubes": shape("foxglove.CubePrimitive"),
+                        "spheres": shape("foxglove.SpherePrimitive"),
+                        "cylinders": unused,
+                        "lines": unused,
+                        "triangles": unused,
+                        "texts": text,
+                        "models": unused,
+                    },
+                    "required": ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", "arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"],
+                },
+            },
+        },
+        "required": ["deletions", "entities"],
     })
 }
 
@@ -719,7 +886,7 @@ mod tests {
 
     use super::*;
     use crate::codec::{
-        BasisWire, DepthWire, DetectionsWire, MapWire, SegmentationWire, StateWire, TargetsWire,
+        BasisWire, DepthWire, DetectionsWire, MapWire, SegmentationWire, StateWire, TargetsWire, TruthWire,
         ValueGridWire,
     };
 
@@ -769,6 +936,7 @@ mod tests {
                 "integer" => message.is_u64() || message.is_i64(),
                 "number" => message.is_number(),
                 "null" => message.is_null(),
+                "boolean" => message.is_boolean(),
                 _ => false,
             });
             assert!(ok, "{path}: {message} is not {types:?}");
@@ -808,8 +976,10 @@ mod tests {
             let schema: Value = serde_json::from_str(&ch.schema).unwrap();
             assert_eq!(schema["title"], ch.schema_name);
             check_shape(&schema, m, &ch.topic);
+            // (a scene update is stamped per entity)
+            let stamped = m.get("entities").map_or(m, |e| &e[0]);
             assert_eq!(
-                m["timestamp"],
+                stamped["timestamp"],
                 json!({"sec": 1_700_000_000u64, "nsec": 123_456_789})
             );
         }
@@ -1022,6 +1192,54 @@ mod tests {
         // a quarter turn about +z
         assert!((q["z"].as_f64().unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
         assert!((q["w"].as_f64().unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_world_truth_is_a_scene_with_a_labelled_sphere_per_object() {
+        use sarex_ipc_types::{TruthFurniture, TruthObject};
+        let truth = Decoded::Truth(TruthWire {
+            total_objects: 2,
+            objects: Cow::Owned(vec![
+                TruthObject {
+                    class_id: 1,
+                    position_m: [1.0, 2.0, 0.8],
+                    ..TruthObject::default()
+                },
+                TruthObject {
+                    class_id: 7,
+                    position_m: [3.0, 0.5, 0.1],
+                    ..TruthObject::default()
+                },
+            ]),
+            total_furniture: 1,
+            furniture: Cow::Owned(vec![TruthFurniture {
+                class_id: 0,
+                height_m: 0.75,
+                min_m: [0.5, 1.5],
+                max_m: [1.5, 2.5],
+                ..TruthFurniture::default()
+            }]),
+            class_names: vec!["table".into(), "cup".into()],
+        });
+        let mut c = Converter::new();
+        let m = &convert_checked(&mut c, sarex_ipc_types::WORLD_TRUTH_TYPE, &truth)[0];
+        let entity = &m["entities"][0];
+        assert_eq!(entity["frame_id"], MAP_FRAME);
+        let texts: Vec<&str> = entity["texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["text"].as_str().unwrap())
+            .collect();
+        // (class 7 is not named by the message: its id instead)
+        assert_eq!(texts, ["cup", "class 7"]);
+        assert_eq!(
+            entity["spheres"][0]["pose"]["position"],
+            json!({"x": 1.0, "y": 2.0, "z": 0.800000011920929})
+        );
+        let cube = &entity["cubes"][0];
+        assert_eq!(cube["pose"]["position"], json!({"x": 1.0, "y": 2.0, "z": 0.375}));
+        assert_eq!(cube["size"], json!({"x": 1.0, "y": 1.0, "z": 0.75}));
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //! - [`tap`]: subscribers to a running pipeline's topics, typed at run time;
 //! - [`recorder`]: [`recorder::Recorder`], taps plus writer on their own threads, counting
 //!   every lost sample;
-//! - [`foxglove`]: the JSON channels Foxglove shows (grids, images, poses, plain JSON) derived
+//! - [`foxglove`]: the JSON channels Foxglove shows (grids, images, poses, scenes, plain JSON) derived
 //!   from sarex messages, written by `sarex export` and `--foxglove` recordings;
 //! - [`read`]: reading any MCAP file robustly, keeping what is readable of a damaged one;
 //! - [`export`]: `sarex export`: a recording with its Foxglove channels added, or as JSON lines;

@@ -9,12 +9,30 @@ use sarex_record::write::Compression;
 
 use crate::cli::ExportArgs;
 
-/// Reads `args.file`, writes `args.output` (through a temporary file), prints what was
-/// exported. A damaged input still gives an output with everything readable, and then fails
-/// naming the byte offset of the damage.
+/// Reads `args.file`, writes `args.output` (through a temporary file) and the episode plot
+/// (`--plot`), prints what was exported. A damaged input still gives an output with
+/// everything readable, and then fails naming the byte offset of the damage.
 pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    if let Some(plot) = &args.plot {
+        crate::commands::profile::check_plot_path(plot)?;
+    }
     let path = &args.file;
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if let Some(plot) = &args.plot {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        crate::commands::plot::draw_recording(&bytes, name.as_deref(), plot)
+            .with_context(|| format!("drawing the episode of {}", path.display()))?;
+        println!("episode plot: {}", plot.display());
+    }
+    let Some(output) = &args.output else {
+        return Ok(());
+    };
+    export_to(args, &bytes, output)
+}
+
+/// The export proper, of the recording `bytes` into `output`.
+fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyhow::Result<()> {
+    let path = &args.file;
     let options = ExportOptions {
         topics: args
             .topics
@@ -29,15 +47,15 @@ pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
         }),
         times: args.times,
     };
-    let tmp = crate::files::temporary_path(&args.output);
+    let tmp = crate::files::temporary_path(output);
     let result = (|| -> anyhow::Result<ExportReport> {
         if args.jsonl {
             let file =
                 std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
             let mut out = BufWriter::new(file);
-            Ok(export::export_jsonl(&bytes, &mut out, &options)?)
+            Ok(export::export_jsonl(bytes, &mut out, &options)?)
         } else {
-            Ok(export::export_mcap(&bytes, &tmp, &options)?)
+            Ok(export::export_mcap(bytes, &tmp, &options)?)
         }
     })();
     let report = match result {
@@ -69,20 +87,16 @@ pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
             return Err(e.context(format!("exporting {}", path.display())));
         }
     };
-    std::fs::rename(&tmp, &args.output)
-        .with_context(|| format!("cannot move the export into place at {}", args.output.display()))?;
+    std::fs::rename(&tmp, output)
+        .with_context(|| format!("cannot move the export into place at {}", output.display()))?;
     if args.jsonl {
-        println!(
-            "exported {} messages to {}",
-            report.messages,
-            args.output.display()
-        );
+        println!("exported {} messages to {}", report.messages, output.display());
     } else {
         println!(
             "exported {} messages and {} derived Foxglove messages to {}",
             report.messages,
             report.derived,
-            args.output.display()
+            output.display()
         );
     }
     if report.undecoded > 0 {
@@ -105,7 +119,7 @@ pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
             path.display(),
             damage.offset,
             damage.message,
-            args.output.display()
+            output.display()
         );
     }
     if let Some(first) = report.outcome.bad_records.first() {

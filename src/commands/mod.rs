@@ -11,6 +11,7 @@ mod generate;
 mod info;
 mod learn;
 mod play;
+mod plot;
 mod profile;
 mod query;
 mod record;

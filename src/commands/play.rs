@@ -106,6 +106,9 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         args.start_offset.is_finite() && args.start_offset >= 0.0,
         "--start-offset must be a non-negative number of seconds"
     );
+    if let Some(plot) = &args.plot {
+        crate::commands::profile::check_plot_path(plot)?;
+    }
     let file =
         std::fs::canonicalize(&args.file).with_context(|| format!("cannot read {}", args.file.display()))?;
     let pipeline = load_or_report(&args.pipeline)?;
@@ -153,6 +156,8 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
             foxglove: false,
         },
         profiling: args.profiling.clone(),
+        plot: args.plot.clone(),
+        replaying: file.file_name().map(|n| n.to_string_lossy().into_owned()),
     };
     let progress = (!args.looped).then(|| Progress {
         stage: pipeline.stage(&source).map_or(0, |s| s.index),

@@ -57,16 +57,8 @@ fn deadline_arg(ms: Option<f64>) -> anyhow::Result<Option<u64>> {
 }
 
 /// Fails early (before a run) on a plot file whose extension the plotter cannot write.
-fn check_plot_path(path: &Path) -> anyhow::Result<()> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    anyhow::ensure!(
-        matches!(ext.as_deref(), Some("svg" | "png")),
-        "{}: the plot file must end in .svg or .png",
-        path.display()
-    );
+pub(crate) fn check_plot_path(path: &Path) -> anyhow::Result<()> {
+    sarex_profile::canvas::check_path(path)?;
     Ok(())
 }
 

@@ -58,15 +58,27 @@ fn options(
     path: &Path,
     from_start: bool,
 ) -> anyhow::Result<RecordOptions> {
-    Ok(RecordOptions {
+    let mut options = recorder_options(manifest, select_topics(manifest, &args.topics)?, path, from_start);
+    if args.no_compression {
+        options.compression = Compression::None;
+    }
+    options.foxglove = args.foxglove;
+    Ok(options)
+}
+
+/// The recorder's options for `topics` of the run `manifest` into `path`: zstd, no Foxglove
+/// channels, the run's provenance (pipeline file, seed, run id).
+pub fn recorder_options(
+    manifest: &RunManifest,
+    topics: Vec<Topic>,
+    path: &Path,
+    from_start: bool,
+) -> RecordOptions {
+    RecordOptions {
         prefix: manifest.prefix.clone(),
-        topics: select_topics(manifest, &args.topics)?,
+        topics,
         path: path.to_owned(),
-        compression: if args.no_compression {
-            Compression::None
-        } else {
-            Compression::Zstd
-        },
+        compression: Compression::Zstd,
         provenance: Provenance {
             pipeline_name: manifest.pipeline.clone(),
             pipeline_path: Some(manifest.pipeline_path.clone()),
@@ -74,9 +86,9 @@ fn options(
             seed: Some(manifest.seed),
             extra: [("run".to_owned(), manifest.id.clone())].into(),
         },
-        foxglove: args.foxglove,
+        foxglove: false,
         from_start,
-    })
+    }
 }
 
 /// A finished recording is complete only when no sample was lost.

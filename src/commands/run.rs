@@ -7,7 +7,8 @@ use sarex_pipeline::{LaunchOptions, StatusMode};
 
 use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
-use crate::commands::profile::{Hooks, ProfileHook};
+use crate::commands::plot::PlotHook;
+use crate::commands::profile::{Hooks, ProfileHook, check_plot_path};
 use crate::commands::record::{RecordHook, check_complete, check_report};
 use sarex_record::codec::{PayloadVisitor, Recordable, visit_type};
 
@@ -35,6 +36,9 @@ pub fn run_loaded(
         args.control.max_steps != Some(0),
         "--max-steps must be at least 1"
     );
+    if let Some(plot) = &args.plot {
+        check_plot_path(plot)?;
+    }
     let exe = std::env::current_exe().context("cannot find the sarex executable")?;
     let mut options = LaunchOptions::new(exe);
     options.max_steps = args.control.max_steps;
@@ -62,9 +66,21 @@ pub fn run_loaded(
         true => Some(ProfileHook::new(&args.profiling)?.with_overrides(options.overrides.clone())),
         false => None,
     };
+    let mut plot = args.plot.as_deref().map(|out| {
+        let shared = args
+            .record
+            .as_deref()
+            .map(|file| (file, args.recording.topics.as_slice()));
+        let source = args.replaying.as_ref().map(|file| format!("replay of {file}"));
+        PlotHook::new(out, shared, source)
+    });
     let mut services = ServiceHold::default();
-    // (first: the services exist before the recorder and the profiler subscribe)
+    // (first: the services exist before the recorder and the profiler subscribe; the plot
+    // before the recorder, so that it draws after the recorder has finished its file)
     let mut hooks = Hooks(vec![&mut services]);
+    if let Some(hook) = plot.as_mut() {
+        hooks.0.push(hook);
+    }
     if let Some(hook) = record.as_mut() {
         hooks.0.push(hook);
     }
@@ -83,11 +99,16 @@ pub fn run_loaded(
         print!("{recording}");
     }
     let profiled = profile.map(|hook| hook.finish(&report)).transpose();
+    let plotted = plot.and_then(|hook| hook.result).transpose();
+    if let (Ok(Some(())), Some(out)) = (&plotted, &args.plot) {
+        println!("episode plot: {}", out.display());
+    }
     if let Some(recording) = recording? {
         check_report(&recording)?;
         check_complete(&recording, &report)?;
     }
     profiled?;
+    plotted?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
 }

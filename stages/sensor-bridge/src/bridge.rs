@@ -25,8 +25,9 @@ use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::Action;
 use sarex_ipc_types::{
-    ActionCommand, CELL_FREE, CELL_OCCUPIED, DepthFrame, MAX_MAP_CELLS, MAX_PIXELS, OccupancyMap, RobotPose,
-    STATUS_DONE, STATUS_MOVING, SegmentationFrame, validate_capacity,
+    ActionCommand, CELL_FREE, CELL_OCCUPIED, DepthFrame, MAX_CLASSES, MAX_MAP_CELLS, MAX_PIXELS,
+    OccupancyMap, RobotPose, STATUS_DONE, STATUS_MOVING, SegmentationFrame, TruthFurniture, TruthObject,
+    WorldTruth, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
 use serde::Deserialize;
@@ -144,6 +145,8 @@ pub struct Simulation {
     step: u32,
     render_rng: ChaCha8Rng,
     motion_rng: ChaCha8Rng,
+    /// The vocabulary's class names, by class id.
+    class_names: Vec<String>,
 }
 
 impl Simulation {
@@ -165,6 +168,7 @@ impl Simulation {
         // a target the semantic stage infers from a room is there or known to be absent;
         // furniture is labelled with its class.
         let vocabulary = Vocabulary::household();
+        validate_capacity("classes", vocabulary.classes.len(), MAX_CLASSES).map_err(|e| e.to_string())?;
         let spec = WorldSpec::complete(
             params.world_width,
             params.world_height,
@@ -199,6 +203,7 @@ impl Simulation {
             step: 0,
             render_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45),
             motion_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0707),
+            class_names: vocabulary.class_names(),
         })
     }
 
@@ -247,6 +252,43 @@ impl Simulation {
         }
     }
 
+    /// Writes the world's ground truth: every object (class, centre), every piece of furniture
+    /// (class, footprint, height) and the class names. Objects beyond the payload's capacity
+    /// are left out and counted ([`WorldTruth`]).
+    pub fn truth(&self, truth: &mut WorldTruth) {
+        let objects: Vec<TruthObject> = self
+            .world
+            .objects()
+            .iter()
+            .map(|o| TruthObject {
+                class_id: o.class,
+                _reserved: 0,
+                position_m: o.position.map(|p| p as f32),
+            })
+            .collect();
+        truth.set_objects(&objects);
+        let res = self.world.resolution_m();
+        let (w, h) = (self.world.width(), self.world.height());
+        let furniture: Vec<TruthFurniture> = self
+            .world
+            .furniture()
+            .iter()
+            .map(|f| {
+                let [c0, r0, c1, r1] = f.cells;
+                TruthFurniture {
+                    class_id: f.class as u16,
+                    _reserved: 0,
+                    height_m: f.height_m as f32,
+                    min_m: [(c0 as f64 * res) as f32, (r0 as f64 * res) as f32],
+                    max_m: [(c1.min(w) as f64 * res) as f32, (r1.min(h) as f64 * res) as f32],
+                }
+            })
+            .collect();
+        truth.set_furniture(&furniture);
+        // (at most MAX_CLASSES names: checked in `new`)
+        let _ = truth.set_class_names(&self.class_names);
+    }
+
     /// Applies one action (with the motion model's slip).
     pub fn apply(&mut self, action: Action) {
         let u: f64 = self.motion_rng.random();
@@ -273,6 +315,7 @@ struct Outputs {
     segmentation: Output<SegmentationFrame>,
     pose: Output<RobotPose>,
     map: Output<OccupancyMap>,
+    truth: Output<WorldTruth>,
 }
 
 impl Outputs {
@@ -298,11 +341,16 @@ impl Outputs {
             Ok(())
         })?;
         // The map is static in the simulator: send it with the first frame and then every
-        // MAP_EVERY frames (late subscribers get the last one as history).
+        // MAP_EVERY frames (late subscribers get the last one as history); the world's truth
+        // goes with it, for recordings and tools (no stage reads it).
         if frame.is_multiple_of(MAP_EVERY) {
             let mut map = self.map.loan_recycled()?; // (every cell is written)
             sim.map(map.payload_mut());
             self.map.send(rt, &stamp, map)?;
+            self.truth.publish(rt, &stamp, |t| {
+                sim.truth(t);
+                Ok(())
+            })?;
         }
         Ok(())
     }
@@ -323,6 +371,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         segmentation: Output::create(&mut rt, "segmentation")?,
         pose: Output::create(&mut rt, "pose")?,
         map: Output::create(&mut rt, "map")?,
+        truth: Output::create(&mut rt, "truth")?,
     };
     let start = sim.robot_pose();
     let mut frame = 0u64;
@@ -416,4 +465,58 @@ fn finish(rt: &mut Runtime, sim: &Simulation, frame: u64, outcome: &str) {
         "end",
         serde_json::json!({"x_m": end.x_m, "y_m": end.y_m, "cell": end.cell}),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use sarex_ipc_types::{MAX_TRUTH_FURNITURE, MAX_TRUTH_OBJECTS, Validate, boxed_default};
+
+    use super::*;
+
+    /// The truth a recording gets names every object of the simulated world by its class, and
+    /// the households of the default size fit its capacity with room to spare.
+    #[test]
+    fn the_truth_holds_every_object_of_the_world_with_its_class_name() {
+        let names = Vocabulary::household().class_names();
+        let mut truth = boxed_default::<WorldTruth>();
+        for seed in 0..40 {
+            let sim = Simulation::new(&Params::default(), seed).unwrap();
+            sim.truth(&mut truth);
+            truth.validate().unwrap();
+            let world = sim.world();
+            assert!(world.objects().len() <= MAX_TRUTH_OBJECTS / 2, "seed {seed}");
+            assert!(world.furniture().len() <= MAX_TRUTH_FURNITURE / 2, "seed {seed}");
+            assert_eq!(truth.total_objects as usize, world.objects().len());
+            assert_eq!(truth.objects().len(), world.objects().len());
+            for (t, o) in truth.objects().iter().zip(world.objects()) {
+                assert_eq!(
+                    truth.class_name(t.class_id),
+                    Some(names[usize::from(o.class)].as_str())
+                );
+                for k in 0..3 {
+                    assert!((f64::from(t.position_m[k]) - o.position[k]).abs() < 1e-5);
+                }
+            }
+            // Every furniture footprint is occupied ground, named by its class.
+            let res = world.resolution_m();
+            assert_eq!(truth.furniture().len(), world.furniture().len());
+            for f in truth.furniture() {
+                assert!(truth.class_name(f.class_id).is_some());
+                let (c0, r0) = (
+                    (f.min_m[0] as f64 / res).round() as usize,
+                    (f.min_m[1] as f64 / res).round() as usize,
+                );
+                let (c1, r1) = (
+                    (f.max_m[0] as f64 / res).round() as usize,
+                    (f.max_m[1] as f64 / res).round() as usize,
+                );
+                assert!(c1 > c0 && r1 > r0, "seed {seed}: an empty footprint");
+                for row in r0..r1 {
+                    for col in c0..c1 {
+                        assert!(world.occupancy()[row * world.width() + col], "seed {seed}");
+                    }
+                }
+            }
+        }
+    }
 }

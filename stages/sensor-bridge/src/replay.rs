@@ -1,8 +1,10 @@
 //! The `replay` source: publishes a recording's sensor topics in place of the simulator.
 //!
-//! The recorded topics `<stage>.depth`, `.segmentation`, `.pose` and `.map` (this stage's own
-//! outputs, under its own name; `replay_topics` narrows them) are published one recorded
-//! frame at a time, as frames 0, 1, 2, ... of this run, with fresh origin times.
+//! The recorded topics `<stage>.depth`, `.segmentation`, `.pose`, `.map` and `.truth` (this
+//! stage's own outputs, under its own name; `replay_topics` narrows them) are published one
+//! recorded frame at a time, as frames 0, 1, 2, ... of this run, with fresh origin times. A
+//! topic the recording does not hold (the world's truth, in a recording made before it
+//! existed or of a real robot) is simply not published.
 //!
 //! Pacing:
 //! - `replay_rate = 0`: as fast as possible, and lossless. With the `action` input connected
@@ -22,7 +24,9 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use sarex_ipc_types::{ActionCommand, DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame};
+use sarex_ipc_types::{
+    ActionCommand, DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame, WorldTruth,
+};
 use sarex_record::codec::Recordable;
 use sarex_record::player::{Frame, PlayOptions, Player};
 use sarex_stage_runtime::{Flow, Input, Runtime, RuntimeError, StageConfig};
@@ -68,6 +72,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
         ("segmentation", SegmentationFrame::TYPE_NAME),
         ("pose", RobotPose::TYPE_NAME),
         ("map", OccupancyMap::TYPE_NAME),
+        ("truth", WorldTruth::TYPE_NAME),
     ];
     let options = PlayOptions {
         path: path.clone(),

@@ -70,7 +70,7 @@ pub use shapes::{DEFAULT_OBJECT_SIZE_M, object_size_m};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::vocabulary::Vocabulary;
-use sarex_core::generate::world::{World, WorldError, WorldSpec};
+use sarex_core::generate::world::{Furniture, World, WorldError, WorldSpec};
 use sarex_core::mdp::{Action, GridMdp, MdpError};
 use sarex_ipc_types::{NO_CLASS, RobotPose};
 
@@ -187,6 +187,8 @@ pub struct SimWorld {
     block_label: Vec<u16>,
     /// The class of the furniture covering each cell, or NO_CLASS.
     furniture_class: Vec<u16>,
+    /// The world's furniture, as generated.
+    furniture: Vec<Furniture>,
     objects: Vec<SimObject>,
     /// Objects whose footprint overlaps cell s: `cell_objects[cell_start[s]..cell_start[s + 1]]`.
     cell_start: Vec<u32>,
@@ -288,6 +290,7 @@ impl SimWorld {
             block_height_m,
             block_label: vec![NO_CLASS; cells],
             furniture_class,
+            furniture: world.furniture.clone(),
             objects,
             cell_start,
             cell_objects,
@@ -360,6 +363,11 @@ impl SimWorld {
     /// Ground truth: the objects, in the world's order.
     pub fn objects(&self) -> &[SimObject] {
         &self.objects
+    }
+
+    /// Ground truth: the furniture (occupied blocks that are not walls), in the world's order.
+    pub fn furniture(&self) -> &[Furniture] {
+        &self.furniture
     }
 
     /// Height (m) of the block standing in cell `s`: [`WALL_HEIGHT_M`] for a wall, the
