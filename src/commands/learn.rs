@@ -65,32 +65,64 @@ pub fn explore(args: &LearnExploreArgs) -> anyhow::Result<()> {
     let expert = [("policy", "method", toml::Value::String("oracle".into()))];
     let setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &expert)?;
     let seeds = args.first_seed..args.first_seed + args.episodes as u64;
-    let demos = sarex_eval::demos::record(&setup, seeds, args.max_steps, args.gamma)?;
+    let demos = sarex_eval::demos::record(&setup, seeds.clone(), args.max_steps, args.gamma)?;
     let learner = sarex_core::irl::LfdIrl {
         gamma: args.gamma,
         alpha0: args.alpha0,
         steps: args.steps,
         ..sarex_core::irl::LfdIrl::default()
     };
-    let learned = sarex_eval::demos::learn_lfd(&demos, &learner)?;
-    let file = serde_json::json!({
-        "method": "lfd",
-        "names": demos.names,
-        "weights": learned.weights,
-        "demonstrations": {
-            "expert": "oracle",
-            "pipeline": args.pipeline.display().to_string(),
-            "episodes": args.episodes,
-            "first_seed": args.first_seed,
-            "transitions": demos.transitions,
-            "expert_successes": demos.successes,
-        },
-        "learner": learner,
+    let demonstrations = serde_json::json!({
+        "expert": "oracle",
+        "pipeline": args.pipeline.display().to_string(),
+        "episodes": args.episodes,
+        "first_seed": args.first_seed,
+        "transitions": demos.transitions,
+        "expert_successes": demos.successes,
     });
+    let file = if args.method == "lfd" {
+        let learned = sarex_eval::demos::learn_lfd(&demos, &learner)?;
+        serde_json::json!({
+            "method": "lfd",
+            "names": demos.names,
+            "weights": learned.weights,
+            "demonstrations": demonstrations,
+            "learner": learner,
+        })
+    } else {
+        // The learner's policy runs on the households of the demonstrations.
+        let learner_setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &[])?;
+        let matched = if args.method == "projection" {
+            sarex_eval::demos::learn_projection(&learner_setup, &demos, seeds, args.max_steps, args.gamma, args.iterations)?
+        } else {
+            sarex_eval::demos::learn_maxent(
+                &learner_setup,
+                &demos,
+                seeds,
+                args.max_steps,
+                args.gamma,
+                args.iterations,
+                args.rate,
+            )?
+        };
+        serde_json::json!({
+            "method": args.method,
+            "names": demos.names,
+            "weights": matched.weights,
+            "demonstrations": demonstrations,
+            "learner": {
+                "gamma": args.gamma,
+                "iterations": args.iterations,
+                "rate": (args.method == "maxent").then_some(args.rate),
+                "distance_to_expert_per_iteration": matched.distances,
+            },
+        })
+    };
     files::write_json(&args.out, &file)?;
     eprintln!(
-        "learned {} weights from {} expert episodes ({} transitions, seeds {}..{}) in {:.1} s -> {}",
+        "learned {} {} weights from {} expert episodes ({} transitions, seeds {}..{}) in {:.1} s -> {}",
         demos.names.len(),
+        args.method,
         args.episodes,
         demos.transitions,
         args.first_seed,

@@ -52,7 +52,11 @@ pub enum Absence {
 pub struct BeliefParams {
     /// π: prior probability that a target is in the house at all, in (0, 1].
     pub prior_in_house: f64,
-    /// ε: share of the prior spread uniformly over the free cells, in [0, 1].
+    /// ε: share of the prior spread uniformly over the free cells, in [0, 1]. With π ε below
+    /// `absent_below` (0.04 < 0.05 by default) a target can be declared absent once the
+    /// region its value map points to has been looked at from enough sides, without the rest
+    /// of the house (ε = 0.1 left about twice as many absent targets undeclared at 300 steps
+    /// on the tuning seeds 2000–2199, and ε = 0.03 more false absences).
     pub uniform_share: f64,
     /// Threshold below which a target is declared absent, in [0, 1).
     pub absent_below: f64,
@@ -75,7 +79,7 @@ impl Default for BeliefParams {
     fn default() -> Self {
         BeliefParams {
             prior_in_house: 0.8,
-            uniform_share: 0.1,
+            uniform_share: 0.05,
             absent_below: 0.05,
             absence: Absence::Mass,
             absent_when_covered: true,
