@@ -32,7 +32,9 @@ type Counts = [[(u64, u64); EDGES_M.len()]; 2];
 
 fn main() {
     let out = std::env::args().nth(1);
-    let pipeline = std::env::args().nth(2).unwrap_or_else(|| "pipelines/default.toml".to_owned());
+    let pipeline = std::env::args()
+        .nth(2)
+        .unwrap_or_else(|| "pipelines/default.toml".to_owned());
     let setup = sarex_eval::episode::Setup::from_pipeline(std::path::Path::new(&pipeline), &[])
         .unwrap_or_else(|e| panic!("{pipeline}: {e}"));
     let view = ViewModel {
@@ -81,7 +83,10 @@ fn main() {
                 };
                 let detected = detections.iter().any(|d| d.class_id == o.class);
                 let surface = usize::from(!free[cell]);
-                for counts in [per_class.entry(names[usize::from(o.class)].clone()).or_default(), &mut pooled] {
+                for counts in [
+                    per_class.entry(names[usize::from(o.class)].clone()).or_default(),
+                    &mut pooled,
+                ] {
                     counts[surface][bin].0 += 1;
                     counts[surface][bin].1 += u64::from(detected);
                 }
@@ -105,7 +110,8 @@ fn main() {
             rate(pooled[1][b])
         );
     }
-    let pooled_rate: [[f64; EDGES_M.len()]; 2] = std::array::from_fn(|s| std::array::from_fn(|b| rate(pooled[s][b])));
+    let pooled_rate: [[f64; EDGES_M.len()]; 2] =
+        std::array::from_fn(|s| std::array::from_fn(|b| rate(pooled[s][b])));
     let shrunk = |counts: &Counts, s: usize| -> Vec<f64> {
         (0..EDGES_M.len())
             .map(|b| {
@@ -123,14 +129,23 @@ fn main() {
             surface: shrunk(counts, 1),
         };
         let looks: u64 = counts.iter().flatten().map(|c| c.0).sum();
-        println!("  {name:<14} {:?} | {:?} ({looks} looks)", table.floor, table.surface);
+        println!(
+            "  {name:<14} {:?} | {:?} ({looks} looks)",
+            table.floor, table.surface
+        );
         classes.insert(name.clone(), table);
     }
     let model = DetectorModel {
         edges_m: EDGES_M.to_vec(),
         default: RangeTable {
-            floor: pooled_rate[0].iter().map(|p| (p * 1000.0).round() / 1000.0).collect(),
-            surface: pooled_rate[1].iter().map(|p| (p * 1000.0).round() / 1000.0).collect(),
+            floor: pooled_rate[0]
+                .iter()
+                .map(|p| (p * 1000.0).round() / 1000.0)
+                .collect(),
+            surface: pooled_rate[1]
+                .iter()
+                .map(|p| (p * 1000.0).round() / 1000.0)
+                .collect(),
         },
         classes,
         source: format!(

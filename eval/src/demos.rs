@@ -181,7 +181,10 @@ pub fn feature_expectations(
     learner.policy.method = sarex_policy_stage::Method::Lfd;
     learner.weights = Some(policy_weights(setup, weights));
     let names = feature_names(setup);
-    Ok(mean(&record(&learner, seeds, max_steps, gamma)?.expectations, names.len()))
+    Ok(mean(
+        &record(&learner, seeds, max_steps, gamma)?.expectations,
+        names.len(),
+    ))
 }
 
 /// What the projection method or max-ent IRL learned: the weights, and ‖μ_E − μ(ω)‖ of every
@@ -196,7 +199,11 @@ pub struct Matched {
 
 fn unit(v: &[f64]) -> Vec<f64> {
     let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-    if norm > 0.0 { v.iter().map(|x| x / norm).collect() } else { v.to_vec() }
+    if norm > 0.0 {
+        v.iter().map(|x| x / norm).collect()
+    } else {
+        v.to_vec()
+    }
 }
 
 fn distance(a: &[f64], b: &[f64]) -> f64 {
@@ -235,7 +242,12 @@ pub fn learn_projection(
         if len2 <= f64::EPSILON {
             break;
         }
-        let along: f64 = step.iter().zip(expert.iter().zip(&bar)).map(|(s, (e, b))| s * (e - b)).sum::<f64>() / len2;
+        let along: f64 = step
+            .iter()
+            .zip(expert.iter().zip(&bar))
+            .map(|(s, (e, b))| s * (e - b))
+            .sum::<f64>()
+            / len2;
         for (b, s) in bar.iter_mut().zip(&step) {
             *b += along.clamp(0.0, 1.0) * s;
         }
@@ -247,7 +259,7 @@ pub fn learn_projection(
 }
 
 /// Max-ent IRL (Ziebart et al. 2008): gradient ascent on the demonstrations' log-likelihood,
-/// whose gradient is μ_E − E_ω[μ]; E_ω[μ] is estimated by the rollouts of
+/// whose gradient is μ_E − E_ω μ; E_ω μ is estimated by the rollouts of
 /// [`feature_expectations`] (the stage's greedy policy, not the soft-optimal one the model
 /// defines: an approximation, stated so). Steps of `rate` / √(i + 1) from the uniform
 /// weights; keeps the candidate whose μ came closest to μ_E.
@@ -273,7 +285,12 @@ pub fn learn_maxent(
             best = (d, w.clone());
         }
         let scale = rate / ((i + 1) as f64).sqrt();
-        w = unit(&w.iter().zip(expert.iter().zip(&mu)).map(|(w, (e, m))| w + scale * (e - m)).collect::<Vec<_>>());
+        w = unit(
+            &w.iter()
+                .zip(expert.iter().zip(&mu))
+                .map(|(w, (e, m))| w + scale * (e - m))
+                .collect::<Vec<_>>(),
+        );
     }
     Ok(Matched {
         weights: best.1,
@@ -292,7 +309,13 @@ mod tests {
     fn projection_and_maxent_keep_their_closest_candidate() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml");
         let expert = [("policy", "method", toml::Value::String("oracle".into()))];
-        let demos = record(&Setup::from_pipeline(&path, &expert).unwrap(), 10_000..10_002, 10, 0.95).unwrap();
+        let demos = record(
+            &Setup::from_pipeline(&path, &expert).unwrap(),
+            10_000..10_002,
+            10,
+            0.95,
+        )
+        .unwrap();
         assert_eq!(demos.expectations.len(), 2);
         let setup = Setup::from_pipeline(&path, &[]).unwrap();
         let projection = learn_projection(&setup, &demos, 10_000..10_002, 10, 0.95, 2).unwrap();
@@ -309,6 +332,9 @@ mod tests {
         assert!((distance(&expert_mu, &mu) - best).abs() < 1e-9);
         // The layout the policy stage takes: K values, the exploration weight, the clearances.
         let w = policy_weights(&setup, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
-        assert_eq!((w.values, w.explore, w.clearances), (vec![1.0, 2.0], Some(3.0), vec![4.0, 5.0, 6.0]));
+        assert_eq!(
+            (w.values, w.explore, w.clearances),
+            (vec![1.0, 2.0], Some(3.0), vec![4.0, 5.0, 6.0])
+        );
     }
 }

@@ -42,6 +42,8 @@ const OBJECT: RGBColor = RGBColor(95, 95, 95);
 const FOUND: RGBColor = RGBColor(0, 150, 60);
 const DECLARED: RGBColor = RGBColor(215, 25, 28);
 const MISSED: RGBColor = RGBColor(240, 140, 0);
+/// A target declared absent that is not in the world (or whose truth is unknown).
+const ABSENT: RGBColor = RGBColor(90, 90, 110);
 
 /// Why a plot could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
@@ -297,14 +299,15 @@ enum Swatch {
 fn outcome_color(outcome: Outcome) -> RGBColor {
     match outcome {
         Outcome::Found => FOUND,
-        Outcome::Absent | Outcome::FalseAbsent => DECLARED,
+        Outcome::Absent => ABSENT,
+        Outcome::FalseAbsent => DECLARED,
         Outcome::Missed => MISSED,
     }
 }
 
 fn target_swatch(outcome: Outcome) -> Swatch {
     match outcome {
-        Outcome::Absent | Outcome::FalseAbsent => Swatch::Ring(DECLARED),
+        Outcome::Absent | Outcome::FalseAbsent => Swatch::Ring(outcome_color(outcome)),
         outcome => Swatch::Dot(outcome_color(outcome)),
     }
 }
@@ -430,6 +433,10 @@ impl<'a> EpisodePlot<'a> {
                 (
                     Swatch::Ring(DECLARED),
                     "target declared absent, but present".to_owned(),
+                ),
+                (
+                    Swatch::Ring(ABSENT),
+                    "target declared absent, rightly (not in the world)".to_owned(),
                 ),
                 (Swatch::Dot(MISSED), "target missed".to_owned()),
             ]);

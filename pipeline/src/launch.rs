@@ -160,20 +160,27 @@ impl ParamOverride {
     }
 
     /// Checks the override names a stage of `pipeline` and, for a built-in kind, one of its
-    /// parameters.
-    pub fn check(&self, pipeline: &Pipeline) -> Result<(), String> {
+    /// parameters, with a value the same checks accept as in the file (type, range, allowed
+    /// values, an existing file); the value becomes the one the stage receives (a relative
+    /// path resolved against the pipeline file's directory, as the file's own).
+    pub fn check(&mut self, pipeline: &Pipeline) -> Result<(), String> {
         let stage = pipeline
             .stage(&self.stage)
             .ok_or_else(|| format!("--set {}.{}: no stage `{}`", self.stage, self.key, self.stage))?;
-        if let Some(spec) = stage.spec
-            && spec.param(&self.key).is_none()
-        {
-            return Err(format!(
+        let Some(spec) = stage.spec else {
+            return Ok(());
+        };
+        match crate::validate::check_param(spec, &self.stage, &self.key, &self.value, pipeline.dir()) {
+            Ok(Some(value)) => {
+                self.value = value;
+                Ok(())
+            }
+            Ok(None) => Err(format!(
                 "--set {}.{}: a `{}` stage has no parameter `{}`",
                 self.stage, self.key, spec.name, self.key
-            ));
+            )),
+            Err(diagnostics) => Err(diagnostics.render(false)),
         }
-        Ok(())
     }
 }
 
@@ -1375,6 +1382,49 @@ pub fn summary_path(run_dir: &Path, stage: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--set` gets the checks of the file: range, allowed values, an existing file; the value
+    /// the stage gets is the file's conversion of it.
+    #[test]
+    fn an_override_is_checked_as_the_file_s_value_would_be() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml");
+        let pipeline = crate::load(&file).unwrap();
+        let check = |text: &str| {
+            let mut o = ParamOverride::parse(text).unwrap();
+            o.check(&pipeline).map(|()| o.value)
+        };
+        let refused = check("policy.gamma=1.5").unwrap_err();
+        assert!(
+            refused.contains("out of range") && refused.contains("--set policy.gamma"),
+            "{refused}"
+        );
+        assert_eq!(check("policy.gamma=0.9"), Ok(toml::Value::Float(0.9)));
+        // An integer where a float is asked for becomes a float, as in the file.
+        assert_eq!(check("sensor.slip=0"), Ok(toml::Value::Float(0.0)));
+        let refused = check("policy.method=greedyy").unwrap_err();
+        assert!(refused.contains("did you mean `greedy`"), "{refused}");
+        assert_eq!(
+            check("policy.method=greedy"),
+            Ok(toml::Value::String("greedy".into()))
+        );
+        assert!(check("policy.epsilon=\"x\"").unwrap_err().contains("epsilon"));
+        // A path must exist, relative to the pipeline file, and reaches the stage resolved.
+        assert!(
+            check("policy.weights=\"models/nosuch.json\"")
+                .unwrap_err()
+                .contains("does not exist")
+        );
+        let resolved = check("policy.weights=\"models/weights-maxent.json\"").unwrap();
+        let resolved = PathBuf::from(resolved.as_str().unwrap());
+        assert!(resolved.is_absolute() && resolved.ends_with("pipelines/models/weights-maxent.json"));
+        // Unknown stages and keys, as before.
+        assert!(check("nosuch.gamma=0.5").unwrap_err().contains("no stage"));
+        assert!(
+            check("policy.gama=0.5")
+                .unwrap_err()
+                .contains("no parameter `gama`")
+        );
+    }
 
     fn slot(index: usize, program: &str, args: &[&str]) -> Slot {
         Slot::new(

@@ -103,6 +103,45 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Pipeline, Diagnostics> {
 }
 
 /// A stage as read from its table, before the connections between stages are checked.
+/// Checks `value` for parameter `key` of a stage `stage` of kind `spec` with the checks the
+/// same value in the pipeline file gets (type, range, allowed values, a path that must
+/// exist), as given on the command line: the diagnostics point into `key = value` of
+/// `--set stage.key=value`. Returns the value as the stage receives it (a float for an
+/// integer where a float is asked for, a path resolved against `dir`). `Ok(None)` when the
+/// kind has no such parameter (reported by the caller).
+pub(crate) fn check_param(
+    spec: &'static KindSpec,
+    stage: &str,
+    key: &str,
+    value: &toml::Value,
+    dir: &Path,
+) -> Result<Option<toml::Value>, Diagnostics> {
+    let Some(param) = spec.param(key) else {
+        return Ok(None);
+    };
+    let place = format!("--set {stage}.{key}");
+    let text = format!("{key} = {value}");
+    let mut v = Validator {
+        c: Collector::new(&place, &text),
+        dir: dir.to_path_buf(),
+        complete: true,
+    };
+    let (root, _) = DeTable::parse_recoverable(&text);
+    let converted = root
+        .get_ref()
+        .get(key)
+        .and_then(|val| v.param(key, param.ty, &place, val));
+    match (v.c.has_problems(), converted) {
+        (false, Some(value)) => Ok(Some(value)),
+        _ => {
+            if !v.c.has_problems() {
+                v.c.report_file(ProblemKind::Syntax, format!("{place}: not a TOML value"));
+            }
+            Err(v.c.finish().expect("a problem was reported"))
+        }
+    }
+}
+
 struct RawStage {
     name: String,
     table_span: Range<usize>,

@@ -93,7 +93,14 @@ pub fn explore(args: &LearnExploreArgs) -> anyhow::Result<()> {
         // The learner's policy runs on the households of the demonstrations.
         let learner_setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &[])?;
         let matched = if args.method == "projection" {
-            sarex_eval::demos::learn_projection(&learner_setup, &demos, seeds, args.max_steps, args.gamma, args.iterations)?
+            sarex_eval::demos::learn_projection(
+                &learner_setup,
+                &demos,
+                seeds,
+                args.max_steps,
+                args.gamma,
+                args.iterations,
+            )?
         } else {
             sarex_eval::demos::learn_maxent(
                 &learner_setup,

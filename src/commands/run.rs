@@ -54,7 +54,7 @@ pub fn run_loaded(
     options.overrides = overrides;
     options.progress = progress;
     for set in &args.control.set {
-        let o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
+        let mut o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
         o.check(pipeline).map_err(anyhow::Error::msg)?;
         options.overrides.push(o);
     }

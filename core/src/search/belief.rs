@@ -468,7 +468,10 @@ mod tests {
         let mut q = [0.0; RANGE_CODES];
         (q[0], q[1], q[2]) = (0.1, 0.2, 0.9);
         let miss = looks.miss_with(&q);
-        assert!((miss[0] - 0.9 * 0.1).abs() < 1e-15, "bin 0: 1 − 0.1; bin 1: 1 − 0.9");
+        assert!(
+            (miss[0] - 0.9 * 0.1).abs() < 1e-15,
+            "bin 0: 1 − 0.1; bin 1: 1 − 0.9"
+        );
         // Without bins every look counts, as `observe` kept it.
         let mut plain = Looks::new(1);
         plain.observe([(0, 0.5), (0, 0.5)]);

@@ -99,7 +99,13 @@ impl DetectorModel {
     pub fn validate(&self) -> Result<(), DetectorError> {
         let e = &self.edges_m;
         let increasing = e.windows(2).all(|w| w[0] < w[1]);
-        if e.is_empty() || e.len() > MAX_RANGE_BINS || !increasing || !(e[0] > 0.0) || !e[e.len() - 1].is_finite() {
+        if e.is_empty()
+            || e.len() > MAX_RANGE_BINS
+            || !increasing
+            || e[0].is_nan()
+            || e[0] <= 0.0
+            || !e[e.len() - 1].is_finite()
+        {
             return Err(DetectorError::Edges(e.clone()));
         }
         let rows = std::iter::once(("default".to_owned(), &self.default))
@@ -135,7 +141,13 @@ impl DetectorModel {
     pub fn codes(&self, class: &str) -> [f64; RANGE_CODES] {
         let table = self.classes.get(class).unwrap_or(&self.default);
         let mut p = [0.0; RANGE_CODES];
-        for (b, (&floor, &surface)) in table.floor.iter().zip(&table.surface).enumerate().take(MAX_RANGE_BINS) {
+        for (b, (&floor, &surface)) in table
+            .floor
+            .iter()
+            .zip(&table.surface)
+            .enumerate()
+            .take(MAX_RANGE_BINS)
+        {
             p[b] = floor;
             p[b + MAX_RANGE_BINS] = surface;
         }

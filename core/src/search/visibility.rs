@@ -392,9 +392,8 @@ impl VisibleSets {
             })
             .collect();
         // (a cell counts where some sample in it is at least `near_m` away: the last one is)
-        let reaches_near = |ray: &[(i64, i64, f64)], i: usize| {
-            ray.get(i + 1).map_or(far_m, |next| next.2 - step) >= near_m
-        };
+        let reaches_near =
+            |ray: &[(i64, i64, f64)], i: usize| ray.get(i + 1).map_or(far_m, |next| next.2 - step) >= near_m;
         let mut start = Vec::with_capacity(cells + 1);
         let mut runs: Vec<(u32, u32)> = Vec::new();
         let (mut list, mut set) = (Vec::new(), Vec::new());
@@ -431,7 +430,7 @@ impl VisibleSets {
             // As runs of consecutive indices: a disc of r cells' radius is about 2r runs
             // rather than π r² cells, and a sum over a run is a difference of prefix sums.
             set.clear();
-            set.extend(list.drain(..));
+            set.append(&mut list);
             set.sort_unstable();
             for &c in &set {
                 let extends = runs.len() > first && runs.last().is_some_and(|run| run.1 == c);
@@ -449,7 +448,6 @@ impl VisibleSets {
     pub fn cells(&self) -> usize {
         self.start.len().saturating_sub(1)
     }
-
 
     /// The cells a look from `s` could see, in increasing order.
     pub fn of(&self, s: usize) -> Vec<u32> {
@@ -563,7 +561,10 @@ mod tests {
                 bearing_rad: 0.0,
                 clear_m,
             };
-            seen_cells(&grid, &free, from, &[ray], view).iter().map(|c| c.0).collect()
+            seen_cells(&grid, &free, from, &[ray], view)
+                .iter()
+                .map(|c| c.0)
+                .collect()
         };
         // The depth return is the table's edge at x = 2.0 m (1.75 m from the camera): the
         // floor up to it, then the table's cells up to 0.6 m past its edge (x ≤ 2.6 m: both),
@@ -669,7 +670,10 @@ mod tests {
         let sums = sets.sum(&values);
         for (s, got) in sums.iter().enumerate() {
             let want: f64 = sets.of(s).iter().map(|&c| values[c as usize]).sum();
-            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "cell {s}: {got} vs {want}");
+            assert!(
+                (got - want).abs() <= 1e-12 * want.abs().max(1.0),
+                "cell {s}: {got} vs {want}"
+            );
         }
         // Beside the wall: no wall cell, and not the cell straight behind it.
         let beside = sets.of(5 * 14 + 5);

@@ -26,8 +26,8 @@ use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel, 
 use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
 use sarex_ipc_types::{
-    BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS, OccupancyMap,
-    SemanticState, TargetEstimate, TargetEstimates, validate_capacity,
+    BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS,
+    OccupancyMap, SemanticState, TargetEstimate, TargetEstimates, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Input, Output, Received, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
@@ -341,7 +341,11 @@ pub struct ValueMapper {
 
 impl ValueMapper {
     /// A mapper with `detector` as the detection model; errors if a parameter is out of range.
-    pub fn new(model: SemanticModel, params: Params, detector: DetectorModel) -> Result<ValueMapper, RuntimeError> {
+    pub fn new(
+        model: SemanticModel,
+        params: Params,
+        detector: DetectorModel,
+    ) -> Result<ValueMapper, RuntimeError> {
         let belief = params.belief_params();
         belief
             .validate()
