@@ -398,12 +398,12 @@ pub struct EvalExploreArgs {
     /// Seed of the first episode (episode e has seed S + e).
     #[arg(long, default_value_t = 1)]
     pub first_seed: u64,
-    /// Policies, comma-separated: lfd, lfd-static, projection, maxent, greedy, frontier,
-    /// random, oracle.
+    /// Policies, comma-separated: lfd, lfd-static, projection, projection-static, maxent,
+    /// maxent-static, greedy, frontier, random, oracle.
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "lfd,lfd-static,projection,maxent,greedy,frontier,random,oracle"
+        default_value = "lfd,lfd-static,projection,projection-static,maxent,maxent-static,greedy,frontier,random,oracle"
     )]
     pub policies: Vec<String>,
     /// Step budget per episode.
@@ -429,7 +429,7 @@ pub struct EvalEpisodeArgs {
     /// The episode's seed (world, start pose, noise), as `sarex eval explore` numbers them.
     #[arg(long)]
     pub seed: u64,
-    /// Policy: lfd, lfd-static, projection, maxent, greedy, frontier, random, oracle.
+    /// Policy: lfd, lfd-static, projection, projection-static, maxent, maxent-static, greedy, frontier, random, oracle.
     #[arg(long, default_value = "lfd")]
     pub policy: String,
     /// The pipeline whose stages' parameters the episode uses.

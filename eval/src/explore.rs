@@ -20,8 +20,22 @@ pub const POLICIES: &[(&str, &str)] = &[
         "lfd-static",
         "LfD-IRL weights over the seed's static value maps (belief = false)",
     ),
-    ("projection", "projection-method weights (Abbeel & Ng 2004)"),
-    ("maxent", "max-ent IRL weights (Ziebart et al. 2008)"),
+    (
+        "projection",
+        "projection-method weights (Abbeel & Ng 2004) from the task's demonstrations",
+    ),
+    (
+        "projection-static",
+        "projection-method weights from the seed's static-basis demonstrations",
+    ),
+    (
+        "maxent",
+        "max-ent IRL weights (Ziebart et al. 2008) from the task's demonstrations",
+    ),
+    (
+        "maxent-static",
+        "max-ent IRL weights from the seed's static-basis demonstrations",
+    ),
     ("greedy", "shortest path to the first value map's arg-max"),
     ("frontier", "nearest frontier (Yamauchi 1997)"),
     ("random", "seeded random walk"),
@@ -42,7 +56,12 @@ pub fn overrides(policy: &str) -> Option<Vec<(&'static str, &'static str, toml::
             ("valuemap", "explore", toml::Value::Boolean(false)),
         ],
         "projection" => vec![method("projection"), weights("models/weights-projection.json")],
+        "projection-static" => vec![
+            method("projection"),
+            weights("models/weights-projection-static.json"),
+        ],
         "maxent" => vec![method("maxent"), weights("models/weights-maxent.json")],
+        "maxent-static" => vec![method("maxent"), weights("models/weights-maxent-static.json")],
         "greedy" | "frontier" | "random" | "oracle" => vec![method(policy)],
         _ => return None,
     })
@@ -223,7 +242,7 @@ pub fn csv(rows: &[Row]) -> String {
 /// The table a person reads.
 pub fn table(rows: &[Row]) -> String {
     let mut out = format!(
-        "{:<11} {:>4} {:>22} {:>22} {:>6} {:>13} {:>13} {:>6}\n",
+        "{:<17} {:>4} {:>22} {:>22} {:>6} {:>13} {:>13} {:>6}\n",
         "policy",
         "eps",
         "success [95% CI]",
@@ -235,7 +254,7 @@ pub fn table(rows: &[Row]) -> String {
     );
     for r in rows {
         out.push_str(&format!(
-            "{:<11} {:>4} {:>6.2} [{:>5.2}, {:>5.2}]   {:>6.3} [{:>5.3}, {:>5.3}] {:>6.1} {:>13} {:>13} {:>6}\n",
+            "{:<17} {:>4} {:>6.2} [{:>5.2}, {:>5.2}]   {:>6.3} [{:>5.3}, {:>5.3}] {:>6.1} {:>13} {:>13} {:>6}\n",
             r.policy,
             r.episodes,
             r.success_rate,

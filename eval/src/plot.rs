@@ -18,13 +18,16 @@ use crate::episode::{Episode, Outcome, Trace};
 use crate::explore::Row;
 use crate::view::{Cell, EpisodeView};
 
-/// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out, and a lilac), in
-/// row order: eight, one per policy `sarex eval explore` knows.
-const PALETTE: [RGBColor; 8] = [
+/// Policy colours (Okabe & Ito's colour-blind-safe palette, yellow left out, a lilac, and
+/// lighter shades for the static-basis variants), in row order: ten, one per policy
+/// `sarex eval explore` knows.
+const PALETTE: [RGBColor; 10] = [
     RGBColor(0, 114, 178),
     RGBColor(230, 159, 0),
     RGBColor(0, 158, 115),
+    RGBColor(128, 206, 178),
     RGBColor(204, 121, 167),
+    RGBColor(232, 188, 211),
     RGBColor(86, 180, 233),
     RGBColor(213, 94, 0),
     RGBColor(110, 110, 110),

@@ -24,10 +24,17 @@ cargo run --quiet --release -p sarex-eval --example calibrate -- detector.json .
 # semantic model above.
 sarex learn explore --pipeline ../default.toml --episodes 32 --first-seed 10000 --out weights-lfd.json
 
-# The projection and max-ent baselines' weights, from 32 expert demonstrations of a known
-# reward on one generated house over the seed's static basis (sarex gen demos). (Learning them
-# from the task's demonstrations too is open: both solve the MDP of one static basis.)
+# The projection and max-ent pipelines' weights, from the same demonstrations: both match the
+# oracle's discounted feature expectations, estimated by running the policy in households
+# 10000-10031 (8 candidates each, a few minutes).
+for method in projection maxent; do
+  sarex learn explore --method "$method" --pipeline ../default.toml --episodes 32 --first-seed 10000 --out "weights-$method.json"
+done
+
+# The same two learners on the seed's static basis: 32 expert demonstrations of a known reward
+# on one generated house (sarex gen demos). `sarex eval explore` runs them as
+# projection-static and maxent-static, beside the task-learned ones.
 sarex gen demos --seed 1 --count 32 --length 40 --out "$tmp/demos.jsonl" --basis-out "$tmp/basis.json"
 for method in projection maxent; do
-  sarex learn reward --method "$method" --demos "$tmp/demos.jsonl" --basis "$tmp/basis.json" --out "weights-$method.json"
+  sarex learn reward --method "$method" --demos "$tmp/demos.jsonl" --basis "$tmp/basis.json" --out "weights-$method-static.json"
 done
