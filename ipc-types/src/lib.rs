@@ -16,9 +16,11 @@
 #![allow(unsafe_code)] // the derives emit `unsafe impl`s; `loan_default`, `loan_recycled` and `boxed_default` hold the unsafe blocks, `Recyclable` is an unsafe trait.
 
 mod payloads;
+pub mod type_names;
 mod validate;
 
 pub use payloads::*;
+pub use type_names::TypeName;
 pub use validate::{CapacityError, PayloadError, Validate, class_name_bytes, validate_capacity};
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};

@@ -107,10 +107,6 @@ pub struct OccupancyMap {
     pub cells: [u8; MAX_MAP_CELLS],
 }
 
-/// The type name of [`WorldTruth`]: the one constant every other crate uses (the pipeline's
-/// port contract, the recording codec, the Foxglove view).
-pub const WORLD_TRUTH_TYPE: &str = "sarex/WorldTruth/v1";
-
 /// One object of a simulated world, as the simulator placed it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]

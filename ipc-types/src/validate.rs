@@ -545,14 +545,6 @@ mod tests {
     }
 
     #[test]
-    fn the_world_truth_type_name_is_its_constant() {
-        use iceoryx2::prelude::ZeroCopySend;
-        // SAFETY: `type_name` only returns the `#[type_name]` literal.
-        let declared = unsafe { <WorldTruth as ZeroCopySend>::type_name() };
-        assert_eq!(declared, WORLD_TRUTH_TYPE);
-    }
-
-    #[test]
     fn world_truth_keeps_what_fits_and_counts_the_rest() {
         let mut truth = crate::boxed_default::<WorldTruth>();
         let long = format!("{}é", "a".repeat(31));

@@ -9,29 +9,29 @@ use sarex_ipc_types::{
 };
 
 /// `sarex/DepthFrame/v1`
-pub const DEPTH_FRAME: &str = "sarex/DepthFrame/v1";
+pub const DEPTH_FRAME: &str = sarex_ipc_types::type_names::DEPTH_FRAME;
 /// `sarex/SegmentationFrame/v1`
-pub const SEGMENTATION_FRAME: &str = "sarex/SegmentationFrame/v1";
+pub const SEGMENTATION_FRAME: &str = sarex_ipc_types::type_names::SEGMENTATION_FRAME;
 /// `sarex/RobotPose/v1`
-pub const ROBOT_POSE: &str = "sarex/RobotPose/v1";
+pub const ROBOT_POSE: &str = sarex_ipc_types::type_names::ROBOT_POSE;
 /// `sarex/OccupancyMap/v1`
-pub const OCCUPANCY_MAP: &str = "sarex/OccupancyMap/v1";
+pub const OCCUPANCY_MAP: &str = sarex_ipc_types::type_names::OCCUPANCY_MAP;
 /// `sarex/WorldTruth/v1`
-pub const WORLD_TRUTH: &str = sarex_ipc_types::WORLD_TRUTH_TYPE;
+pub const WORLD_TRUTH: &str = sarex_ipc_types::type_names::WORLD_TRUTH;
 /// `sarex/Detections/v1`
-pub const DETECTIONS: &str = "sarex/Detections/v1";
+pub const DETECTIONS: &str = sarex_ipc_types::type_names::DETECTIONS;
 /// `sarex/SemanticState/v1`
-pub const SEMANTIC_STATE: &str = "sarex/SemanticState/v1";
+pub const SEMANTIC_STATE: &str = sarex_ipc_types::type_names::SEMANTIC_STATE;
 /// `sarex/BasisMaps/v2`
-pub const BASIS_MAPS: &str = "sarex/BasisMaps/v2";
+pub const BASIS_MAPS: &str = sarex_ipc_types::type_names::BASIS_MAPS;
 /// `sarex/TargetEstimates/v1`
-pub const TARGET_ESTIMATES: &str = "sarex/TargetEstimates/v1";
+pub const TARGET_ESTIMATES: &str = sarex_ipc_types::type_names::TARGET_ESTIMATES;
 /// `sarex/ActionCommand/v1`
-pub const ACTION_COMMAND: &str = "sarex/ActionCommand/v1";
+pub const ACTION_COMMAND: &str = sarex_ipc_types::type_names::ACTION_COMMAND;
 /// `sarex/ValueGrid/v1`
-pub const VALUE_GRID: &str = "sarex/ValueGrid/v1";
+pub const VALUE_GRID: &str = sarex_ipc_types::type_names::VALUE_GRID;
 /// `sarex/StageStats/v1`
-pub const STAGE_STATS: &str = "sarex/StageStats/v1";
+pub const STAGE_STATS: &str = sarex_ipc_types::type_names::STAGE_STATS;
 
 /// The output every stage has implicitly, whatever its kind: its counters for `sarex run`.
 pub const STATS_OUTPUT: &str = "stats";
@@ -425,12 +425,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_type_name_is_declared_in_ipc_types() {
-        let declared = format!(
-            "{}{}",
-            include_str!("../../ipc-types/src/payloads.rs"),
-            include_str!("../../ipc-types/src/lib.rs")
-        );
+    fn every_port_carries_a_payload_type_of_ipc_types() {
         let mut names: Vec<&str> = vec![STAGE_STATS];
         for kind in KINDS {
             names.extend(kind.inputs.iter().map(|i| i.type_name));
@@ -438,7 +433,7 @@ mod tests {
         }
         for name in names {
             assert!(
-                declared.contains(&format!("#[type_name(\"{name}\")]")),
+                sarex_ipc_types::type_names::ALL.contains(&name),
                 "{name} is not a type name in sarex-ipc-types"
             );
         }

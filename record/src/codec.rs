@@ -19,7 +19,7 @@ use sarex_ipc_types::{
     ActionCommand, BasisMaps, CLASS_NAME_BYTES, CameraIntrinsics, DepthFrame, Detection, Detections,
     MAX_BASIS, MAX_EXPLORE, MAX_MAP_CELLS, MAX_PIXELS, MAX_TARGETS, OccupancyMap, RobotPose, SampleHeader,
     SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, TruthFurniture,
-    TruthObject, Validate, ValueGrid, WorldTruth,
+    TruthObject, Validate, ValueGrid, WorldTruth, type_names,
 };
 use sarex_stage_runtime::{Loaned, Output, RuntimeError};
 use serde::de::DeserializeOwned;
@@ -296,7 +296,7 @@ impl Recordable for DepthFrame {
         Decoded::Depth(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/DepthFrame/v1";
+    const TYPE_NAME: &'static str = type_names::DEPTH_FRAME;
     const LAYOUT: &'static str = "intrinsics: CameraIntrinsics { width u32, height u32, fx f32, fy f32, cx f32, cy f32 }\n\
          pose: RobotPose { x_m f64, y_m f64, yaw_rad f64, camera_height_m f64, cell u32, step u32 }\n\
          depth_mm: u64 length, then u16 × length (row-major, width · height)\n";
@@ -344,7 +344,7 @@ impl Recordable for SegmentationFrame {
         Decoded::Segmentation(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/SegmentationFrame/v1";
+    const TYPE_NAME: &'static str = type_names::SEGMENTATION_FRAME;
     const LAYOUT: &'static str = "width u32, height u32, num_classes u32\n\
          class_id: u64 length, then u16 × length (row-major; 65535 = background)\n\
          confidence: u64 length, then u8 × length (0–255 for 0–1)\n";
@@ -376,7 +376,7 @@ impl Recordable for SegmentationFrame {
 
 /// Implements [`Recordable`] for a small `Copy` payload that is its own wire form.
 macro_rules! recordable_as_is {
-    ($ty:ty, $name:literal, $variant:ident, $layout:literal) => {
+    ($ty:ty, $name:expr, $variant:ident, $layout:literal) => {
         impl Recordable for $ty {
             const TYPE_NAME: &'static str = $name;
             const LAYOUT: &'static str = $layout;
@@ -400,20 +400,20 @@ macro_rules! recordable_as_is {
 
 recordable_as_is!(
     RobotPose,
-    "sarex/RobotPose/v1",
+    type_names::ROBOT_POSE,
     Pose,
     "x_m f64, y_m f64, yaw_rad f64, camera_height_m f64, cell u32, step u32\n"
 );
 recordable_as_is!(
     ActionCommand,
-    "sarex/ActionCommand/v1",
+    type_names::ACTION_COMMAND,
     Action,
     "action u8 (0 forward, 1 backward, 2 left, 3 right), status u8 (0 moving, 1 done, 2 idle), \
      num_targets u8, _reserved u8, expected_value f32, targets [u16; 4], sweeps u32\n"
 );
 recordable_as_is!(
     StageStats,
-    "sarex/StageStats/v1",
+    type_names::STAGE_STATS,
     Stats,
     "stage u32, state u32, received u64, published u64, dropped u64, malformed u64, \
      process_p50_ns u64, process_p99_ns u64, latency_p50_ns u64, latency_p99_ns u64, rate_hz f64\n"
@@ -444,7 +444,7 @@ impl Recordable for OccupancyMap {
         Decoded::Map(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/OccupancyMap/v1";
+    const TYPE_NAME: &'static str = type_names::OCCUPANCY_MAP;
     const LAYOUT: &'static str = "width u32, height u32, resolution_m f32, origin_x_m f32, origin_y_m f32\n\
          cells: u64 length, then u8 × length (row-major; 0 free, 1 occupied, 255 unknown)\n";
     type Wire<'a> = MapWire<'a>;
@@ -504,7 +504,7 @@ impl Recordable for WorldTruth {
         Decoded::Truth(wire)
     }
 
-    const TYPE_NAME: &'static str = sarex_ipc_types::WORLD_TRUTH_TYPE;
+    const TYPE_NAME: &'static str = type_names::WORLD_TRUTH;
     const LAYOUT: &'static str = "total_objects u32\n\
          objects: u64 length, then TruthObject × length, each \
          { class_id u16, _reserved u16, position_m [f32; 3] } (m, map frame)\n\
@@ -572,7 +572,7 @@ impl Recordable for Detections {
         Decoded::Detections(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/Detections/v1";
+    const TYPE_NAME: &'static str = type_names::DETECTIONS;
     const LAYOUT: &'static str = "items: u64 length, then Detection × length, each \
          { class_id u16, _reserved u16, confidence f32, position_m [f32; 3], pixels u32 }\n";
     type Wire<'a> = DetectionsWire<'a>;
@@ -614,7 +614,7 @@ impl Recordable for SemanticState {
         Decoded::State(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/SemanticState/v1";
+    const TYPE_NAME: &'static str = type_names::SEMANTIC_STATE;
     const LAYOUT: &'static str = "each field a u64 length then its entries:\n\
          concept_p f32 × num_concepts, confidence f32 × num_classes, position_m [f32; 3] × num_classes,\n\
          neediness f32 × num_classes, search_order u16 × order_len, targets u16 × targets_len,\n\
@@ -694,7 +694,7 @@ impl Recordable for BasisMaps {
         Decoded::Basis(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/BasisMaps/v2";
+    const TYPE_NAME: &'static str = type_names::BASIS_MAPS;
     const LAYOUT: &'static str = "width u32, height u32, num_values u16, num_costmaps u16, episode_done u32\n\
          targets: u64 length, then u16 × num_values\n\
          num_explore u16\n\
@@ -790,7 +790,7 @@ impl Recordable for TargetEstimates {
         Decoded::Targets(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/TargetEstimates/v1";
+    const TYPE_NAME: &'static str = type_names::TARGET_ESTIMATES;
     const LAYOUT: &'static str = "items: u64 length, then TargetEstimate × length, each \
          { class_id u16, _reserved u16, value f32, position_m [f32; 3] }\n";
     type Wire<'a> = TargetsWire<'a>;
@@ -829,7 +829,7 @@ impl Recordable for ValueGrid {
         Decoded::Values(wire)
     }
 
-    const TYPE_NAME: &'static str = "sarex/ValueGrid/v1";
+    const TYPE_NAME: &'static str = type_names::VALUE_GRID;
     const LAYOUT: &'static str = "width u32, height u32\n\
          values: u64 length, then f32 × (width · height) (row-major)\n\
          policy: u64 length, then u8 × (width · height) (0 forward, 1 backward, 2 left, 3 right, 255 none)\n";
@@ -1149,10 +1149,9 @@ mod tests {
 
     #[test]
     fn type_names_match_the_payload_declarations() {
-        let declared = include_str!("../../ipc-types/src/payloads.rs");
         for name in TYPE_NAMES {
             assert!(
-                declared.contains(&format!("#[type_name(\"{name}\")]")),
+                type_names::ALL.contains(name),
                 "{name} is not a declared payload type"
             );
             assert!(visit_type(name, NameOf).is_some_and(|n| n == *name));

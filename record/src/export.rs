@@ -87,8 +87,9 @@ fn sarex_type(channel: &Channel) -> Option<&str> {
 fn first_map_geometry(bytes: &[u8]) -> Option<Geometry> {
     let mut found = None;
     read::read_messages(bytes, |m| {
-        if sarex_type(m.channel) == Some("sarex/OccupancyMap/v1")
-            && let Ok((_, Decoded::Map(map))) = codec::decode("sarex/OccupancyMap/v1", m.data)
+        if sarex_type(m.channel) == Some(sarex_ipc_types::type_names::OCCUPANCY_MAP)
+            && let Ok((_, Decoded::Map(map))) =
+                codec::decode(sarex_ipc_types::type_names::OCCUPANCY_MAP, m.data)
         {
             found = Some(Geometry {
                 resolution_m: f64::from(map.resolution_m),

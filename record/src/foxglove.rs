@@ -77,28 +77,31 @@ pub struct DerivedChannel {
 /// What each payload type turns into: (topic suffix, schema name, schema) per derived channel.
 fn outputs(type_name: &str) -> Vec<(&'static str, &'static str, Value)> {
     let name = |n: &str| n == type_name;
-    if name("sarex/OccupancyMap/v1") || name("sarex/BasisMaps/v2") || name("sarex/ValueGrid/v1") {
+    if name(sarex_ipc_types::type_names::OCCUPANCY_MAP)
+        || name(sarex_ipc_types::type_names::BASIS_MAPS)
+        || name(sarex_ipc_types::type_names::VALUE_GRID)
+    {
         vec![("foxglove", "foxglove.Grid", grid_schema())]
-    } else if name("sarex/DepthFrame/v1") {
+    } else if name(sarex_ipc_types::type_names::DEPTH_FRAME) {
         vec![("foxglove", "foxglove.RawImage", raw_image_schema())]
-    } else if name("sarex/SegmentationFrame/v1") {
+    } else if name(sarex_ipc_types::type_names::SEGMENTATION_FRAME) {
         vec![
             ("foxglove", "foxglove.RawImage", raw_image_schema()),
             ("confidence", "foxglove.RawImage", raw_image_schema()),
         ]
-    } else if name("sarex/RobotPose/v1") {
+    } else if name(sarex_ipc_types::type_names::ROBOT_POSE) {
         vec![("foxglove", "foxglove.PoseInFrame", pose_in_frame_schema())]
-    } else if name(sarex_ipc_types::WORLD_TRUTH_TYPE) {
+    } else if name(sarex_ipc_types::type_names::WORLD_TRUTH) {
         vec![("foxglove", "foxglove.SceneUpdate", scene_update_schema())]
-    } else if name("sarex/Detections/v1") {
+    } else if name(sarex_ipc_types::type_names::DETECTIONS) {
         vec![("foxglove", "sarex.json.Detections", detections_schema())]
-    } else if name("sarex/SemanticState/v1") {
+    } else if name(sarex_ipc_types::type_names::SEMANTIC_STATE) {
         vec![("foxglove", "sarex.json.SemanticState", state_schema())]
-    } else if name("sarex/TargetEstimates/v1") {
+    } else if name(sarex_ipc_types::type_names::TARGET_ESTIMATES) {
         vec![("foxglove", "sarex.json.TargetEstimates", targets_schema())]
-    } else if name("sarex/ActionCommand/v1") {
+    } else if name(sarex_ipc_types::type_names::ACTION_COMMAND) {
         vec![("foxglove", "sarex.json.ActionCommand", action_schema())]
-    } else if name("sarex/StageStats/v1") {
+    } else if name(sarex_ipc_types::type_names::STAGE_STATS) {
         vec![("foxglove", "sarex.json.StageStats", stats_schema())]
     } else {
         Vec::new()
@@ -1034,7 +1037,7 @@ mod tests {
             origin_y_m: 2.0,
             cells: Cow::Owned(vec![0, 1, 255, 0, 0, 0, 0, 0, 1, 1, 1, 1]),
         });
-        let m = &convert_checked(&mut c, "sarex/OccupancyMap/v1", &map)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::OCCUPANCY_MAP, &map)[0];
         let data = check_grid(m, 4, 3, 1);
         assert_eq!(data[2], 255);
         assert_eq!(m["pose"]["position"], json!({"x": -1.0, "y": 2.0, "z": 0.0}));
@@ -1064,7 +1067,7 @@ mod tests {
             looked: Cow::Owned(vec![0; 12]),
             features: Cow::Owned((0..48).map(|i| i as f32).collect()),
         });
-        let m = &convert_checked(&mut c, "sarex/BasisMaps/v2", &basis)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::BASIS_MAPS, &basis)[0];
         let data = check_grid(m, 4, 3, 16);
         let names: Vec<&str> = m["fields"]
             .as_array()
@@ -1083,7 +1086,7 @@ mod tests {
             values: Cow::Owned((0..12).map(|i| -(i as f32)).collect()),
             policy: Cow::Owned((0..12).map(|i| if i == 3 { 255 } else { i % 4 }).collect()),
         });
-        let m = &convert_checked(&mut c, "sarex/ValueGrid/v1", &values)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::VALUE_GRID, &values)[0];
         let data = check_grid(m, 4, 3, 8);
         assert_eq!(&data[8 * 5..8 * 5 + 4], &(-5f32).to_le_bytes());
         assert_eq!(data[8 * 3 + 4], 255);
@@ -1102,7 +1105,7 @@ mod tests {
             pose: RobotPose::default(),
             depth_mm: Cow::Owned((0..10).map(|i| 1000 + i).collect()),
         });
-        let m = &convert_checked(&mut c, "sarex/DepthFrame/v1", &depth)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::DEPTH_FRAME, &depth)[0];
         assert_eq!(
             (m["encoding"].as_str(), m["step"].as_u64()),
             (Some("16UC1"), Some(10))
@@ -1118,7 +1121,7 @@ mod tests {
             class_id: Cow::Owned(vec![0, 1, 2, 3, NO_CLASS, 1]),
             confidence: Cow::Owned(vec![10, 20, 30, 40, 50, 60]),
         });
-        let m = convert_checked(&mut c, "sarex/SegmentationFrame/v1", &seg);
+        let m = convert_checked(&mut c, sarex_ipc_types::type_names::SEGMENTATION_FRAME, &seg);
         let ids = unbase64(m[0]["data"].as_str().unwrap());
         assert_eq!(ids.len(), 12);
         assert_eq!(u16::from_le_bytes([ids[8], ids[9]]), NO_CLASS);
@@ -1142,7 +1145,7 @@ mod tests {
                 ..Detection::default()
             }]),
         });
-        let m = &convert_checked(&mut c, "sarex/Detections/v1", &detections)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::DETECTIONS, &detections)[0];
         assert_eq!(m["items"][0]["class_id"], 4);
         assert!(m["items"][0].get("_reserved").is_none());
         assert_eq!((m["frame"].as_u64(), m["sequence"].as_u64()), (Some(9), Some(3)));
@@ -1156,7 +1159,7 @@ mod tests {
             targets: Cow::Owned(vec![0, 1]),
             found_frame: Cow::Owned(vec![u64::MAX, 4]),
         });
-        let m = &convert_checked(&mut c, "sarex/SemanticState/v1", &state)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::SEMANTIC_STATE, &state)[0];
         assert_eq!(m["found_frame"], json!([null, 4]));
 
         let targets = Decoded::Targets(TargetsWire {
@@ -1167,17 +1170,17 @@ mod tests {
                 ..TargetEstimate::default()
             }]),
         });
-        convert_checked(&mut c, "sarex/TargetEstimates/v1", &targets);
+        convert_checked(&mut c, sarex_ipc_types::type_names::TARGET_ESTIMATES, &targets);
         let action = Decoded::Action(ActionCommand {
             action: 2,
             expected_value: 1.5,
             ..ActionCommand::default()
         });
-        let m = &convert_checked(&mut c, "sarex/ActionCommand/v1", &action)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::ACTION_COMMAND, &action)[0];
         assert_eq!(m["action"], 2);
         convert_checked(
             &mut c,
-            "sarex/StageStats/v1",
+            sarex_ipc_types::type_names::STAGE_STATS,
             &Decoded::Stats(StageStats::default()),
         );
 
@@ -1187,7 +1190,7 @@ mod tests {
             yaw_rad: std::f64::consts::FRAC_PI_2,
             ..RobotPose::default()
         });
-        let m = &convert_checked(&mut c, "sarex/RobotPose/v1", &pose)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::ROBOT_POSE, &pose)[0];
         let q = &m["pose"]["orientation"];
         // a quarter turn about +z
         assert!((q["z"].as_f64().unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
@@ -1222,7 +1225,7 @@ mod tests {
             class_names: vec!["table".into(), "cup".into()],
         });
         let mut c = Converter::new();
-        let m = &convert_checked(&mut c, sarex_ipc_types::WORLD_TRUTH_TYPE, &truth)[0];
+        let m = &convert_checked(&mut c, sarex_ipc_types::type_names::WORLD_TRUTH, &truth)[0];
         let entity = &m["entities"][0];
         assert_eq!(entity["frame_id"], MAP_FRAME);
         let texts: Vec<&str> = entity["texts"]

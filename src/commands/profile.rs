@@ -22,9 +22,9 @@ use sarex_sensor_bridge::bridge::{Clock, Params as SensorParams};
 use crate::cli::{ProfileArgs, RunProfileArgs};
 
 /// The policy's action: the payload type whose topic gives the end-to-end row.
-const ACTION_TYPE: &str = "sarex/ActionCommand/v1";
+const ACTION_TYPE: &str = sarex_ipc_types::type_names::ACTION_COMMAND;
 /// Stage statistics: not a data topic (no trace), skipped in recordings.
-const STATS_TYPE: &str = "sarex/StageStats/v1";
+const STATS_TYPE: &str = sarex_ipc_types::type_names::STAGE_STATS;
 /// The sensor-bridge kind, whose realtime clock gives the default deadline.
 const SENSOR_KIND: &str = "sensor-bridge";
 /// How often a live profile reads the stages' stats topics, at most.
