@@ -1,5 +1,5 @@
 //! Tuning aid: the LfD policy with a given weights file and parameter overrides, on seeds you
-//! name (keep them apart from the seeds you report on; the defaults were tuned on 2000-2039).
+//! name (keep them apart from the seeds you report on; the defaults were chosen on 2000-2199).
 //!
 //!     cargo run --release -p sarex-eval --example tune -- EPISODES FIRST_SEED WEIGHTS.json [stage.key=VALUE ...]
 //!
