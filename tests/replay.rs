@@ -179,3 +179,53 @@ fn a_swapped_policy_changes_the_actions_and_nothing_upstream() {
         "the greedy policy chose exactly the LfD policy's actions"
     );
 }
+
+/// A pacing rate so low that the next frame is due beyond what a clock holds: the replay
+/// waits (the run ends on its wall-time limit) instead of panicking and being restarted;
+/// `sarex play --rate` refuses such a rate before starting anything.
+#[test]
+fn a_vanishing_replay_rate_neither_panics_nor_restarts() {
+    let (recording, _) = bundled().into_iter().next().expect("a bundled recording");
+    let err = crate::common::sarex_err([
+        "play",
+        recording.to_str().expect("utf-8 path"),
+        "--headless",
+        "--rate",
+        "1e-30",
+    ]);
+    assert!(err.contains("--rate 1e-30 is not between 1e-6 and 1e6"), "{err}");
+    let _cores = crate::common::recording();
+    let dir = Scratch::new();
+    let run_dir = dir.path("slow-run");
+    let child = Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .args([
+            "run",
+            &repo("pipelines/replay.toml").to_string_lossy(),
+            "--headless",
+        ])
+        .args(["--wall-time", "3", "--set", "sensor.replay_rate=5e-324"])
+        .arg("--set")
+        .arg(format!("sensor.recording=\"{}\"", recording.display()))
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let result = wait_bounded(child, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(stderr.contains("wall time"), "stdout: {stdout}\nstderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // The report's stage table: `sensor  STATE  RESTARTS ...`; the sensor stopped with the
+    // run, never restarted.
+    let row: Vec<&str> = stdout
+        .lines()
+        .map(str::split_whitespace)
+        .map(Iterator::collect::<Vec<_>>)
+        .find(|t| t.first() == Some(&"sensor") && t.len() > 2)
+        .unwrap_or_else(|| panic!("no sensor row in\n{stdout}"));
+    assert_eq!((row[1], row[2]), ("stopped", "0"), "{stdout}");
+    assert_clean(&run_dir, pid);
+}

@@ -96,11 +96,17 @@ fn pause_control(pause: PathBuf) {
         });
 }
 
+/// The slowest `--rate`: a recorded second then takes about 11.6 days.
+const MIN_RATE: f64 = 1e-6;
+/// The fastest `--rate` that still paces (faster is `--as-fast-as-possible`).
+const MAX_RATE: f64 = 1e6;
+
 /// Plays the recording.
 pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.rate.is_finite() && args.rate > 0.0,
-        "--rate must be a positive number (use --as-fast-as-possible for no pacing)"
+        args.rate.is_finite() && (MIN_RATE..=MAX_RATE).contains(&args.rate),
+        "--rate {:e} is not between {MIN_RATE:e} and {MAX_RATE:e} (1 is real time; use --as-fast-as-possible for no pacing)",
+        args.rate
     );
     anyhow::ensure!(
         args.start_offset.is_finite() && args.start_offset >= 0.0,

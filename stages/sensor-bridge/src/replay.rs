@@ -138,8 +138,13 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
                 return Ok(Flow::Continue);
             };
             let (start, log0) = *clock.get_or_insert((Instant::now(), log_time));
-            let due = start + Duration::from_secs_f64(log_time.saturating_sub(log0) as f64 / 1e9 / rate);
-            if Instant::now() < due {
+            // A very low rate puts the next frame beyond what an `Instant` holds: it is then
+            // never due (the run ends on its wall-time limit), rather than a panic.
+            let wait_s = log_time.saturating_sub(log0) as f64 / 1e9 / rate;
+            let due = Duration::try_from_secs_f64(wait_s)
+                .ok()
+                .and_then(|wait| start.checked_add(wait));
+            if due.is_none_or(|due| Instant::now() < due) {
                 return Ok(Flow::Continue);
             }
         }
