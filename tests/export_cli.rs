@@ -314,3 +314,38 @@ impl sarex_record::read::Visitor<'_> for CountSources<'_> {
         ControlFlow::Continue(())
     }
 }
+
+/// A one-bit flip in a chunk's compression name (`zstd` → `zsdd`) loses that chunk's
+/// messages: the export keeps the rest, and fails naming the byte and how many were lost.
+#[test]
+fn a_damaged_compression_name_fails_the_export_with_what_was_lost() {
+    let dir = Scratch::new();
+    let clean = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/default.mcap")).unwrap();
+    let all = read_messages(&clean, |_| ControlFlow::Continue(()));
+    let chunks: Vec<usize> = clean
+        .windows(4)
+        .enumerate()
+        .filter(|(_, w)| *w == b"zstd")
+        .map(|(i, _)| i)
+        .collect();
+    assert!(chunks.len() >= 2, "the recording has several zstd chunks");
+    let mut damaged = clean.clone();
+    damaged[chunks[1] + 2] = b'd'; // `zstd` → `zsdd`
+    let file = dir.path("damaged.mcap");
+    std::fs::write(&file, &damaged).unwrap();
+    let out = dir.path("damaged.jsonl");
+    let result = sarex(["export", p(&file), "--jsonl", "-o", p(&out)]);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success(), "exit 0 on a lost chunk: {stderr}");
+    assert!(
+        stderr.contains("`zsdd`") && stderr.contains("messages") && stderr.contains("are lost"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("at byte"), "{stderr}");
+    let lines = std::fs::read_to_string(&out).unwrap().lines().count() as u64;
+    assert!(
+        lines > 0 && lines < all.messages,
+        "{lines} of {} exported",
+        all.messages
+    );
+}

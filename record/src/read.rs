@@ -13,9 +13,12 @@
 //! - where a record's framing is intact but its content is not (a chunk whose CRC does not
 //!   match or that does not decompress, a record that does not parse) that record is reported
 //!   in [`ReadOutcome::bad_records`] and reading resumes with the next record;
-//! - what sarex cannot read but is not damage (chunks in a compression it has no decoder for,
-//!   messages on undeclared channels, private records) is summed up in
-//!   [`ReadOutcome::skipped`].
+//! - a chunk in a compression sarex has no decoder for (MCAP names only lz4 and zstd; a
+//!   damaged name reads as another one) loses its messages: it is reported in
+//!   [`ReadOutcome::bad_records`] with the number of messages its message index records
+//!   count, so a command that reads messages fails rather than exporting less in silence;
+//! - what sarex passes over without losing a message it could read (messages on undeclared
+//!   channels, private records) is summed up in [`ReadOutcome::skipped`].
 //!
 //! Record contents are parsed by the `mcap` crate ([`mcap::parse_record`]); chunks are
 //! decompressed and CRC-checked by its sans-io [`LinearReader`], one chunk at a time, so a bad
@@ -208,7 +211,7 @@ pub struct ReadOutcome {
     /// after each of them.
     pub bad_records: Vec<Damage>,
     /// What was passed over without being damage, one sentence each, e.g.
-    /// "3 chunks compressed with `brotli`, which sarex cannot decompress".
+    /// "2 private records (opcode 0x80 and above)".
     pub skipped: Vec<String>,
     /// Whether the visitor stopped the scan by returning `Break`.
     pub stopped_early: bool,
@@ -288,6 +291,7 @@ pub fn scan<'a, V: Visitor<'a>>(bytes: &'a [u8], visitor: &mut V) -> ReadOutcome
         outcome: ReadOutcome::default(),
         tally: Tally::default(),
         in_summary: false,
+        lost: None,
     };
     scanner.run();
     scanner.finish()
@@ -296,7 +300,6 @@ pub fn scan<'a, V: Visitor<'a>>(bytes: &'a [u8], visitor: &mut V) -> ReadOutcome
 /// Counts behind [`ReadOutcome::skipped`], turned into sentences at the end of a scan.
 #[derive(Default)]
 struct Tally {
-    unsupported_chunks: BTreeMap<String, u64>,
     unknown_channel_messages: BTreeMap<u16, u64>,
     private_records: u64,
     misplaced_records: BTreeMap<&'static str, u64>,
@@ -314,6 +317,18 @@ struct Scanner<'a, 'v, V> {
     tally: Tally,
     /// Past the data end record.
     in_summary: bool,
+    /// A chunk whose messages are lost (its compression has no decoder), waiting for the
+    /// message index records after it to count them.
+    lost: Option<LostChunk>,
+}
+
+/// A chunk whose messages could not be read.
+struct LostChunk {
+    offset: usize,
+    compression: String,
+    end: usize,
+    log_times: (u64, u64),
+    messages: u64,
 }
 
 /// Whether to go on after a record.
@@ -476,7 +491,26 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
     }
 
     /// A record outside chunks (other than a chunk or the footer).
+    /// Reports the lost chunk, if any, with the messages its index records counted.
+    fn settle_lost(&mut self) {
+        let Some(lost) = self.lost.take() else { return };
+        let count = match lost.messages {
+            0 => "its messages".to_owned(),
+            1 => "its 1 message".to_owned(),
+            n => format!("its {n} messages"),
+        };
+        let message = format!(
+            "chunk compressed with `{}`, which is not a compression sarex can read (lz4, zstd or \
+             none): {count} (log time {}..={} ns) are lost; reading resumed at byte {}",
+            lost.compression, lost.log_times.0, lost.log_times.1, lost.end
+        );
+        self.bad_record(lost.offset, message);
+    }
+
     fn record(&mut self, pos: usize, opcode: u8, body: &'a [u8]) -> Next {
+        if opcode != op::MESSAGE_INDEX {
+            self.settle_lost();
+        }
         let record = match parse(opcode, body) {
             Ok(record) => record,
             Err(error) => {
@@ -518,6 +552,11 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
                 entries: metadata.metadata,
             }),
             Record::DataEnd(_) => self.in_summary = true,
+            Record::MessageIndex(index) => {
+                if let Some(lost) = self.lost.as_mut() {
+                    lost.messages += index.records.len() as u64;
+                }
+            }
             other => return self.common(other),
         }
         Next::Continue
@@ -638,6 +677,7 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
     /// A chunk record: its header to the visitor, then (if wanted and possible) its records,
     /// decompressed and CRC-checked by mcap's sans-io reader.
     fn chunk(&mut self, pos: usize, record: &[u8]) -> Next {
+        self.settle_lost();
         let next_offset = pos + record.len();
         let header = match mcap::parse_record(op::CHUNK, &record[RECORD_PREFIX..]) {
             Ok(Record::Chunk { header, .. }) => header,
@@ -669,11 +709,13 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
             return Next::Continue;
         }
         if !supported {
-            *self
-                .tally
-                .unsupported_chunks
-                .entry(header.compression)
-                .or_default() += 1;
+            self.lost = Some(LostChunk {
+                offset: pos,
+                compression: header.compression,
+                end: next_offset,
+                log_times: (header.message_start_time, header.message_end_time),
+                messages: 0,
+            });
             return Next::Continue;
         }
         let largest = header.uncompressed_size.max(header.compressed_size);
@@ -746,14 +788,9 @@ impl<'a, V: Visitor<'a>> Scanner<'a, '_, V> {
     }
 
     fn finish(mut self) -> ReadOutcome {
+        self.settle_lost();
         let tally = std::mem::take(&mut self.tally);
         let skipped = &mut self.outcome.skipped;
-        for (compression, chunks) in tally.unsupported_chunks {
-            skipped.push(format!(
-                "{chunks} chunk{} compressed with `{compression}`, which sarex cannot decompress",
-                plural(chunks)
-            ));
-        }
         for (channel, messages) in tally.unknown_channel_messages {
             skipped.push(format!(
                 "{messages} message{} on channel id {channel}, which no channel record defines",

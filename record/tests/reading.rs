@@ -277,28 +277,31 @@ fn zstd_file_without_summary_is_counted_by_scanning() {
 }
 
 #[test]
-fn chunk_in_unknown_compression_is_skipped_and_the_others_are_read() {
+fn a_chunk_in_an_unknown_compression_is_reported_lost_and_the_others_are_read() {
     let info = inspect_testdata("brotli.mcap");
-    assert!(info.is_intact(), "unsupported compression is not damage: {info}");
     let compression: Vec<_> = info
         .compression
         .iter()
         .map(|c| (c.compression.as_str(), c.chunks, c.supported))
         .collect();
     assert_eq!(compression, [("brotli", 1, false), ("zstd", 2, true)]);
-    // The summary's statistics also count the brotli chunk's messages.
-    assert_eq!(info.counts_from, CountSource::Summary);
-    assert_eq!(info.messages, 30);
-    assert_eq!(info.channels[0].messages, 30);
-    assert_eq!(
-        info.skipped,
-        ["1 chunk compressed with `brotli`, which sarex cannot decompress"]
+    // Its messages are lost, and said to be: counted from the chunk's message index.
+    assert!(!info.is_intact(), "a lost chunk is not silent: {info}");
+    assert_eq!(info.bad_records.len(), 1, "{info}");
+    let lost = &info.bad_records[0];
+    assert!(
+        lost.message.contains("`brotli`") && lost.message.contains("its 10 messages"),
+        "{lost}"
     );
-    assert_eq!(info.notes, ["20 of the 30 messages are in chunks sarex can read"]);
+    assert!(info.skipped.is_empty(), "{:?}", info.skipped);
 
     let (messages, outcome) = all_messages(&testdata("brotli.mcap"));
-    assert!(outcome.is_intact());
-    assert_eq!(outcome.skipped, info.skipped);
+    assert_eq!(outcome.bad_records, info.bad_records);
+    let bytes = testdata("brotli.mcap");
+    assert_eq!(
+        &bytes[lost.offset as usize], &0x06,
+        "the offset is the chunk record's"
+    );
     let n: Vec<Vec<u8>> = messages.iter().map(|m| m.3.clone()).collect();
     let expected: Vec<Vec<u8>> = (0..10)
         .chain(20..30)
