@@ -312,11 +312,11 @@ pub struct ValuemapArgs {
     /// Target class.
     #[arg(long)]
     pub target: String,
-    /// Grid width in cells.
-    #[arg(long)]
+    /// Grid width in cells (1 to 4096).
+    #[arg(long, value_parser = grid_side)]
     pub width: usize,
-    /// Grid height in cells.
-    #[arg(long)]
+    /// Grid height in cells (1 to 4096).
+    #[arg(long, value_parser = grid_side)]
     pub height: usize,
     /// Cell side (m).
     #[arg(long)]
@@ -336,6 +336,32 @@ pub struct ValuemapArgs {
     /// Output file.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// The largest grid side `sarex valuemap` computes: 4096² cells of 8 bytes is 128 MiB.
+const MAX_GRID_SIDE: usize = 4096;
+
+/// The most worker threads `sarex solve` starts.
+const MAX_THREADS: usize = 256;
+
+fn bounded(text: &str, what: &str, max: usize) -> Result<usize, String> {
+    let n: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a whole number"))?;
+    if (1..=max).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("{what} must be 1 to {max}, got {n}"))
+    }
+}
+
+fn grid_side(text: &str) -> Result<usize, String> {
+    bounded(text, "a grid side", MAX_GRID_SIDE)
+}
+
+fn thread_count(text: &str) -> Result<usize, String> {
+    bounded(text, "the thread count", MAX_THREADS)
 }
 
 fn parse_origin(text: &str) -> Result<[f64; 2], String> {
@@ -362,8 +388,8 @@ pub struct SolveArgs {
     /// Output solution file.
     #[arg(long)]
     pub out: PathBuf,
-    /// Worker threads (default: all cores; 1 for single-threaded).
-    #[arg(long)]
+    /// Worker threads, 1 to 256 (default: all cores; 1 for single-threaded).
+    #[arg(long, value_parser = thread_count)]
     pub threads: Option<usize>,
     /// Most sweeps before giving up.
     #[arg(long, default_value_t = 100_000)]

@@ -112,3 +112,37 @@ fn an_mdp_with_a_short_reward_is_located_and_nothing_is_written() {
     let err = sarex_err(["solve", "--mdp", p(&mdp), "--out", p(&out)]);
     assert!(err.contains("typo.json:1:") && err.contains("gama"), "{err}");
 }
+
+/// Sizes and thread counts have stated limits, refused before anything is started or
+/// allocated: `--threads 5000` hung once thread creation failed, and a 100000-cell side
+/// aborted allocating 80 GB.
+#[test]
+fn thread_counts_and_grid_sides_beyond_their_limits_are_refused_up_front() {
+    let err = sarex_err(["solve", "--mdp", "x.json", "--out", "y.json", "--threads", "5000"]);
+    assert!(
+        err.contains("the thread count must be 1 to 256, got 5000"),
+        "{err}"
+    );
+    let err = sarex_err(["solve", "--mdp", "x.json", "--out", "y.json", "--threads", "0"]);
+    assert!(err.contains("must be 1 to 256, got 0"), "{err}");
+    let err = sarex_err([
+        "valuemap",
+        "--model",
+        "m.json",
+        "--detections",
+        "d.json",
+        "--target",
+        "cup",
+        "--width",
+        "100000",
+        "--height",
+        "100000",
+        "--resolution",
+        "0.1",
+        "--origin",
+        "0,0",
+        "--out",
+        "v.json",
+    ]);
+    assert!(err.contains("a grid side must be 1 to 4096, got 100000"), "{err}");
+}
