@@ -46,8 +46,24 @@ const MAX_NAME_LEN: usize = 48;
 /// Reads and validates the pipeline file at `path`.
 pub(crate) fn load(path: &Path) -> Result<Pipeline, Diagnostics> {
     let display = path.display().to_string();
-    match fs::read_to_string(path) {
-        Ok(text) => parse(&text, path),
+    match fs::read(path) {
+        Ok(bytes) => match String::from_utf8(bytes) {
+            Ok(text) => parse(&text, path),
+            Err(error) => {
+                // Located at the first byte that is not UTF-8 (in the text as far as it reads).
+                let at = error.utf8_error().valid_up_to();
+                let text = String::from_utf8_lossy(error.as_bytes()).into_owned();
+                let mut collector = Collector::new(&display, &text);
+                collector.report(
+                    ProblemKind::Syntax,
+                    at..at + 1,
+                    format!("the file is not UTF-8 text: byte {at} is not valid UTF-8"),
+                    "not UTF-8",
+                    Some("a pipeline file is TOML, which is UTF-8".to_owned()),
+                );
+                Err(collector.finish().expect("one problem was reported"))
+            }
+        },
         Err(error) => {
             let mut collector = Collector::new(&display, "");
             collector.report_file(ProblemKind::Io, format!("cannot read pipeline file: {error}"));

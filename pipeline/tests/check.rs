@@ -917,3 +917,21 @@ fn debug_delay_ms_is_a_stage_key_of_any_stage_checked_for_range_and_type() {
     assert_eq!(found.len(), 1, "{found:?}");
     assert!(found[0].to_string().contains("debug_delay_ms"), "{}", found[0]);
 }
+
+#[test]
+fn a_file_that_is_not_utf8_is_located_at_its_first_bad_byte() {
+    let dir = Dir::new();
+    let path = dir.write("p.toml", "");
+    std::fs::write(&path, b"[pipeline]\nname = \"x\xff\xfe\"\n").unwrap();
+    let diagnostics = sarex_pipeline::load(&path).unwrap_err();
+    let problems = diagnostics.problems();
+    assert_eq!(problems.len(), 1);
+    let problem = &problems[0];
+    assert_eq!(problem.kind(), ProblemKind::Syntax);
+    assert!(
+        problem.message().contains("byte 20 is not valid UTF-8"),
+        "{}",
+        problem.message()
+    );
+    assert_eq!(problem.location(), Some(Location { line: 2, column: 10 }));
+}
