@@ -81,8 +81,8 @@ pub use launch::{
 };
 pub use model::{
     DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,
-    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output, Pipeline, Restart, RestartPolicy,
-    Stage,
+    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES, Output, Pipeline, Restart,
+    RestartPolicy, Stage,
 };
 pub use outline::{StageOutline, outline};
 

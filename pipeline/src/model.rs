@@ -20,6 +20,8 @@ pub const DEFAULT_BACKOFF_MS: u64 = 200;
 pub const MAX_RESTARTS_LIMIT: u32 = 100;
 /// Longest delay between restarts: the backoff doubles up to this.
 pub const MAX_BACKOFF: Duration = Duration::from_secs(5);
+/// Most stages a pipeline may have: each is an OS process with its own iceoryx2 node.
+pub const MAX_STAGES: usize = 64;
 /// Largest input queue (samples buffered by the subscriber).
 pub const MAX_QUEUE: u32 = 256;
 /// Largest `debug_delay_ms` of a stage: 10 s.

@@ -18,8 +18,8 @@ use toml::de::{DeString, DeTable, DeValue};
 use crate::diagnostics::{Collector, Diagnostics, ProblemKind, suggestion};
 use crate::kinds::{self, KindSpec, ParamType};
 use crate::model::{
-    DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input, MAX_QUEUE, MAX_RESTARTS_LIMIT, Output,
-    Pipeline, Restart, RestartPolicy, Stage,
+    DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES,
+    Output, Pipeline, Restart, RestartPolicy, Stage,
 };
 
 type Key<'i> = Spanned<DeString<'i>>;
@@ -348,7 +348,21 @@ impl Validator {
 
     fn stages(&mut self, table: &DeTable<'_>, span: Range<usize>) -> Vec<Stage> {
         let mut raw = Vec::new();
-        for (key, value) in entries(table) {
+        let all = entries(table);
+        if all.len() > MAX_STAGES {
+            // Reported at the first stage past the limit; the rest are still checked.
+            self.c.report(
+                ProblemKind::OutOfRange,
+                all[MAX_STAGES].0.span(),
+                format!(
+                    "{} stages, more than a pipeline may have ({MAX_STAGES})",
+                    all.len()
+                ),
+                "one too many",
+                Some("each stage is an OS process with its own iceoryx2 node".to_owned()),
+            );
+        }
+        for (key, value) in all {
             let name = key.get_ref().as_ref();
             if !valid_name(name) {
                 self.c.report(

@@ -935,3 +935,29 @@ fn a_file_that_is_not_utf8_is_located_at_its_first_bad_byte() {
     );
     assert_eq!(problem.location(), Some(Location { line: 2, column: 10 }));
 }
+
+#[test]
+fn more_stages_than_the_limit_are_refused_at_the_first_one_past_it() {
+    let mut text = String::from("[pipeline]\nname = \"big\"\n");
+    for i in 0..=sarex_pipeline::MAX_STAGES {
+        text.push_str(&format!("[stages.s{i}]\nkind = \"semantic\"\n"));
+    }
+    let too_many: Vec<Problem> = problems(&text)
+        .into_iter()
+        .filter(|p| p.message().contains("more than a pipeline may have"))
+        .collect();
+    assert_eq!(too_many.len(), 1);
+    let line = 3 + 2 * sarex_pipeline::MAX_STAGES; // the header's 2 lines, 2 per stage before it
+    assert_eq!(too_many[0].location(), Some(Location { line, column: 9 }));
+    // At the limit, no such problem.
+    let at_limit: String = text
+        .lines()
+        .take(2 + 2 * sarex_pipeline::MAX_STAGES)
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(
+        problems(&at_limit)
+            .iter()
+            .all(|p| !p.message().contains("more than a pipeline"))
+    );
+}
