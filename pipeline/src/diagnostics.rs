@@ -191,7 +191,9 @@ impl Diagnostics {
     }
 
     /// Every problem rendered with a source excerpt and a label on its span (miette's
-    /// graphical handler), colours on or off, separated by blank lines.
+    /// graphical handler), colours on or off, separated by blank lines; past the first
+    /// [`EXCERPTS_SHOWN`], one line each (message and location), since each excerpt is found
+    /// by reading the file from its start.
     pub fn render(&self, colour: bool) -> String {
         let theme = if colour {
             GraphicalTheme::unicode()
@@ -203,12 +205,23 @@ impl Diagnostics {
             .with_context_lines(1)
             .with_wrap_lines(false);
         let mut out = String::new();
-        for problem in &self.problems {
+        for problem in self.problems.iter().take(EXCERPTS_SHOWN) {
             if handler.render_report(&mut out, problem).is_err() {
                 out.push_str(&problem.to_string());
                 out.push('\n');
             }
             out.push('\n');
+        }
+        let rest = &self.problems[self.problems.len().min(EXCERPTS_SHOWN)..];
+        if !rest.is_empty() {
+            out.push_str(&format!(
+                "{} more problem{}, without excerpts:\n",
+                rest.len(),
+                if rest.len() == 1 { "" } else { "s" }
+            ));
+            for problem in rest {
+                out.push_str(&format!("  {problem}\n"));
+            }
         }
         out
     }
@@ -233,6 +246,9 @@ impl Diagnostic for Diagnostics {
         Some(Box::new(self.problems.iter().map(|p| p as &dyn Diagnostic)))
     }
 }
+
+/// Problems [`Diagnostics::render`] shows with a source excerpt; the rest get a line each.
+pub const EXCERPTS_SHOWN: usize = 50;
 
 /// Collects problems for one file, turning byte spans into locations.
 pub(crate) struct Collector {

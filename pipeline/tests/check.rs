@@ -961,3 +961,34 @@ fn more_stages_than_the_limit_are_refused_at_the_first_one_past_it() {
             .all(|p| !p.message().contains("more than a pipeline"))
     );
 }
+
+#[test]
+fn past_fifty_problems_each_gets_one_line_with_its_location() {
+    let mut text =
+        String::from("[pipeline]\nname = \"x\"\n[stages.s]\nkind = \"semantic\"\n[stages.s.params]\n");
+    for i in 0..120 {
+        text.push_str(&format!("bogus_{i} = 1\n"));
+    }
+    let dir = Dir::new();
+    let diagnostics = load_text(&dir, &text).unwrap_err();
+    let unknown = diagnostics
+        .problems()
+        .iter()
+        .filter(|p| p.message().starts_with("unknown key"))
+        .count();
+    assert_eq!(unknown, 120);
+    let rendered = diagnostics.render(false);
+    let excerpts = rendered.matches("╭─[").count();
+    assert_eq!(excerpts, sarex_pipeline::diagnostics::EXCERPTS_SHOWN);
+    let rest = diagnostics.len() - excerpts;
+    assert!(
+        rendered.contains(&format!("{rest} more problems, without excerpts:")),
+        "{rendered}"
+    );
+    // The last key is on line 5 + 120, each line naming its place.
+    assert!(
+        rendered.contains("unknown key `bogus_119` in [stages.s.params] at "),
+        "{rendered}"
+    );
+    assert!(rendered.contains(":125:1"), "{rendered}");
+}
