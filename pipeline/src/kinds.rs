@@ -193,6 +193,26 @@ const NON_NEGATIVE: FloatRange = FloatRange {
     max_open: true,
 };
 /// [0, 1]
+/// A map cell's side (m): from 1 cm (a 512² map is then 5 m across) to 1 m (the generator's
+/// furniture is 1 m × 0.6 m, at least 2 cells).
+const CELL_SIDE_M: FloatRange = FloatRange {
+    min: 0.01,
+    min_open: false,
+    max: 1.0,
+    max_open: false,
+};
+
+/// A depth range (m): depth frames carry millimetres as `u16`, so at most 65.535 m.
+const DEPTH_RANGE_M: FloatRange = FloatRange {
+    min: 0.0,
+    min_open: true,
+    max: 65.535,
+    max_open: false,
+};
+
+/// The smallest world side (cells) the household generator builds rooms in.
+const MIN_WORLD_SIDE: i64 = 16;
+
 const PROBABILITY: FloatRange = FloatRange {
     min: 0.0,
     min_open: false,
@@ -250,19 +270,19 @@ pub const KINDS: &[KindSpec] = &[
             p(
                 "fov_deg",
                 float(FloatRange {
-                    min: 0.0,
-                    min_open: true,
+                    min: 1.0,
+                    min_open: false,
                     max: 180.0,
                     max_open: true,
                 }),
             ),
-            p("max_range_m", float(POSITIVE)),
+            p("max_range_m", float(DEPTH_RANGE_M)),
             p("depth_noise_m", float(NON_NEGATIVE)),
             p("label_confusion", float(PROBABILITY)),
             p("slip", float(PROBABILITY)),
-            p("world_width", int(1, MAX_MAP_SIDE as i64)),
-            p("world_height", int(1, MAX_MAP_SIDE as i64)),
-            p("resolution_m", float(POSITIVE)),
+            p("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
+            p("world_height", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
+            p("resolution_m", float(CELL_SIDE_M)),
             p("drop_probability", float(PROBABILITY)),
             p("recording", ParamType::Path { must_exist: false }),
             p("replay_rate", float(NON_NEGATIVE)),
@@ -391,9 +411,9 @@ pub const KINDS: &[KindSpec] = &[
             ),
             p("slip", float(PROBABILITY)),
             p("epsilon", float(POSITIVE)),
-            p("world_width", int(16, MAX_MAP_SIDE as i64)),
-            p("world_height", int(16, MAX_MAP_SIDE as i64)),
-            p("resolution_m", float(POSITIVE)),
+            p("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
+            p("world_height", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
+            p("resolution_m", float(CELL_SIDE_M)),
             p("drop_probability", float(PROBABILITY)),
         ],
         required_unless: &[("weights", "method", &["greedy", "frontier", "random", "oracle"])],

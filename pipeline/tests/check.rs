@@ -992,3 +992,38 @@ fn past_fifty_problems_each_gets_one_line_with_its_location() {
     );
     assert!(rendered.contains(":125:1"), "{rendered}");
 }
+
+/// What the simulator cannot run is refused by `check` (and so by `--set`), not accepted and
+/// then refused or stalled in the stage: a world under 16 cells, a cell side outside
+/// 1 cm..1 m, a depth range past what `u16` millimetres hold, a field of view under 1°.
+#[test]
+fn sensor_values_the_simulator_cannot_run_are_refused() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    for (line, bad) in [
+        ("world_width = 64", "world_width = 1"),
+        ("resolution_m = 0.125", "resolution_m = 1e308"),
+        ("resolution_m = 0.125", "resolution_m = 5e-324"),
+        ("max_range_m = 6.0", "max_range_m = 1e308"),
+        ("fov_deg = 70.0", "fov_deg = 5e-324"),
+    ] {
+        assert!(text.contains(line), "{line}");
+        let edited = text.replacen(line, bad, 1);
+        let dir = file
+            .parent()
+            .unwrap()
+            .join(format!("_range_test_{}.toml", std::process::id()));
+        std::fs::write(&dir, &edited).unwrap();
+        let result = sarex_pipeline::load(&dir);
+        let _ = std::fs::remove_file(&dir);
+        let problems = result.expect_err(bad);
+        let key = bad.split(' ').next().unwrap();
+        assert!(
+            problems
+                .problems()
+                .iter()
+                .any(|p| p.kind() == ProblemKind::OutOfRange && p.message().contains(key)),
+            "{bad}: {problems}"
+        );
+    }
+}
