@@ -168,23 +168,36 @@ pub fn policy_weights(setup: &Setup, weights: &[f64]) -> sarex_policy_stage::Wei
     }
 }
 
+/// Where and how the learner's policy is run to estimate its feature expectations: the
+/// households (seeds), the step budget and the discount γ.
+#[derive(Debug, Clone)]
+pub struct Rollouts {
+    /// The households, normally the demonstrations' own.
+    pub seeds: Range<u64>,
+    /// Step budget per episode.
+    pub max_steps: u64,
+    /// Discount γ.
+    pub gamma: f64,
+}
+
 /// μ of the policy `setup` runs with `weights` (its method's greedy step on R = ωᵀφ), the
-/// mean over `seeds` of Σ_t γ^t φ_t(s_t).
+/// mean over the rollouts' seeds of Σ_t γ^t φ_t(s_t).
 pub fn feature_expectations(
     setup: &Setup,
     weights: &[f64],
-    seeds: Range<u64>,
-    max_steps: u64,
-    gamma: f64,
+    rollouts: &Rollouts,
 ) -> Result<Vec<f64>, EpisodeError> {
     let mut learner = setup.clone();
     learner.policy.method = sarex_policy_stage::Method::Lfd;
     learner.weights = Some(policy_weights(setup, weights));
     let names = feature_names(setup);
-    Ok(mean(
-        &record(&learner, seeds, max_steps, gamma)?.expectations,
-        names.len(),
-    ))
+    let recorded = record(
+        &learner,
+        rollouts.seeds.clone(),
+        rollouts.max_steps,
+        rollouts.gamma,
+    )?;
+    Ok(mean(&recorded.expectations, names.len()))
 }
 
 /// What the projection method or max-ent IRL learned: the weights, and ‖μ_E − μ(ω)‖ of every
@@ -211,27 +224,25 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// The projection method (Abbeel & Ng 2004, §3.1): ω_i = μ_E − μ̄_{i−1}, μ_i the policy's
-/// feature expectations under ω_i ([`feature_expectations`] on `seeds`, the demonstrations'
-/// households), and μ̄_i the projection of μ_E onto the line through μ̄_{i−1} and μ_i.
+/// feature expectations under ω_i ([`feature_expectations`] on the rollouts' households, normally
+/// the demonstrations'), and μ̄_i the projection of μ_E onto the line through μ̄_{i−1} and μ_i.
 /// Starts from μ̄_0 = μ of the uniform weights, runs `iterations` candidates and keeps the one
 /// whose μ came closest to μ_E.
 pub fn learn_projection(
     setup: &Setup,
     demos: &TaskDemos,
-    seeds: Range<u64>,
-    max_steps: u64,
-    gamma: f64,
+    rollouts: &Rollouts,
     iterations: usize,
 ) -> Result<Matched, EpisodeError> {
     let n = demos.names.len();
     let expert = mean(&demos.expectations, n);
     let uniform = vec![1.0 / n as f64; n];
-    let mut bar = feature_expectations(setup, &uniform, seeds.clone(), max_steps, gamma)?;
+    let mut bar = feature_expectations(setup, &uniform, rollouts)?;
     let mut best = (distance(&expert, &bar), uniform);
     let mut distances = vec![best.0];
     for _ in 0..iterations {
         let w: Vec<f64> = unit(&expert.iter().zip(&bar).map(|(e, b)| e - b).collect::<Vec<_>>());
-        let mu = feature_expectations(setup, &w, seeds.clone(), max_steps, gamma)?;
+        let mu = feature_expectations(setup, &w, rollouts)?;
         let d = distance(&expert, &mu);
         distances.push(d);
         if d < best.0 {
@@ -266,9 +277,7 @@ pub fn learn_projection(
 pub fn learn_maxent(
     setup: &Setup,
     demos: &TaskDemos,
-    seeds: Range<u64>,
-    max_steps: u64,
-    gamma: f64,
+    rollouts: &Rollouts,
     iterations: usize,
     rate: f64,
 ) -> Result<Matched, EpisodeError> {
@@ -278,7 +287,7 @@ pub fn learn_maxent(
     let mut best = (f64::INFINITY, w.clone());
     let mut distances = Vec::new();
     for i in 0..=iterations {
-        let mu = feature_expectations(setup, &w, seeds.clone(), max_steps, gamma)?;
+        let mu = feature_expectations(setup, &w, rollouts)?;
         let d = distance(&expert, &mu);
         distances.push(d);
         if d < best.0 {
@@ -318,8 +327,13 @@ mod tests {
         .unwrap();
         assert_eq!(demos.expectations.len(), 2);
         let setup = Setup::from_pipeline(&path, &[]).unwrap();
-        let projection = learn_projection(&setup, &demos, 10_000..10_002, 10, 0.95, 2).unwrap();
-        let maxent = learn_maxent(&setup, &demos, 10_000..10_002, 10, 0.95, 2, 0.5).unwrap();
+        let rollouts = Rollouts {
+            seeds: 10_000..10_002,
+            max_steps: 10,
+            gamma: 0.95,
+        };
+        let projection = learn_projection(&setup, &demos, &rollouts, 2).unwrap();
+        let maxent = learn_maxent(&setup, &demos, &rollouts, 2, 0.5).unwrap();
         for m in [&projection, &maxent] {
             assert_eq!(m.distances.len(), 3);
             assert_eq!(m.weights.len(), demos.names.len());
@@ -327,7 +341,7 @@ mod tests {
         }
         // The kept weights reproduce the smallest distance.
         let expert_mu = mean(&demos.expectations, demos.names.len());
-        let mu = feature_expectations(&setup, &projection.weights, 10_000..10_002, 10, 0.95).unwrap();
+        let mu = feature_expectations(&setup, &projection.weights, &rollouts).unwrap();
         let best = projection.distances.iter().copied().fold(f64::INFINITY, f64::min);
         assert!((distance(&expert_mu, &mu) - best).abs() < 1e-9);
         // The layout the policy stage takes: K values, the exploration weight, the clearances.

@@ -92,25 +92,15 @@ pub fn explore(args: &LearnExploreArgs) -> anyhow::Result<()> {
     } else {
         // The learner's policy runs on the households of the demonstrations.
         let learner_setup = sarex_eval::episode::Setup::from_pipeline(&args.pipeline, &[])?;
+        let rollouts = sarex_eval::demos::Rollouts {
+            seeds,
+            max_steps: args.max_steps,
+            gamma: args.gamma,
+        };
         let matched = if args.method == "projection" {
-            sarex_eval::demos::learn_projection(
-                &learner_setup,
-                &demos,
-                seeds,
-                args.max_steps,
-                args.gamma,
-                args.iterations,
-            )?
+            sarex_eval::demos::learn_projection(&learner_setup, &demos, &rollouts, args.iterations)?
         } else {
-            sarex_eval::demos::learn_maxent(
-                &learner_setup,
-                &demos,
-                seeds,
-                args.max_steps,
-                args.gamma,
-                args.iterations,
-                args.rate,
-            )?
+            sarex_eval::demos::learn_maxent(&learner_setup, &demos, &rollouts, args.iterations, args.rate)?
         };
         serde_json::json!({
             "method": args.method,

@@ -267,7 +267,9 @@ impl Looks {
             .collect()
     }
 
-    /// m(s) = Π (1 − p_d(s)) over the looks at s (1 for a cell never looked at).
+    /// m(s) = Π (1 − p_d(s)) over the looks at s (1 for a cell never looked at), as
+    /// [`Looks::observe`] kept it. With bins the probabilities are per class: this stays 1
+    /// everywhere, and [`Looks::miss_with`] gives the product.
     pub fn miss(&self) -> &[f64] {
         &self.miss
     }
