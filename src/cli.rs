@@ -783,14 +783,15 @@ pub struct RecordArgs {
     pub recording: RecordingArgs,
 }
 
-/// `sarex stage KIND`: the arguments the launcher gives every stage process.
+/// `sarex stage KIND --config FILE`: what the launcher runs for every built-in stage.
 #[derive(Debug, Args)]
 pub struct StageCommand {
     /// The stage kind (sensor-bridge, segmentation-adapter, semantic, valuemap, policy).
     pub kind: String,
-    /// The launch contract's arguments.
-    #[command(flatten)]
-    pub args: sarex_pipeline::stage::StageArgs,
+    /// The stage's configuration, as `sarex run` writes it: `<run-dir>/config/<stage>.json`
+    /// (kept with `sarex run --run-dir DIR`, to start one stage again by hand).
+    #[arg(long)]
+    pub config: PathBuf,
 }
 
 /// `sarex info`

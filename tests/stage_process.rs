@@ -35,13 +35,19 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
     std::fs::create_dir_all(&run_dir).unwrap();
     let prefix = format!("sxs{}_", std::process::id());
     let _cleanup = Cleanup(prefix.clone());
-    let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/default.toml");
+    // The configuration the launcher would hand the default pipeline's semantic stage.
+    let pipeline =
+        sarex_pipeline::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/default.toml")).unwrap();
+    let place = sarex_pipeline::RunPlace {
+        prefix: prefix.clone(),
+        run_dir: run_dir.clone(),
+        seed: 1,
+        max_steps: 300,
+    };
+    let configs = sarex_pipeline::resolve::write_stage_configs(&pipeline, &place).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_sarex"))
-        .args(["stage", "semantic", "--stage", "semantic", "--prefix", &prefix])
-        .arg("--pipeline")
-        .arg(&pipeline)
-        .arg("--run-dir")
-        .arg(&run_dir)
+        .args(["stage", "semantic", "--config"])
+        .arg(&configs[2])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

@@ -19,7 +19,7 @@ fn main() {
         let (stage, key) = k.split_once('.').unwrap();
         let stage: &'static str = Box::leak(stage.to_string().into_boxed_str());
         let key: &'static str = Box::leak(key.to_string().into_boxed_str());
-        over.push((stage, key, sarex_pipeline::launch::parse_toml_value(v)));
+        over.push((stage, key, sarex_pipeline::parse_toml_value(v)));
     }
     let setup =
         sarex_eval::episode::Setup::from_pipeline(std::path::Path::new("pipelines/default.toml"), &over)

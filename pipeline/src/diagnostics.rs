@@ -314,10 +314,20 @@ impl Collector {
 
     /// Records a problem that concerns the file as a whole (it could not be read).
     pub(crate) fn report_file(&mut self, kind: ProblemKind, message: impl Into<String>) {
+        self.report_whole(kind, message, None);
+    }
+
+    /// Records a problem with no place in the text, with a hint.
+    pub(crate) fn report_whole(
+        &mut self,
+        kind: ProblemKind,
+        message: impl Into<String>,
+        hint: Option<String>,
+    ) {
         self.problems.push(Problem {
             kind,
             message: message.into(),
-            hint: None,
+            hint,
             label: String::new(),
             span: None,
             location: None,

@@ -2,11 +2,13 @@
 //!
 //! [`launch()`] does, in order:
 //!
-//! 1. chooses a unique iceoryx2 prefix ([`unique_prefix`]) and a run directory (a new
-//!    temporary one, removed at the end, unless [`LaunchOptions::run_dir`] is given);
+//! 1. applies and checks the overrides ([`crate::Pipeline::with_overrides`]), chooses a
+//!    unique iceoryx2 prefix ([`unique_prefix`]) and a run directory (a new temporary one,
+//!    removed at the end, unless [`LaunchOptions::run_dir`] is given), and writes each
+//!    stage's resolved configuration into it ([`crate::resolve`]);
 //! 2. removes the iceoryx2 resources of dead processes ([`clean_stale_resources`]);
 //! 3. starts every stage, in file order, as a child process in its own process group, with no
-//!    shell and stdin closed (see the crate docs for the command line); each line a child
+//!    shell and stdin closed, as `PROGRAM --config <run-dir>/config/<stage>.json`; each line a child
 //!    writes to stdout or stderr is printed to the same stream prefixed `[stage] `. The
 //!    source starts last, once every other stage has published stats (so its ports exist),
 //!    or after [`LaunchOptions::source_wait`];
@@ -56,6 +58,8 @@ pub use ipc::{
 pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
 
 use crate::model::{Pipeline, RestartPolicy};
+use crate::overrides::ParamOverride;
+use crate::resolve::{RunPlace, write_stage_configs};
 pub use stats::StatsMonitor;
 
 /// How long a process must have run for its next restart to count as the first of a new
@@ -129,70 +133,6 @@ pub struct Progress {
     pub label: String,
 }
 
-/// One parameter of one stage set from outside the pipeline file: the stage gets it as
-/// `--set key=value` (a TOML value) and its parameters take it over the file's.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ParamOverride {
-    /// The stage's name.
-    pub stage: String,
-    /// The parameter.
-    pub key: String,
-    /// Its value.
-    pub value: toml::Value,
-}
-
-impl ParamOverride {
-    /// Parses `stage.key=value`; a value that is not valid TOML is taken as a string.
-    pub fn parse(text: &str) -> Result<ParamOverride, String> {
-        let (path, value) = text
-            .split_once('=')
-            .ok_or_else(|| format!("`{text}`: expected stage.key=value"))?;
-        let (stage, key) = path
-            .trim()
-            .split_once('.')
-            .filter(|(s, k)| !s.is_empty() && !k.is_empty())
-            .ok_or_else(|| format!("`{text}`: expected stage.key=value"))?;
-        Ok(ParamOverride {
-            stage: stage.to_owned(),
-            key: key.to_owned(),
-            value: parse_toml_value(value.trim()),
-        })
-    }
-
-    /// Checks the override names a stage of `pipeline` and, for a built-in kind, one of its
-    /// parameters, with a value the same checks accept as in the file (type, range, allowed
-    /// values, an existing file); the value becomes the one the stage receives (a relative
-    /// path resolved against the pipeline file's directory, as the file's own).
-    pub fn check(&mut self, pipeline: &Pipeline) -> Result<(), String> {
-        let stage = pipeline
-            .stage(&self.stage)
-            .ok_or_else(|| format!("--set {}.{}: no stage `{}`", self.stage, self.key, self.stage))?;
-        let Some(spec) = stage.spec else {
-            return Ok(());
-        };
-        match crate::validate::check_param(spec, &self.stage, &self.key, &self.value, pipeline.dir()) {
-            Ok(Some(value)) => {
-                self.value = value;
-                Ok(())
-            }
-            Ok(None) => Err(format!(
-                "--set {}.{}: a `{}` stage has no parameter `{}`",
-                self.stage, self.key, spec.name, self.key
-            )),
-            Err(diagnostics) => Err(diagnostics.render(false)),
-        }
-    }
-}
-
-/// `text` as a TOML value (`3`, `true`, `"x"`, `[1, 2]`), or as a string when it is none.
-pub fn parse_toml_value(text: &str) -> toml::Value {
-    format!("v = {text}")
-        .parse::<toml::Table>()
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(text.to_owned()))
-}
-
 impl LaunchOptions {
     /// Options with the file's budgets, a temporary run directory, the live status, a 3 s
     /// grace period and no signal handling.
@@ -217,6 +157,9 @@ impl LaunchOptions {
 /// Why [`launch`] could not run the pipeline at all.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
+    /// A `--set` override is refused (as the same value in the file would be).
+    #[error("{0}")]
+    Override(String),
     /// The run directory could not be created.
     #[error("cannot create the run directory {}: {source}", path.display())]
     RunDir {
@@ -588,6 +531,12 @@ pub fn launch_with(
     hooks: &mut dyn RunHooks,
 ) -> Result<RunReport, LaunchError> {
     let started = Instant::now();
+    // (the one place the overrides are applied: every stage, the manifest and the hooks see
+    // the resolved pipeline)
+    let resolved = pipeline
+        .with_overrides(&options.overrides)
+        .map_err(|d| LaunchError::Override(d.render(false)))?;
+    let pipeline = &resolved;
     let wall_time = match options.wall_time {
         Some(limit) => limit,
         None => Duration::try_from_secs_f64(pipeline.wall_time_s)
@@ -614,6 +563,16 @@ pub fn launch_with(
     for stage in &pipeline.stages {
         let _ = std::fs::remove_file(summary_path(&run_dir, &stage.name));
     }
+    let place = RunPlace {
+        prefix: prefix.clone(),
+        run_dir: run_dir.clone(),
+        seed,
+        max_steps,
+    };
+    let configs = write_stage_configs(pipeline, &place).map_err(|source| LaunchError::RunDir {
+        path: run_dir.clone(),
+        source,
+    })?;
 
     let out = Output::new(options.status, pipeline, options.progress.as_ref());
     let stale = clean_stale_resources();
@@ -644,13 +603,6 @@ pub fn launch_with(
         }
     };
 
-    let args = StageArgs {
-        pipeline: pipeline.path.clone(),
-        prefix: prefix.clone(),
-        run_dir: run_dir.clone(),
-        seed,
-        max_steps,
-    };
     let manifest = RunManifest::new(pipeline, &prefix, &run_dir, seed);
     if let Err(e) = manifest.publish() {
         out.note(&format!(
@@ -663,7 +615,7 @@ pub fn launch_with(
         remove_prefixed_entries(&prefix);
         return Err(LaunchError::Hook(e));
     }
-    let mut children = Children::new(pipeline, options, &args);
+    let mut children = Children::new(pipeline, options, &configs);
     // (a limit too far away to represent is no limit)
     let deadline = started
         .checked_add(wall_time)
@@ -929,15 +881,6 @@ impl Drop for TempDir {
     }
 }
 
-/// The arguments every stage gets.
-struct StageArgs {
-    pipeline: PathBuf,
-    prefix: String,
-    run_dir: PathBuf,
-    seed: u64,
-    max_steps: u64,
-}
-
 /// One stage's process and bookkeeping.
 struct Slot {
     index: usize,
@@ -1012,11 +955,14 @@ struct Children {
 }
 
 impl Children {
-    fn new(pipeline: &Pipeline, options: &LaunchOptions, args: &StageArgs) -> Self {
+    /// The slots of `pipeline`'s stages, not yet started: each runs as
+    /// `PROGRAM --config FILE` with its file of `configs` (in stage order).
+    fn new(pipeline: &Pipeline, options: &LaunchOptions, configs: &[PathBuf]) -> Self {
         let slots = pipeline
             .stages
             .iter()
-            .map(|stage| {
+            .zip(configs)
+            .map(|(stage, config)| {
                 let mut argv: Vec<OsString> = Vec::new();
                 let program = match &stage.binary {
                     Some(binary) => binary.clone(),
@@ -1026,33 +972,7 @@ impl Children {
                         options.stage_exe.clone()
                     }
                 };
-                argv.extend([
-                    "--pipeline".into(),
-                    args.pipeline.clone().into(),
-                    "--stage".into(),
-                    stage.name.clone().into(),
-                    "--index".into(),
-                    stage.index.to_string().into(),
-                    "--prefix".into(),
-                    args.prefix.clone().into(),
-                    "--run-dir".into(),
-                    args.run_dir.clone().into(),
-                    "--seed".into(),
-                    args.seed.to_string().into(),
-                    "--max-steps".into(),
-                    args.max_steps.to_string().into(),
-                ]);
-                if stage.busy_poll {
-                    argv.push("--busy-poll".into());
-                }
-                if stage.debug_delay_ms > 0 {
-                    argv.push("--debug-delay-ms".into());
-                    argv.push(stage.debug_delay_ms.to_string().into());
-                }
-                for o in options.overrides.iter().filter(|o| o.stage == stage.name) {
-                    argv.push("--set".into());
-                    argv.push(format!("{}={}", o.key, o.value).into());
-                }
+                argv.extend(["--config".into(), config.clone().into()]);
                 Slot::new(stage.index, stage.name.clone(), program, argv, stage.restart)
             })
             .collect();
@@ -1382,49 +1302,6 @@ pub fn summary_path(run_dir: &Path, stage: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// `--set` gets the checks of the file: range, allowed values, an existing file; the value
-    /// the stage gets is the file's conversion of it.
-    #[test]
-    fn an_override_is_checked_as_the_file_s_value_would_be() {
-        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml");
-        let pipeline = crate::load(&file).unwrap();
-        let check = |text: &str| {
-            let mut o = ParamOverride::parse(text).unwrap();
-            o.check(&pipeline).map(|()| o.value)
-        };
-        let refused = check("policy.gamma=1.5").unwrap_err();
-        assert!(
-            refused.contains("out of range") && refused.contains("--set policy.gamma"),
-            "{refused}"
-        );
-        assert_eq!(check("policy.gamma=0.9"), Ok(toml::Value::Float(0.9)));
-        // An integer where a float is asked for becomes a float, as in the file.
-        assert_eq!(check("sensor.slip=0"), Ok(toml::Value::Float(0.0)));
-        let refused = check("policy.method=greedyy").unwrap_err();
-        assert!(refused.contains("did you mean `greedy`"), "{refused}");
-        assert_eq!(
-            check("policy.method=greedy"),
-            Ok(toml::Value::String("greedy".into()))
-        );
-        assert!(check("policy.epsilon=\"x\"").unwrap_err().contains("epsilon"));
-        // A path must exist, relative to the pipeline file, and reaches the stage resolved.
-        assert!(
-            check("policy.weights=\"models/nosuch.json\"")
-                .unwrap_err()
-                .contains("does not exist")
-        );
-        let resolved = check("policy.weights=\"models/weights-maxent.json\"").unwrap();
-        let resolved = PathBuf::from(resolved.as_str().unwrap());
-        assert!(resolved.is_absolute() && resolved.ends_with("pipelines/models/weights-maxent.json"));
-        // Unknown stages and keys, as before.
-        assert!(check("nosuch.gamma=0.5").unwrap_err().contains("no stage"));
-        assert!(
-            check("policy.gama=0.5")
-                .unwrap_err()
-                .contains("no parameter `gama`")
-        );
-    }
 
     fn slot(index: usize, program: &str, args: &[&str]) -> Slot {
         Slot::new(

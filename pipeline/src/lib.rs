@@ -56,12 +56,11 @@
 //!
 //! ## Running
 //!
-//! [`launch()`] starts every stage as a child process in its own process group: a built-in
-//! kind runs `<sarex> stage <kind> ARGS`, a `binary` runs `<binary> ARGS`, where ARGS are
-//! `--pipeline <abs file> --stage <name> --index <i> --prefix <iceoryx2 prefix> --run-dir <dir>
-//! --seed <s> --max-steps <n>`, plus `--busy-poll` and `--debug-delay-ms <n>` when the file sets
-//! them. A stage reads its own section with [`load`] and
-//! [`Pipeline::stage`], and builds its iceoryx2 config with [`launch::iceoryx_config`].
+//! [`launch()`] applies the command line's overrides, writes each stage's resolved
+//! configuration to `<run-dir>/config/<stage>.json` ([`resolve`]) and starts every stage as
+//! a child process in its own process group: a built-in kind runs
+//! `<sarex> stage <kind> --config FILE`, a `binary` runs `<binary> --config FILE`. A stage
+//! reads nothing else ([`sarex_stage_runtime::process`]).
 //! See the [`launch`](mod@launch) module for supervision, stopping and cleanup.
 
 pub mod diagnostics;
@@ -69,15 +68,16 @@ pub mod kinds;
 pub mod launch;
 mod model;
 mod outline;
-pub mod stage;
+mod overrides;
+pub mod resolve;
 mod validate;
 
 use std::path::Path;
 
 pub use diagnostics::{Diagnostics, Location, Problem, ProblemKind};
 pub use launch::{
-    LaunchError, LaunchOptions, NoHooks, Outcome, ParamOverride, Progress, RunHooks, RunManifest, RunReport,
-    StageReport, StageState, StatsMonitor, StatusMode, find_running, launch, launch_with, running_pipelines,
+    LaunchError, LaunchOptions, NoHooks, Outcome, Progress, RunHooks, RunManifest, RunReport, StageReport,
+    StageState, StatsMonitor, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{
     DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,
@@ -85,6 +85,8 @@ pub use model::{
     RestartPolicy, Stage,
 };
 pub use outline::{StageOutline, outline};
+pub use overrides::{ParamOverride, parse_toml_value};
+pub use resolve::RunPlace;
 
 /// Reads and validates the pipeline file at `path`: the typed pipeline, or every problem
 /// found, each located (`file:line:column`, as `path` is written) at the key or value.

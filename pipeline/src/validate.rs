@@ -118,37 +118,64 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Pipeline, Diagnostics> {
     }
 }
 
-/// A stage as read from its table, before the connections between stages are checked.
-/// Checks `value` for parameter `key` of a stage `stage` of kind `spec` with the checks the
-/// same value in the pipeline file gets (type, range, allowed values, a path that must
-/// exist), as given on the command line: the diagnostics point into `key = value` of
+/// Checks `value` for parameter `key` of stage `stage` of `pipeline` with the checks the same
+/// value in the pipeline file gets: the stage must exist, its kind must have the parameter
+/// (a custom stage's parameters are free-form), and the value must pass the parameter's
+/// checks (type, range, allowed values, a path that must exist), with the file's hints. As
+/// given on the command line, the diagnostics point into `key = value` of
 /// `--set stage.key=value`. Returns the value as the stage receives it (a float for an
-/// integer where a float is asked for, a path resolved against `dir`). `Ok(None)` when the
-/// kind has no such parameter (reported by the caller).
-pub(crate) fn check_param(
-    spec: &'static KindSpec,
+/// integer where a float is asked for, a path resolved against the file's directory).
+pub(crate) fn check_override(
+    pipeline: &Pipeline,
     stage: &str,
     key: &str,
     value: &toml::Value,
-    dir: &Path,
-) -> Result<Option<toml::Value>, Diagnostics> {
-    let Some(param) = spec.param(key) else {
-        return Ok(None);
-    };
+) -> Result<toml::Value, Diagnostics> {
     let place = format!("--set {stage}.{key}");
-    let text = format!("{key} = {value}");
+    let bare = !key.is_empty()
+        && key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    let text = match bare {
+        true => format!("{key} = {value}"),
+        false => format!("{} = {value}", toml::Value::String(key.to_owned())),
+    };
     let mut v = Validator {
         c: Collector::new(&place, &text),
-        dir: dir.to_path_buf(),
+        dir: pipeline.dir().to_path_buf(),
         complete: true,
     };
     let (root, _) = DeTable::parse_recoverable(&text);
-    let converted = root
-        .get_ref()
-        .get(key)
-        .and_then(|val| v.param(key, param.ty, &place, val));
+    let Some((found_key, found)) = entries(root.get_ref()).into_iter().next() else {
+        v.c.report_file(ProblemKind::Syntax, format!("{place}: not a TOML value"));
+        return Err(v.c.finish().expect("a problem was reported"));
+    };
+    // (the file's own words for the place: the messages are the file's, the "file" is --set)
+    let params_place = format!("[stages.{stage}.params]");
+    let Some(target) = pipeline.stage(stage) else {
+        let names: Vec<&str> = pipeline.stages.iter().map(|s| s.name.as_str()).collect();
+        let hint = suggestion(stage, names.iter().copied())
+            .unwrap_or_else(|| format!("stages: {}", quoted_list(&names)));
+        v.c.report_whole(
+            ProblemKind::UnknownStage,
+            format!("{place}: no stage `{stage}`"),
+            Some(hint),
+        );
+        return Err(v.c.finish().expect("a problem was reported"));
+    };
+    let converted = match target.spec {
+        None => Some(value.clone()),
+        Some(spec) => match spec.param(key) {
+            None => {
+                let known: Vec<&str> = spec.params.iter().map(|p| p.name).collect();
+                v.unknown_key(found_key, &params_place, &known);
+                None
+            }
+            Some(param) => v.param(key, param.ty, &params_place, found),
+        },
+    };
     match (v.c.has_problems(), converted) {
-        (false, Some(value)) => Ok(Some(value)),
+        (false, Some(value)) => Ok(value),
         _ => {
             if !v.c.has_problems() {
                 v.c.report_file(ProblemKind::Syntax, format!("{place}: not a TOML value"));
@@ -158,6 +185,7 @@ pub(crate) fn check_param(
     }
 }
 
+/// A stage as read from its table, before the connections between stages are checked.
 struct RawStage {
     name: String,
     table_span: Range<usize>,

@@ -12,12 +12,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use sarex_pipeline::{ParamOverride, RunHooks, RunManifest, RunReport, StageOutline};
+use sarex_pipeline::{RunHooks, RunManifest, RunReport, StageOutline};
 use sarex_profile::{Profiler, ProfilerConfig, Report};
 use sarex_record::codec::{MESSAGE_ENCODING, decode_header};
 use sarex_record::read::{Channel, DamageKind, read_attachments_and_metadata, read_messages};
 use sarex_record::tap::Taps;
 use sarex_sensor_bridge::bridge::{Clock, Params as SensorParams};
+use sarex_stage_runtime::process::StageLaunch;
 
 use crate::cli::{ProfileArgs, RunProfileArgs};
 
@@ -64,16 +65,20 @@ pub(crate) fn check_plot_path(path: &Path) -> anyhow::Result<()> {
 
 /// The frame period (ns) of the first sensor-bridge stage with the realtime clock, with its
 /// rate in Hz; `None` for a lockstep sensor (frames wait for actions: no period to meet).
-fn realtime_period(stages: &[StageOutline]) -> Option<(u64, f64)> {
-    let sensor = stages.iter().find(|s| s.kind.as_deref() == Some(SENSOR_KIND))?;
+/// `stages` are (kind, params) pairs.
+fn realtime_period<'a>(mut stages: impl Iterator<Item = (&'a str, &'a toml::Table)>) -> Option<(u64, f64)> {
+    let (_, sensor) = stages.find(|(kind, _)| *kind == SENSOR_KIND)?;
     // (the stage's own parameter type, so an omitted rate_hz takes the stage's default)
-    let params: SensorParams = sensor.params.clone().try_into().ok()?;
+    let params: SensorParams = sensor.clone().try_into().ok()?;
     (params.clock == Clock::Realtime && params.rate_hz > 0.0)
         .then(|| ((1e9 / params.rate_hz).round() as u64, params.rate_hz))
 }
 
 /// The deadline: the one asked for, else a realtime sensor's period (said on stderr).
-fn choose_deadline(asked_ns: Option<u64>, stages: &[StageOutline]) -> Option<u64> {
+fn choose_deadline<'a>(
+    asked_ns: Option<u64>,
+    stages: impl Iterator<Item = (&'a str, &'a toml::Table)>,
+) -> Option<u64> {
     if asked_ns.is_some() {
         return asked_ns;
     }
@@ -85,21 +90,17 @@ fn choose_deadline(asked_ns: Option<u64>, stages: &[StageOutline]) -> Option<u64
     Some(period_ns)
 }
 
-/// The profiler's configuration for a run described by `manifest`, whose stages got
-/// `overrides` over the file's parameters (so that `--set sensor.rate_hz=60` moves the default
-/// deadline with the rate).
-fn manifest_config(
-    manifest: &RunManifest,
-    deadline_ns: Option<u64>,
-    overrides: &[ParamOverride],
-) -> ProfilerConfig {
-    // (the pipeline file only for the sensor's clock: a file that no longer parses just
-    // means no default deadline)
-    let mut stages = std::fs::read_to_string(&manifest.pipeline_path)
-        .ok()
-        .and_then(|text| sarex_pipeline::outline(&text).ok())
-        .unwrap_or_default();
-    apply_overrides(&mut stages, overrides);
+/// The (kind, params) of each stage as its configuration file has them.
+fn handed(stages: &[StageLaunch]) -> impl Iterator<Item = (&str, &toml::Table)> {
+    stages.iter().map(|s| (s.kind.as_str(), &s.config.params))
+}
+
+/// The profiler's configuration for a run described by `manifest`. The default deadline
+/// comes from the configuration the run handed its sensor, so that `--set sensor.rate_hz=60`
+/// moves it with the rate.
+fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> ProfilerConfig {
+    // (a configuration that cannot be read just means no default deadline)
+    let stages = sarex_pipeline::resolve::read_stage_configs(&manifest.run_dir, &manifest.stages);
     ProfilerConfig {
         stage_names: manifest.stages.clone(),
         end_to_end_topics: manifest
@@ -108,18 +109,8 @@ fn manifest_config(
             .filter(|t| t.type_name == ACTION_TYPE)
             .map(|t| t.topic.clone())
             .collect(),
-        deadline_ns: choose_deadline(deadline_ns, &stages),
+        deadline_ns: choose_deadline(deadline_ns, handed(&stages)),
         ..ProfilerConfig::default()
-    }
-}
-
-/// Sets each override's parameter in its stage's outline (as the launcher gives it to the
-/// stage); an override naming no stage of the outline changes nothing.
-fn apply_overrides(stages: &mut [StageOutline], overrides: &[ParamOverride]) {
-    for o in overrides {
-        if let Some(stage) = stages.iter_mut().find(|s| s.name == o.stage) {
-            stage.params.insert(o.key.clone(), o.value.clone());
-        }
     }
 }
 
@@ -320,7 +311,7 @@ fn live(args: &ProfileArgs, deadline_ns: Option<u64>) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
     // Installs iceoryx2's SIGINT/SIGTERM handler, which records Ctrl-C for the loop below.
     let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
-    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns, &[]), true)?;
+    let live = LiveProfile::start(&manifest, manifest_config(&manifest, deadline_ns), true)?;
     eprintln!(
         "profiling {} topics of `{}` (run {}); Ctrl-C to stop",
         manifest.topics.len(),
@@ -436,7 +427,12 @@ fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyho
     let mut profiler = Profiler::new(ProfilerConfig {
         stage_names,
         end_to_end_topics: survey.action_topics.into_iter().collect(),
-        deadline_ns: choose_deadline(deadline_ns, &stages),
+        deadline_ns: choose_deadline(
+            deadline_ns,
+            stages
+                .iter()
+                .filter_map(|s| Some((s.kind.as_deref()?, &s.params))),
+        ),
         // A file is read in log-time order, but nothing needs bounding here: remember every
         // hop, so that no amount of reordering in the file makes one stale.
         dedup_window_ns: None,
@@ -498,8 +494,6 @@ fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyho
 /// stage starts, stops after the last has exited.
 pub struct ProfileHook<'a> {
     args: &'a RunProfileArgs,
-    /// The run's parameter overrides (for the default deadline).
-    overrides: Vec<ParamOverride>,
     live: Option<LiveProfile>,
     /// The profiler, once the run is over (or why profiling failed).
     profiler: Option<anyhow::Result<Profiler>>,
@@ -513,17 +507,9 @@ impl<'a> ProfileHook<'a> {
         }
         Ok(ProfileHook {
             args,
-            overrides: Vec::new(),
             live: None,
             profiler: None,
         })
-    }
-
-    /// The hook for a run whose stages get `overrides` (`sarex run --set`): a realtime
-    /// sensor's `rate_hz` set there gives the default deadline instead of the file's.
-    pub fn with_overrides(mut self, overrides: Vec<ParamOverride>) -> Self {
-        self.overrides = overrides;
-        self
     }
 
     /// After the run: the report, with the stages' own input drops added (see
@@ -561,7 +547,7 @@ impl<'a> ProfileHook<'a> {
 
 impl RunHooks for ProfileHook<'_> {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
-        let config = manifest_config(run, None, &self.overrides);
+        let config = manifest_config(run, None);
         let live = LiveProfile::start(run, config, false).map_err(|e| format!("{e:#}"))?;
         self.live = Some(live);
         Ok(())
@@ -603,34 +589,54 @@ impl RunHooks for Hooks<'_> {
 mod tests {
     use super::*;
 
-    fn sensor(rate_hz: f64) -> Vec<StageOutline> {
-        let text = format!(
-            "[stages.sensor]\nkind = \"sensor-bridge\"\n[stages.sensor.params]\nclock = \"realtime\"\nrate_hz = {rate_hz:?}\n[stages.policy]\nkind = \"policy\"\n"
-        );
-        sarex_pipeline::outline(&text).expect("an outline")
+    use sarex_pipeline::{ParamOverride, RunPlace};
+
+    /// The configurations a run of `pipelines/realtime.toml` (a 30 Hz realtime sensor) hands
+    /// its stages, with `sets` over the file's parameters.
+    fn run(sets: &[&str]) -> Vec<StageLaunch> {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
+        let pipeline = sarex_pipeline::load(file).expect("the bundled pipeline");
+        let sets: Vec<ParamOverride> = sets
+            .iter()
+            .map(|s| ParamOverride::parse(s).expect("an override"))
+            .collect();
+        let pipeline = pipeline.with_overrides(&sets).expect("accepted overrides");
+        let dir = tempfile::tempdir().expect("a directory");
+        let place = RunPlace {
+            prefix: "sxp_".into(),
+            run_dir: dir.path().to_path_buf(),
+            seed: 0,
+            max_steps: 1,
+        };
+        sarex_pipeline::resolve::write_stage_configs(&pipeline, &place).expect("written");
+        let names: Vec<String> = pipeline.stages.iter().map(|s| s.name.clone()).collect();
+        sarex_pipeline::resolve::read_stage_configs(dir.path(), &names)
     }
 
     #[test]
     fn a_rate_override_moves_the_realtime_deadline() {
-        let mut stages = sensor(30.0);
-        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(33_333_333));
-        let set = ParamOverride::parse("sensor.rate_hz=120.0").expect("an override");
-        apply_overrides(&mut stages, &[set]);
-        assert_eq!(realtime_period(&stages), Some((8_333_333, 120.0)));
+        assert_eq!(
+            realtime_period(handed(&run(&[]))).map(|(ns, _)| ns),
+            Some(33_333_333)
+        );
+        assert_eq!(
+            realtime_period(handed(&run(&["sensor.rate_hz=120.0"]))),
+            Some((8_333_333, 120.0))
+        );
         // (`--set sensor.rate_hz=60`: a TOML integer)
-        let set = ParamOverride::parse("sensor.rate_hz=60").expect("an override");
-        apply_overrides(&mut stages, &[set]);
-        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(16_666_667));
+        let stages = run(&["sensor.rate_hz=60"]);
+        assert_eq!(
+            realtime_period(handed(&stages)).map(|(ns, _)| ns),
+            Some(16_666_667)
+        );
     }
 
     #[test]
-    fn an_override_of_another_stage_or_parameter_leaves_the_deadline() {
-        let mut stages = sensor(30.0);
-        let sets = [
-            ParamOverride::parse("policy.method=\"greedy\"").expect("an override"),
-            ParamOverride::parse("nosuch.rate_hz=5.0").expect("an override"),
-        ];
-        apply_overrides(&mut stages, &sets);
-        assert_eq!(realtime_period(&stages).map(|(ns, _)| ns), Some(33_333_333));
+    fn an_override_of_another_parameter_leaves_the_deadline() {
+        let stages = run(&["policy.method=\"random\"", "sensor.slip=0.2"]);
+        assert_eq!(
+            realtime_period(handed(&stages)).map(|(ns, _)| ns),
+            Some(33_333_333)
+        );
     }
 }

@@ -54,16 +54,17 @@ pub fn run_loaded(
     options.overrides = overrides;
     options.progress = progress;
     for set in &args.control.set {
-        let mut o = sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?;
-        o.check(pipeline).map_err(anyhow::Error::msg)?;
-        options.overrides.push(o);
+        // (checked by the launcher, with the file's checks)
+        options
+            .overrides
+            .push(sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?);
     }
     let mut record = args
         .record
         .as_ref()
         .map(|path| RecordHook::new(&args.recording, path));
     let mut profile = match args.profiling.enabled() {
-        true => Some(ProfileHook::new(&args.profiling)?.with_overrides(options.overrides.clone())),
+        true => Some(ProfileHook::new(&args.profiling)?),
         false => None,
     };
     let mut plot = args.plot.as_deref().map(|out| {

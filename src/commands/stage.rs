@@ -1,22 +1,18 @@
-//! `sarex stage KIND ...`: the entry point of every built-in stage process. The launcher
-//! starts one of these per stage of a pipeline file; each is its own OS process.
+//! `sarex stage KIND --config FILE`: the entry point of every built-in stage process. The
+//! launcher starts one of these per stage of a pipeline file, each its own OS process, with
+//! the configuration it wrote for the stage (see `sarex_stage_runtime::process`).
 
 use crate::cli::StageCommand;
 
-/// Reads the stage's section of the pipeline file and runs the stage of `args.kind`.
+/// Runs the built-in stage of `args.kind` with the configuration in `args.config`.
 pub fn run(args: &StageCommand) -> anyhow::Result<()> {
-    let config =
-        sarex_pipeline::stage::config(&args.args, Some(&args.kind)).map_err(|e| anyhow::anyhow!(e))?;
-    // The pipeline's parallelism is its processes: a stage's own rayon workers would spin on
-    // the cores the other stages need.
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(1).build_global();
-    let result = match args.kind.as_str() {
-        "sensor-bridge" => sarex_sensor_bridge::bridge::run(config),
-        "segmentation-adapter" => sarex_seg_adapter::run(config),
-        "semantic" => sarex_semantic_stage::run(config),
-        "valuemap" => sarex_valuemap_stage::run(config),
-        "policy" => sarex_policy_stage::run(config),
+    let stage: sarex_stage_runtime::process::StageMain = match args.kind.as_str() {
+        "sensor-bridge" => sarex_sensor_bridge::bridge::run,
+        "segmentation-adapter" => sarex_seg_adapter::run,
+        "semantic" => sarex_semantic_stage::run,
+        "valuemap" => sarex_valuemap_stage::run,
+        "policy" => sarex_policy_stage::run,
         other => anyhow::bail!("`{other}` is not a built-in stage kind"),
     };
-    result.map_err(|e| anyhow::anyhow!("stage `{}`: {e}", args.args.stage))
+    sarex_stage_runtime::process::run(&args.kind, &args.config, stage).map_err(anyhow::Error::msg)
 }

@@ -1,8 +1,8 @@
 //! `sarex-fake-stage`: a stand-in for a stage process, for testing the supervisor without real
 //! stages. Not part of a pipeline a user runs.
 //!
-//! It takes the stage arguments the launcher passes (`--pipeline P --stage S --run-dir D ...`)
-//! and does what `<directory of P>/<S>.fake.toml` says (every key optional):
+//! It takes the configuration file the launcher hands a stage (`--config FILE`) and does what
+//! `<directory of the pipeline file>/<S>.fake.toml` says (every key optional):
 //!
 //! ```toml
 //! crash_runs = 1         # the first N starts (counted in the run dir) exit early with crash_code
@@ -24,7 +24,7 @@
 //! ignored) it writes its summary and exits with status 0.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -32,40 +32,31 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::{Node, NodeBuilder, ServiceName, SignalHandlingMode, ipc};
 use iceoryx2_bb_posix::signal::SignalHandler;
 use sarex_ipc_types::{SampleHeader, StageStats};
+use sarex_stage_runtime::process::StageLaunch;
 
 struct Args {
-    pipeline: PathBuf,
+    /// The directory of the pipeline file.
+    dir: PathBuf,
     stage: String,
     run_dir: PathBuf,
     index: u32,
     prefix: String,
 }
 
+/// `--config FILE`, as a real stage: the fake reads the same file.
 fn parse_args() -> Result<Args, String> {
-    let mut pipeline = None;
-    let mut stage = None;
-    let mut run_dir = None;
-    let mut index = 0;
-    let mut prefix = None;
-    let mut args = std::env::args().skip(1);
-    while let Some(flag) = args.next() {
-        let value = args.next().ok_or_else(|| format!("{flag} needs a value"))?;
-        match flag.as_str() {
-            "--pipeline" => pipeline = Some(PathBuf::from(value)),
-            "--stage" => stage = Some(value),
-            "--run-dir" => run_dir = Some(PathBuf::from(value)),
-            "--index" => index = value.parse().map_err(|_| "bad --index")?,
-            "--prefix" => prefix = Some(value),
-            "--seed" | "--max-steps" => {}
-            other => return Err(format!("unknown argument {other}")),
-        }
-    }
+    let mut args = std::env::args_os().skip(1);
+    let path = match (args.next(), args.next()) {
+        (Some(flag), Some(path)) if flag == "--config" => PathBuf::from(path),
+        _ => return Err("usage: --config FILE".into()),
+    };
+    let config = StageLaunch::read(&path)?.config;
     Ok(Args {
-        pipeline: pipeline.ok_or("missing --pipeline")?,
-        stage: stage.ok_or("missing --stage")?,
-        run_dir: run_dir.ok_or("missing --run-dir")?,
-        index,
-        prefix: prefix.ok_or("missing --prefix")?,
+        dir: config.base_dir,
+        stage: config.name,
+        run_dir: config.run_dir,
+        index: config.index,
+        prefix: config.prefix,
     })
 }
 
@@ -85,8 +76,7 @@ fn int(behaviour: &toml::Table, key: &str) -> Option<i64> {
 
 fn run() -> Result<u8, String> {
     let args = parse_args()?;
-    let dir = args.pipeline.parent().unwrap_or(Path::new("."));
-    let behaviour_path = dir.join(format!("{}.fake.toml", args.stage));
+    let behaviour_path = args.dir.join(format!("{}.fake.toml", args.stage));
     let behaviour: toml::Table = match std::fs::read_to_string(&behaviour_path) {
         Ok(text) => text
             .parse()

@@ -303,7 +303,7 @@ fn trial(
         profile_json: None,
         profile_plot: None,
     };
-    let mut hook = ProfileHook::new(&args)?.with_overrides(options.overrides.clone());
+    let mut hook = ProfileHook::new(&args)?;
     let run = sarex_pipeline::launch_with(pipeline, &options, &mut hook)?;
     anyhow::ensure!(run.outcome.is_success(), "the run ended: {}", run.outcome);
     anyhow::ensure!(

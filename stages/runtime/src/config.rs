@@ -4,9 +4,10 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 
 /// Where one input comes from.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct InputSpec {
     /// The publish-subscribe service, `"stage.output"`.
     pub service: String,
@@ -14,8 +15,10 @@ pub struct InputSpec {
     pub queue: usize,
 }
 
-/// A stage's identity and settings.
-#[derive(Debug, Clone, PartialEq)]
+/// A stage's identity and settings: everything a stage process is told, resolved by the
+/// launcher (the file's section with the command line's overrides applied and checked) and
+/// handed over as a file ([`crate::process`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StageConfig {
     /// Stage name in the pipeline file.
     pub name: String,

@@ -2,6 +2,8 @@
 //!
 //! Every pipeline stage is its own process built on this crate:
 //!
+//! - [`process`]: a stage process's whole `main` (`PROGRAM --config FILE`) and the file the
+//!   launcher hands it;
 //! - [`StageConfig`]: who the stage is (name, index in the pipeline file), its parameters, where
 //!   its inputs come from, the run's iceoryx2 prefix and run directory;
 //! - [`Runtime`]: the iceoryx2 node under the run's prefix, the stage's counters, its `stats`
@@ -23,6 +25,7 @@
 mod cleanup;
 mod config;
 mod ports;
+pub mod process;
 mod runtime;
 mod stats;
 
