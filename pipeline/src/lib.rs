@@ -30,7 +30,9 @@
 //! ```
 //!
 //! Unknown keys are errors at every level (with a did-you-mean suggestion). The built-in
-//! kinds, their inputs, outputs and parameters are in [`kinds::KINDS`]:
+//! kinds are listed in [`kinds::KINDS`]; each declares its ports and parameters once, in its
+//! stage's crate (`stages/<crate>/src/kind.rs`), and opens its ports through the same
+//! constants (a test checks this table against the declarations):
 //!
 //! | kind | inputs (optional ones in parentheses) | outputs |
 //! |---|---|---|

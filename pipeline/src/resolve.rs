@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use sarex_stage_runtime::process::StageLaunch;
-use sarex_stage_runtime::{InputSpec, StageConfig};
+use sarex_stage_runtime::{InputSource, StageConfig};
 
 use crate::model::{Pipeline, Stage};
 
@@ -32,7 +32,7 @@ pub struct RunPlace {
 /// Stage `stage` of `pipeline` as its process receives it in the run `run`.
 pub fn stage_launch(pipeline: &Pipeline, stage: &Stage, run: &RunPlace) -> StageLaunch {
     let inputs = stage.inputs.iter().map(|input| {
-        let spec = InputSpec {
+        let spec = InputSource {
             service: input.service_name(),
             queue: input.queue.map_or(DEFAULT_QUEUE, |q| q as usize),
         };

@@ -20,6 +20,8 @@
 //! weight of that role for the extra ones, and an exploration function the file has no weight
 //! for gets 0.
 
+pub mod kind;
+
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -31,10 +33,9 @@ use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Threads, ValueIteration};
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
 use sarex_ipc_types::{
-    ActionCommand, BasisMaps, MAX_TARGETS, NO_ACTION, RobotPose, STATUS_DONE, STATUS_IDLE, STATUS_MOVING,
-    ValueGrid,
+    BasisMaps, MAX_TARGETS, NO_ACTION, RobotPose, STATUS_DONE, STATUS_IDLE, STATUS_MOVING, ValueGrid,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
 /// How the action is chosen.
@@ -616,10 +617,10 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         policy = policy.with_truth(truth);
     }
     let mut rt = Runtime::new(config)?;
-    let mut basis_in = Input::<BasisMaps>::open(&mut rt, "basis")?;
-    let mut pose_in = Input::<RobotPose>::open(&mut rt, "pose")?;
-    let mut out = Output::<ActionCommand>::create(&mut rt, "action")?;
-    let mut values_out = Output::<ValueGrid>::create(&mut rt, "values")?;
+    let mut basis_in = kind::BASIS.open(&mut rt)?;
+    let mut pose_in = kind::POSE.open(&mut rt)?;
+    let mut out = kind::ACTION.create(&mut rt)?;
+    let mut values_out = kind::VALUES.create(&mut rt)?;
     let mut poses: VecDeque<(u64, RobotPose)> = VecDeque::new();
     let mut pending = None;
     let mut decisions = 0u64;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 /// Where one input comes from.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct InputSpec {
+pub struct InputSource {
     /// The publish-subscribe service, `"stage.output"`.
     pub service: String,
     /// Subscriber queue depth (samples); older samples are dropped (and counted) past it.
@@ -27,7 +27,7 @@ pub struct StageConfig {
     /// The stage's `[stages.NAME.params]` table.
     pub params: toml::Table,
     /// Input name → source.
-    pub inputs: BTreeMap<String, InputSpec>,
+    pub inputs: BTreeMap<String, InputSource>,
     /// The run's iceoryx2 prefix: keeps two pipelines on one machine apart.
     pub prefix: String,
     /// Directory for the stage's summary file.
@@ -89,7 +89,7 @@ impl StageConfig {
     pub fn with_input(mut self, name: &str, service: &str, queue: usize) -> StageConfig {
         self.inputs.insert(
             name.to_owned(),
-            InputSpec {
+            InputSource {
                 service: service.to_owned(),
                 queue,
             },

@@ -4,6 +4,7 @@
 //!
 //! - [`process`]: a stage process's whole `main` (`PROGRAM --config FILE`) and the file the
 //!   launcher hands it;
+//! - [`kind`]: a stage kind's contract (typed ports, parameters), declared in the stage's crate;
 //! - [`StageConfig`]: who the stage is (name, index in the pipeline file), its parameters, where
 //!   its inputs come from, the run's iceoryx2 prefix and run directory;
 //! - [`Runtime`]: the iceoryx2 node under the run's prefix, the stage's counters, its `stats`
@@ -24,13 +25,14 @@
 
 mod cleanup;
 mod config;
+pub mod kind;
 mod ports;
 pub mod process;
 mod runtime;
 mod stats;
 
 pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, walk};
-pub use config::{ConfigError, InputSpec, StageConfig};
+pub use config::{ConfigError, InputSource, StageConfig};
 pub use ports::{
     Input, Loaned, Output, Received, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
     topic_services,

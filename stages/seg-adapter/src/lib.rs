@@ -14,13 +14,14 @@
 //! in the map frame x = x_r + forward·cos ψ + right·sin ψ, y = y_r + forward·sin ψ − right·cos ψ,
 //! z = h − down.
 
+pub mod kind;
+
 use std::time::Duration;
 
 use sarex_ipc_types::{
-    CapacityError, DepthFrame, Detection, Detections, MAX_CLASSES, MAX_DETECTIONS, NO_CLASS,
-    SegmentationFrame,
+    CapacityError, DepthFrame, Detection, MAX_CLASSES, MAX_DETECTIONS, NO_CLASS, SegmentationFrame,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
 /// The stage's parameters (`[stages.NAME.params]`).
@@ -126,9 +127,9 @@ pub fn detect(
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     let mut rt = Runtime::new(config)?;
-    let mut depth_in = Input::<DepthFrame>::open(&mut rt, "depth")?;
-    let mut seg_in = Input::<SegmentationFrame>::open(&mut rt, "segmentation")?;
-    let mut out = Output::<Detections>::create(&mut rt, "detections")?;
+    let mut depth_in = kind::DEPTH.open(&mut rt)?;
+    let mut seg_in = kind::SEGMENTATION.open(&mut rt)?;
+    let mut out = kind::DETECTIONS.create(&mut rt)?;
     let mut depth = None;
     let mut segmentation = None;
     rt.run(Duration::from_millis(100), |rt| {

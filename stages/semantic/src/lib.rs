@@ -12,15 +12,16 @@
 //! is detected with confidence ≥ tau; the episode succeeds when every target is found
 //! (method.md §5). The frame of each finding goes into the state and the summary.
 
+pub mod kind;
+
 use std::path::Path;
 use std::time::Duration;
 
 use sarex_core::semantics::SemanticModel;
 use sarex_ipc_types::{
-    CapacityError, Detection, Detections, MAX_CLASSES, MAX_CONCEPTS, MAX_TARGETS, SemanticState,
-    validate_capacity,
+    CapacityError, Detection, MAX_CLASSES, MAX_CONCEPTS, MAX_TARGETS, SemanticState, validate_capacity,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
 /// Classes that must have been seen before the targets are fixed.
@@ -187,8 +188,8 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let model = load_model(&config.resolve(&params.model))?;
     let mut fusion = Fusion::new(model, params.tau, params.targets)?;
     let mut rt = Runtime::new(config)?;
-    let mut input = Input::<Detections>::open(&mut rt, "detections")?;
-    let mut out = Output::<SemanticState>::create(&mut rt, "state")?;
+    let mut input = kind::DETECTIONS.open(&mut rt)?;
+    let mut out = kind::STATE.create(&mut rt)?;
     let m = fusion.model().objects.len();
     rt.run(Duration::from_millis(100), |rt| {
         while let Some(sample) = input.receive_checked(rt, |d| d.validate_classes(m))? {

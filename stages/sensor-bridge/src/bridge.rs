@@ -29,7 +29,7 @@ use sarex_ipc_types::{
     OccupancyMap, RobotPose, STATUS_DONE, STATUS_MOVING, SegmentationFrame, TruthFurniture, TruthObject,
     WorldTruth, validate_capacity,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
+use sarex_stage_runtime::{Flow, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
 use serde::Deserialize;
 
 use crate::sim::{Camera, CameraSpec, FrameMut, Noise, Pose, SimWorld};
@@ -365,13 +365,13 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut sim = Simulation::new(&params, config.seed).map_err(RuntimeError::Stage)?;
     let max_steps = config.max_steps;
     let mut rt = Runtime::new(config)?;
-    let mut action_in = Input::<ActionCommand>::open_optional(&mut rt, "action")?;
+    let mut action_in = crate::kind::ACTION.open_optional(&mut rt)?;
     let mut outputs = Outputs {
-        depth: Output::create(&mut rt, "depth")?,
-        segmentation: Output::create(&mut rt, "segmentation")?,
-        pose: Output::create(&mut rt, "pose")?,
-        map: Output::create(&mut rt, "map")?,
-        truth: Output::create(&mut rt, "truth")?,
+        depth: crate::kind::DEPTH.create(&mut rt)?,
+        segmentation: crate::kind::SEGMENTATION.create(&mut rt)?,
+        pose: crate::kind::POSE.create(&mut rt)?,
+        map: crate::kind::MAP.create(&mut rt)?,
+        truth: crate::kind::TRUTH.create(&mut rt)?,
     };
     let start = sim.robot_pose();
     let mut frame = 0u64;

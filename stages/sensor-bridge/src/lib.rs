@@ -9,5 +9,6 @@
 #![forbid(unsafe_code)]
 
 pub mod bridge;
+pub mod kind;
 pub mod replay;
 pub mod sim;

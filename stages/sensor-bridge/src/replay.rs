@@ -24,12 +24,10 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use sarex_ipc_types::{
-    ActionCommand, DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame, WorldTruth,
-};
+use sarex_ipc_types::{DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame, WorldTruth};
 use sarex_record::codec::Recordable;
 use sarex_record::player::{Frame, PlayOptions, Player};
-use sarex_stage_runtime::{Flow, Input, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Runtime, RuntimeError, StageConfig};
 
 use crate::bridge::Params;
 
@@ -66,7 +64,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
     }
     let rate = params.replay_rate;
     let mut rt = Runtime::new(config)?;
-    let mut action_in = Input::<ActionCommand>::open_optional(&mut rt, "action")?;
+    let mut action_in = crate::kind::ACTION.open_optional(&mut rt)?;
     let outputs = [
         ("depth", DepthFrame::TYPE_NAME),
         ("segmentation", SegmentationFrame::TYPE_NAME),

@@ -16,6 +16,8 @@
 //! view (a fixed grid of depth pixels back-projected to 3-D, "3d" metric, the arg-max of
 //! eq. 3.6).
 
+pub mod kind;
+
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -27,9 +29,9 @@ use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
 use sarex_ipc_types::{
     BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS,
-    OccupancyMap, SemanticState, TargetEstimate, TargetEstimates, validate_capacity,
+    OccupancyMap, SemanticState, TargetEstimate, validate_capacity,
 };
-use sarex_stage_runtime::{Flow, Input, Output, Received, Runtime, RuntimeError, StageConfig};
+use sarex_stage_runtime::{Flow, Received, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
 
 /// The stage's parameters.
@@ -774,11 +776,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let detector = load_detector(&config, &params)?;
     let mut mapper = ValueMapper::new(model, params, detector)?;
     let mut rt = Runtime::new(config)?;
-    let mut state_in = Input::<SemanticState>::open(&mut rt, "state")?;
-    let mut map_in = Input::<OccupancyMap>::open(&mut rt, "map")?;
-    let mut depth_in = Input::<DepthFrame>::open_optional(&mut rt, "depth")?;
-    let mut basis_out = Output::<BasisMaps>::create(&mut rt, "basis")?;
-    let mut targets_out = Output::<TargetEstimates>::create(&mut rt, "targets")?;
+    let mut state_in = kind::STATE.open(&mut rt)?;
+    let mut map_in = kind::MAP.open(&mut rt)?;
+    let mut depth_in = kind::DEPTH.open_optional(&mut rt)?;
+    let mut basis_out = kind::BASIS.create(&mut rt)?;
+    let mut targets_out = kind::TARGETS.create(&mut rt)?;
     let mut map = None;
     // The newest few depth frames: a state's field-of-view estimate uses the depth of its own
     // frame (a newer one may have arrived while the state was being made).
