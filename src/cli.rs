@@ -240,13 +240,19 @@ impl std::fmt::Display for Method {
 }
 
 impl Method {
+    /// The learner of the library.
+    pub fn learner(self) -> sarex_core::irl::Learner {
+        use sarex_core::irl::Learner;
+        match self {
+            Method::Lfd => Learner::Lfd,
+            Method::Projection => Learner::Projection,
+            Method::Maxent => Learner::Maxent,
+        }
+    }
+
     /// The name used on the command line and in weights files.
     pub fn name(self) -> &'static str {
-        match self {
-            Method::Lfd => "lfd",
-            Method::Projection => "projection",
-            Method::Maxent => "maxent",
-        }
+        self.learner().name()
     }
 }
 
@@ -722,6 +728,17 @@ pub struct RecordingArgs {
     /// bincode ones, as `sarex export` would add them.
     #[arg(long)]
     pub foxglove: bool,
+}
+
+impl RecordingArgs {
+    /// What the recorder is asked to record.
+    pub fn choice(&self) -> sarex_attach::RecordingChoice {
+        sarex_attach::RecordingChoice {
+            topics: self.topics.clone(),
+            no_compression: self.no_compression,
+            foxglove: self.foxglove,
+        }
+    }
 }
 
 /// `sarex play`

@@ -637,6 +637,103 @@ pub fn evaluate(
     })
 }
 
+/// The three reward learners, by name: what `sarex learn reward --method` and the
+/// comparisons (`sarex eval irl`, `sarex bench`, `sarex demo`) choose between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Learner {
+    /// LfD-IRL, the seed's algorithm 1 ([`LfdIrl`]).
+    Lfd,
+    /// Abbeel & Ng 2004, the projection method ([`Projection`]).
+    Projection,
+    /// Ziebart et al. 2008, maximum-entropy IRL ([`MaxEnt`]).
+    Maxent,
+}
+
+impl Learner {
+    /// Every learner, in the order the comparisons list them.
+    pub const ALL: [Learner; 3] = [Learner::Lfd, Learner::Projection, Learner::Maxent];
+
+    /// The name used on the command line and in weights files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Learner::Lfd => "lfd",
+            Learner::Projection => "projection",
+            Learner::Maxent => "maxent",
+        }
+    }
+
+    /// Learns ω from `demos` with this learner, `settings` over its defaults, and the MDP's
+    /// discount for LfD-IRL.
+    pub fn learn(
+        self,
+        settings: &LearnerSettings,
+        mdp: &GridMdp,
+        basis: &Basis,
+        demos: &[Demonstration],
+    ) -> Result<Learned, LearnError> {
+        match self {
+            Learner::Lfd => LfdIrl {
+                gamma: mdp.gamma(),
+                alpha0: settings.alpha0,
+                steps: settings.steps,
+                ..LfdIrl::default()
+            }
+            .learn(mdp, basis, demos),
+            Learner::Projection => Projection {
+                max_iterations: settings.iterations,
+                ..Projection::default()
+            }
+            .learn(mdp, basis, demos),
+            Learner::Maxent => MaxEnt {
+                iterations: settings.iterations,
+                ..MaxEnt::default()
+            }
+            .learn(mdp, basis, demos),
+        }
+    }
+
+    /// [`Learner::learn`], with the wall time it took in seconds (learning only).
+    pub fn learn_timed(
+        self,
+        settings: &LearnerSettings,
+        mdp: &GridMdp,
+        basis: &Basis,
+        demos: &[Demonstration],
+    ) -> Result<(Learned, f64), LearnError> {
+        let started = std::time::Instant::now();
+        let learned = self.learn(settings, mdp, basis, demos)?;
+        Ok((learned, started.elapsed().as_secs_f64()))
+    }
+}
+
+impl std::fmt::Display for Learner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+/// The learner settings a caller may change; the rest are each learner's defaults.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnerSettings {
+    /// LfD-IRL: initial step size.
+    pub alpha0: f64,
+    /// LfD-IRL: gradient steps per demonstration.
+    pub steps: usize,
+    /// Projection and max-ent: most iterations (one MDP solve each).
+    pub iterations: usize,
+}
+
+impl Default for LearnerSettings {
+    fn default() -> Self {
+        let lfd = LfdIrl::default();
+        LearnerSettings {
+            alpha0: lfd.alpha0,
+            steps: lfd.steps,
+            iterations: Projection::default().max_iterations,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

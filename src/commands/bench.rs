@@ -288,10 +288,9 @@ fn irl(repeats: usize) -> anyhow::Result<()> {
         let mut times = [vec![], vec![], vec![]];
         let mut solves = [0; 3];
         for _ in 0..repeats {
-            for (k, method) in super::eval::METHODS.iter().enumerate() {
-                let (learned, seconds) = super::eval::run_learner(
-                    *method,
-                    &super::eval::LearnerSettings::default(),
+            for (k, method) in sarex_core::irl::Learner::ALL.iter().enumerate() {
+                let (learned, seconds) = method.learn_timed(
+                    &sarex_core::irl::LearnerSettings::default(),
                     &problem.mdp,
                     &problem.basis,
                     &demos,

@@ -27,8 +27,8 @@ use sarex_record::recorder::{RecordOptions, Recorder, SETTLE};
 use sarex_record::write::{Compression, Provenance, Topic};
 use sarex_stage_runtime::{Output, Runtime, StageConfig, Stamp, monotonic_ns};
 
-use crate::cli::{BenchArgs, RecordingArgs};
-use crate::commands::record::RecordHook;
+use crate::cli::BenchArgs;
+use sarex_attach::{RecordHook, RecordingChoice};
 
 /// Runs both parts and prints markdown tables.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
@@ -387,13 +387,9 @@ fn one_run(
     options.run_dir = Some(run_dir.clone());
     options.max_steps = max_steps;
     let report = if record {
-        let args = RecordingArgs {
-            topics: Vec::new(),
-            no_compression: false,
-            foxglove: false,
-        };
+        let choice = RecordingChoice::default();
         let path = dir.join(format!("{name}.mcap"));
-        let mut hook = RecordHook::new(&args, &path);
+        let mut hook = RecordHook::new(&choice, &path);
         let report = sarex_pipeline::launch_with(&pipeline, &options, &mut hook)?;
         let recording = hook.report.context("the recorder did not report")??;
         anyhow::ensure!(

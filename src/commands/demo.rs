@@ -157,10 +157,9 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         "   {:<11} {:>9} {:>10} {:>8} {:>10} {:>7}",
         "method", "EVD", "agreement", "cosine", "ms", "solves"
     );
-    for method in super::eval::METHODS {
-        let (learned, seconds) = super::eval::run_learner(
-            method,
-            &super::eval::LearnerSettings::default(),
+    for method in sarex_core::irl::Learner::ALL {
+        let (learned, seconds) = method.learn_timed(
+            &sarex_core::irl::LearnerSettings::default(),
             &problem.mdp,
             &problem.basis,
             &demonstrations,

@@ -4,70 +4,13 @@ use std::fmt::Write as _;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use sarex_core::costmap::Basis;
 use sarex_core::generate::demos::{self, DemoSpec, IrlProblem, ProblemSpec};
 use sarex_core::generate::world::WorldSpec;
-use sarex_core::irl::{self, Demonstration, Learned, LfdIrl, MaxEnt, Projection};
-use sarex_core::mdp::{GridMdp, ValueIteration};
+use sarex_core::irl::{self, Learner, LearnerSettings};
+use sarex_core::mdp::ValueIteration;
 
-use crate::cli::{EvalExploreArgs, EvalIrlArgs, Method};
+use crate::cli::{EvalExploreArgs, EvalIrlArgs};
 use crate::files;
-
-/// The learners compared, in table order.
-pub const METHODS: [Method; 3] = [Method::Lfd, Method::Projection, Method::Maxent];
-
-/// The learner settings the command line exposes; the rest are each learner's defaults.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LearnerSettings {
-    /// LfD-IRL: initial step size.
-    pub alpha0: f64,
-    /// LfD-IRL: gradient steps per demonstration.
-    pub steps: usize,
-    /// Projection and max-ent: most iterations (one MDP solve each).
-    pub iterations: usize,
-}
-
-impl Default for LearnerSettings {
-    fn default() -> Self {
-        let lfd = LfdIrl::default();
-        LearnerSettings {
-            alpha0: lfd.alpha0,
-            steps: lfd.steps,
-            iterations: Projection::default().max_iterations,
-        }
-    }
-}
-
-/// Runs learner `method` with `settings` and times it (learning only).
-pub fn run_learner(
-    method: Method,
-    settings: &LearnerSettings,
-    mdp: &GridMdp,
-    basis: &Basis,
-    demos: &[Demonstration],
-) -> anyhow::Result<(Learned, f64)> {
-    let started = Instant::now();
-    let learned = match method {
-        Method::Lfd => LfdIrl {
-            gamma: mdp.gamma(),
-            alpha0: settings.alpha0,
-            steps: settings.steps,
-            ..LfdIrl::default()
-        }
-        .learn(mdp, basis, demos)?,
-        Method::Projection => Projection {
-            max_iterations: settings.iterations,
-            ..Projection::default()
-        }
-        .learn(mdp, basis, demos)?,
-        Method::Maxent => MaxEnt {
-            iterations: settings.iterations,
-            ..MaxEnt::default()
-        }
-        .learn(mdp, basis, demos)?,
-    };
-    Ok((learned, started.elapsed().as_secs_f64()))
-}
 
 #[derive(Default, Clone)]
 struct Mean {
@@ -98,12 +41,12 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
         ..ProblemSpec::default()
     };
     let solver = ValueIteration::default();
-    let bar = ProgressBar::new((args.problems * args.demos.len() * METHODS.len()) as u64);
+    let bar = ProgressBar::new((args.problems * args.demos.len() * Learner::ALL.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut table = vec![vec![Mean::default(); args.demos.len()]; METHODS.len()];
+    let mut table = vec![vec![Mean::default(); args.demos.len()]; Learner::ALL.len()];
     for p in 0..args.problems {
         let seed = args.seed + p as u64;
         let problem = IrlProblem::generate(&spec, seed)?;
@@ -119,10 +62,9 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
             seed,
         );
         for (c, &count) in args.demos.iter().enumerate() {
-            for (m, method) in METHODS.iter().enumerate() {
+            for (m, method) in Learner::ALL.iter().enumerate() {
                 bar.set_message(format!("problem {} · {method} · {count} demos", p + 1));
-                let (learned, seconds) = run_learner(
-                    *method,
+                let (learned, seconds) = method.learn_timed(
                     &LearnerSettings::default(),
                     &problem.mdp,
                     &problem.basis,
@@ -156,7 +98,7 @@ pub fn irl(args: &EvalIrlArgs) -> anyhow::Result<()> {
         "{:<11} {:>6} {:>10} {:>10} {:>8} {:>12} {:>7}",
         "method", "demos", "EVD", "agreement", "cosine", "wall ms", "solves"
     );
-    for (m, method) in METHODS.iter().enumerate() {
+    for (m, method) in Learner::ALL.iter().enumerate() {
         for (c, &count) in args.demos.iter().enumerate() {
             let cell = &table[m][c];
             let n = cell.n.max(1) as f64;

@@ -9,7 +9,7 @@ use sarex_pipeline::{RunHooks, RunManifest};
 use sarex_record::recorder::Recorder;
 use sarex_record::write::Topic;
 
-use crate::commands::record::{manifest_topics, recorder_options, select_topics};
+use sarex_attach::record::{manifest_topics, recorder_options, select_topics};
 
 /// The recording a run's plot is drawn from when the run records nothing else: in the run
 /// directory (removed with it, unless `--run-dir` keeps it).
@@ -70,7 +70,7 @@ impl RunHooks for PlotHook<'_> {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
         let needed = plot_topics(run);
         if let Some((file, patterns)) = self.shared {
-            let recorded = select_topics(run, patterns).map_err(|e| format!("{e:#}"))?;
+            let recorded = select_topics(run, patterns).map_err(|e| e.to_string())?;
             if needed.iter().all(|t| recorded.contains(t)) {
                 self.recording = Some(file.to_owned());
                 return Ok(());

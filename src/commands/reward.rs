@@ -227,13 +227,15 @@ pub fn load_demos(path: &Path, mdp: &GridMdp) -> Result<Vec<Demonstration>, File
 pub fn learn(args: &LearnRewardArgs) -> anyhow::Result<()> {
     let (mdp, basis) = load_basis(&args.basis)?;
     let demonstrations = load_demos(&args.demos, &mdp)?;
-    let settings = super::eval::LearnerSettings {
+    let settings = sarex_core::irl::LearnerSettings {
         alpha0: args.alpha0,
         steps: args.steps,
         iterations: args.iterations,
     };
     let (learned, learn_seconds) =
-        super::eval::run_learner(args.method, &settings, &mdp, &basis, &demonstrations)?;
+        args.method
+            .learner()
+            .learn_timed(&settings, &mdp, &basis, &demonstrations)?;
     let method = args.method.name();
     files::write_json(
         &args.out,

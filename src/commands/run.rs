@@ -8,9 +8,9 @@ use sarex_pipeline::{LaunchOptions, StatusMode};
 use crate::cli::RunArgs;
 use crate::commands::check::load_or_report;
 use crate::commands::plot::PlotHook;
-use crate::commands::profile::{Hooks, ProfileHook, check_plot_path};
-use crate::commands::record::{RecordHook, check_complete, check_report};
-use sarex_record::codec::{PayloadVisitor, Recordable, visit_type};
+use crate::commands::profile::{RunProfile, check_plot_path};
+use sarex_attach::record::{check_complete, check_report};
+use sarex_attach::{Hooks, RecordHook, ServiceHold};
 
 /// Runs the pipeline; prints the summary. Exit code 0 only when the episode ended normally.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
@@ -59,12 +59,10 @@ pub fn run_loaded(
             .overrides
             .push(sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?);
     }
-    let mut record = args
-        .record
-        .as_ref()
-        .map(|path| RecordHook::new(&args.recording, path));
+    let choice = args.recording.choice();
+    let mut record = args.record.as_ref().map(|path| RecordHook::new(&choice, path));
     let mut profile = match args.profiling.enabled() {
-        true => Some(ProfileHook::new(&args.profiling)?),
+        true => Some(RunProfile::new(&args.profiling)?),
         false => None,
     };
     let mut plot = args.plot.as_deref().map(|out| {
@@ -85,8 +83,8 @@ pub fn run_loaded(
     if let Some(hook) = record.as_mut() {
         hooks.0.push(hook);
     }
-    if let Some(hook) = profile.as_mut() {
-        hooks.0.push(hook);
+    if let Some(profile) = profile.as_mut() {
+        hooks.0.push(&mut profile.hook);
     }
     let report = sarex_pipeline::launch_with(pipeline, &options, &mut hooks)?;
     drop(hooks);
@@ -99,7 +97,7 @@ pub fn run_loaded(
     if let Ok(Some(recording)) = &recording {
         print!("{recording}");
     }
-    let profiled = profile.map(|hook| hook.finish(&report)).transpose();
+    let profiled = profile.map(|profile| profile.finish(&report)).transpose();
     let plotted = plot.and_then(|hook| hook.result).transpose();
     if let (Ok(Some(())), Some(out)) = (&plotted, &args.plot) {
         println!("episode plot: {}", out.display());
@@ -112,52 +110,4 @@ pub fn run_loaded(
     plotted?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
-}
-
-/// Launcher hooks that create every data topic's services before the first stage starts and
-/// hold them until the last has stopped (see [`sarex_stage_runtime::topic_services`]): a
-/// stage killed during its start-up then never leaves a half-created service behind that its
-/// restart could not open. A topic of a type sarex does not know is left to its stages.
-#[derive(Default)]
-pub struct ServiceHold {
-    // Field order is drop order: the services before their node.
-    held: Vec<Box<dyn std::any::Any>>,
-    node: Option<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>>,
-}
-
-/// Opens one topic's services as the payload type the visit names.
-struct Hold<'a> {
-    node: &'a iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    topic: &'a str,
-}
-
-impl PayloadVisitor for Hold<'_> {
-    type Output = Result<Box<dyn std::any::Any>, sarex_stage_runtime::RuntimeError>;
-    fn visit<P: Recordable>(self) -> Self::Output {
-        let services = sarex_stage_runtime::topic_services::<P>(self.node, self.topic)?;
-        Ok(Box::new(services))
-    }
-}
-
-impl sarex_pipeline::RunHooks for ServiceHold {
-    fn before_stages(&mut self, run: &sarex_pipeline::RunManifest) -> Result<(), String> {
-        let node = sarex_stage_runtime::run_node(&run.prefix, "sarex-services").map_err(|e| e.to_string())?;
-        for topic in &run.topics {
-            let hold = Hold {
-                node: &node,
-                topic: &topic.topic,
-            };
-            if let Some(services) = visit_type(&topic.type_name, hold) {
-                let services = services.map_err(|e| format!("services of `{}`: {e}", topic.topic))?;
-                self.held.push(services);
-            }
-        }
-        self.node = Some(node);
-        Ok(())
-    }
-
-    fn after_stages(&mut self) {
-        self.held.clear();
-        self.node = None;
-    }
 }

@@ -41,8 +41,7 @@ use std::path::Path;
 use sarex_pipeline::{LaunchOptions, ParamOverride, Pipeline, RunReport, StatusMode};
 use sarex_profile::{Report, Stats};
 
-use crate::cli::RunProfileArgs;
-use crate::commands::profile::ProfileHook;
+use sarex_attach::ProfileHook;
 
 /// Steps (actions applied) per search trial.
 pub const TRIAL_STEPS: u64 = 300;
@@ -298,12 +297,7 @@ fn trial(
             value: toml::Value::Float(rate),
         });
     }
-    let args = RunProfileArgs {
-        profile: true,
-        profile_json: None,
-        profile_plot: None,
-    };
-    let mut hook = ProfileHook::new(&args)?;
+    let mut hook = ProfileHook::default();
     let run = sarex_pipeline::launch_with(pipeline, &options, &mut hook)?;
     anyhow::ensure!(run.outcome.is_success(), "the run ended: {}", run.outcome);
     anyhow::ensure!(
