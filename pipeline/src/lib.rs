@@ -82,9 +82,9 @@ pub use launch::{
     StageState, StatsMonitor, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{
-    DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input,
-    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES, Output, Pipeline, Restart,
-    RestartPolicy, Stage,
+    DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S,
+    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES, Pipeline, Restart,
+    RestartPolicy, Stage, StageInput, StageOutput,
 };
 pub use outline::{StageOutline, outline};
 pub use overrides::{ParamOverride, parse_toml_value};

@@ -82,9 +82,9 @@ pub struct Stage {
     /// given as integers are stored as floats and paths are resolved to absolute paths.
     pub params: toml::Table,
     /// The connected inputs, in file order.
-    pub inputs: Vec<Input>,
+    pub inputs: Vec<StageInput>,
     /// The outputs, including the implicit `stats` (last).
-    pub outputs: Vec<Output>,
+    pub outputs: Vec<StageOutput>,
     /// What to do when the stage's process exits.
     pub restart: RestartPolicy,
     /// `busy_poll = true`: the stage spins on its inputs instead of waiting on events
@@ -98,12 +98,12 @@ pub struct Stage {
 
 impl Stage {
     /// The input called `name`.
-    pub fn input(&self, name: &str) -> Option<&Input> {
+    pub fn input(&self, name: &str) -> Option<&StageInput> {
         self.inputs.iter().find(|i| i.name == name)
     }
 
     /// The output called `name`.
-    pub fn output(&self, name: &str) -> Option<&Output> {
+    pub fn output(&self, name: &str) -> Option<&StageOutput> {
         self.outputs.iter().find(|o| o.name == name)
     }
 
@@ -115,7 +115,7 @@ impl Stage {
 
 /// One connected input.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Input {
+pub struct StageInput {
     /// Input name (the key in `[stages.X.inputs]`).
     pub name: String,
     /// The source stage's name.
@@ -130,7 +130,7 @@ pub struct Input {
     pub queue: Option<u32>,
 }
 
-impl Input {
+impl StageInput {
     /// The iceoryx2 service name of the source output: `"{stage}.{output}"`.
     pub fn service_name(&self) -> String {
         format!("{}.{}", self.stage, self.output)
@@ -139,7 +139,7 @@ impl Input {
 
 /// One output.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Output {
+pub struct StageOutput {
     /// Output name.
     pub name: String,
     /// The payload type name it publishes.

@@ -18,8 +18,8 @@ use toml::de::{DeString, DeTable, DeValue};
 use crate::diagnostics::{Collector, Diagnostics, ProblemKind, suggestion};
 use crate::kinds::{self, KindSpec, ParamType};
 use crate::model::{
-    DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, Input, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES,
-    Output, Pipeline, Restart, RestartPolicy, Stage,
+    DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES,
+    Pipeline, Restart, RestartPolicy, Stage, StageInput, StageOutput,
 };
 
 type Key<'i> = Spanned<DeString<'i>>;
@@ -192,7 +192,7 @@ struct RawStage {
     kind: Option<String>,
     spec: Option<&'static KindSpec>,
     /// The outputs, if the kind is known (built-in, or custom with valid `outputs`).
-    outputs: Option<Vec<Output>>,
+    outputs: Option<Vec<StageOutput>>,
     binary: Option<PathBuf>,
     restart: RestartPolicy,
     busy_poll: bool,
@@ -490,10 +490,10 @@ impl Validator {
             }
         }
         if let Some(spec) = s.spec {
-            let mut outputs: Vec<Output> = spec
+            let mut outputs: Vec<StageOutput> = spec
                 .outputs
                 .iter()
-                .map(|o| Output {
+                .map(|o| StageOutput {
                     name: o.name.to_owned(),
                     type_name: o.type_name.to_owned(),
                 })
@@ -869,7 +869,7 @@ impl Validator {
         }
     }
 
-    fn custom_outputs(&mut self, table: &DeTable<'_>, place: &str) -> Option<Vec<Output>> {
+    fn custom_outputs(&mut self, table: &DeTable<'_>, place: &str) -> Option<Vec<StageOutput>> {
         let mut outputs = Vec::new();
         let mut ok = true;
         for (key, value) in entries(table) {
@@ -913,7 +913,7 @@ impl Validator {
                 );
                 continue;
             }
-            outputs.push(Output {
+            outputs.push(StageOutput {
                 name: name.to_owned(),
                 type_name: type_name.to_owned(),
             });
@@ -926,7 +926,7 @@ impl Validator {
 
     fn connections(&mut self, stages: &mut [RawStage]) {
         let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
-        let outputs: HashMap<String, Option<Vec<Output>>> = stages
+        let outputs: HashMap<String, Option<Vec<StageOutput>>> = stages
             .iter()
             .map(|s| (s.name.clone(), s.outputs.clone()))
             .collect();
@@ -1185,8 +1185,8 @@ impl Validator {
     }
 }
 
-fn stats_output() -> Output {
-    Output {
+fn stats_output() -> StageOutput {
+    StageOutput {
         name: kinds::STATS_OUTPUT.to_owned(),
         type_name: kinds::STAGE_STATS.to_owned(),
     }
@@ -1198,7 +1198,7 @@ fn quoted_list<S: AsRef<str>>(items: &[S]) -> String {
 }
 
 fn stages_publishing(
-    outputs: &HashMap<String, Option<Vec<Output>>>,
+    outputs: &HashMap<String, Option<Vec<StageOutput>>>,
     type_name: &str,
     except: &str,
 ) -> Option<String> {
@@ -1248,7 +1248,7 @@ fn finish_stage(index: usize, s: RawStage) -> Stage {
             .into_iter()
             .map(|i| {
                 let (stage_index, type_name) = i.source.unwrap_or((usize::MAX, String::new()));
-                Input {
+                StageInput {
                     name: i.name,
                     stage: i.from_stage,
                     stage_index,

@@ -1008,15 +1008,10 @@ fn sensor_values_the_simulator_cannot_run_are_refused() {
         ("fov_deg = 70.0", "fov_deg = 5e-324"),
     ] {
         assert!(text.contains(line), "{line}");
+        // (checked as if it were the file, so its relative paths resolve; nothing is written
+        // beside the repository's pipelines, which another test reads)
         let edited = text.replacen(line, bad, 1);
-        let dir = file
-            .parent()
-            .unwrap()
-            .join(format!("_range_test_{}.toml", std::process::id()));
-        std::fs::write(&dir, &edited).unwrap();
-        let result = sarex_pipeline::load(&dir);
-        let _ = std::fs::remove_file(&dir);
-        let problems = result.expect_err(bad);
+        let problems = sarex_pipeline::parse(&edited, &file).expect_err(bad);
         let key = bad.split(' ').next().unwrap();
         assert!(
             problems

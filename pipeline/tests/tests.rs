@@ -1,8 +1,7 @@
 //! Tests of sarex-pipeline: one binary, a module per topic.
 //!
 //! `check` runs the validator on files in temporary directories and asserts each problem's
-//! kind and line:column; `supervise` runs pipelines of `sarex-fake-stage` processes (see
-//! `src/bin/fake_stage.rs`) under the launcher.
+//! kind and line:column. The supervisor's tests, which need a stand-in stage process, live
+//! beside it in `testing/fake-stage/`.
 
 mod check;
-mod supervise;

@@ -1,4 +1,5 @@
-//! `launch`: restart policies, backoff, stopping, cleanup, on pipelines of fake stages.
+//! The launcher's supervision (`sarex_pipeline::launch`): restart policies, backoff, stopping,
+//! cleanup, on pipelines of fake stages.
 //!
 //! Each test writes a pipeline of `sarex-fake-stage` processes (their behaviour in
 //! `<stage>.fake.toml` beside the pipeline file), runs it on a thread, steers it through files

@@ -1,0 +1,353 @@
+//! What a run reports when it is over: how it ended ([`Outcome`]), each stage's state, exits,
+//! restarts and summary ([`StageReport`]), and the whole ([`RunReport`], shown as the summary
+//! `sarex run` prints, or as JSON).
+
+use std::fmt;
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::ExitStatus;
+use std::time::Duration;
+
+use sarex_ipc_types::StageStats;
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    /// The source stage exited with status 0 (or, without a source, every stage exited
+    /// cleanly).
+    EpisodeEnd,
+    /// The source exited with status 0 after using the whole step budget (its summary's
+    /// `steps` reached `max_steps`).
+    StepBudget,
+    /// The wall-time limit was reached.
+    WallTime,
+    /// Stopped by SIGINT/SIGTERM or [`LaunchOptions::interrupt`].
+    Interrupted,
+    /// A stage failed with no restart left.
+    StageFailed {
+        /// The stage.
+        stage: String,
+    },
+}
+
+impl Outcome {
+    /// Whether the episode ended normally (episode end or step budget): exit code 0.
+    pub fn is_success(&self) -> bool {
+        matches!(self, Outcome::EpisodeEnd | Outcome::StepBudget)
+    }
+}
+
+impl fmt::Display for Outcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Outcome::EpisodeEnd => f.write_str("episode end"),
+            Outcome::StepBudget => f.write_str("step budget"),
+            Outcome::WallTime => f.write_str("wall time"),
+            Outcome::Interrupted => f.write_str("interrupted"),
+            Outcome::StageFailed { stage } => write!(f, "stage `{stage}` failed"),
+        }
+    }
+}
+
+/// What a stage is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StageState {
+    /// Not started yet: the source waits for the other stages (or the run ended first).
+    NotStarted,
+    /// Started; no stats yet and alive for less than a second.
+    Starting,
+    /// Running (publishing stats, or alive for a second).
+    Running,
+    /// Exited; waiting out the backoff before it is started again.
+    Restarting,
+    /// Exited and not restarted (a clean exit, or its policy says so).
+    Exited,
+    /// Failed with no restart left (or could not be started).
+    Failed,
+    /// Stopped by the launcher at the end of the run.
+    Stopped,
+}
+
+impl fmt::Display for StageState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.pad(match self {
+            StageState::NotStarted => "not started",
+            StageState::Starting => "starting",
+            StageState::Running => "running",
+            StageState::Restarting => "restarting",
+            StageState::Exited => "exited",
+            StageState::Failed => "failed",
+            StageState::Stopped => "stopped",
+        })
+    }
+}
+
+/// One stage's part of a [`RunReport`].
+#[derive(Debug, Clone)]
+pub struct StageReport {
+    /// Stage name.
+    pub name: String,
+    /// State at the end.
+    pub state: StageState,
+    /// Restarts over the run.
+    pub restarts: u32,
+    /// How its last process ended.
+    pub last_exit: Option<ExitStatus>,
+    /// The pid of every process started for it, in order.
+    pub pids: Vec<u32>,
+    /// Why it could not be started, if so.
+    pub error: Option<String>,
+    /// `<run-dir>/<stage>.summary.json`, if the stage wrote one (a JSON object).
+    pub summary: Option<serde_json::Map<String, serde_json::Value>>,
+    /// Why the summary could not be read, if it exists but is not a JSON object.
+    pub summary_error: Option<String>,
+    /// The last `StageStats` the stage published, if any arrived.
+    pub last_stats: Option<StageStats>,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// The pipeline's name.
+    pub pipeline: String,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Launch to the end of cleanup.
+    pub wall_time: Duration,
+    /// The run's iceoryx2 prefix.
+    pub prefix: String,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Whether the run directory was kept (given by the caller).
+    pub run_dir_kept: bool,
+    /// The stages, in file order.
+    pub stages: Vec<StageReport>,
+    /// iceoryx2 and shared-memory entries with the prefix that could not be removed (empty
+    /// after a clean run).
+    pub leftovers: Vec<PathBuf>,
+}
+
+impl RunReport {
+    /// The first stage summary's value under `key`, in file order.
+    fn summary_value(&self, key: &str) -> Option<&serde_json::Value> {
+        self.stages.iter().find_map(|s| s.summary.as_ref()?.get(key))
+    }
+
+    /// The episode as a person reads it, from the stages' summaries (none if no stage
+    /// reported targets): how it ended, each target's outcome with its frame, the inferred
+    /// activities.
+    pub fn episode_lines(&self) -> Option<String> {
+        use std::fmt::Write as _;
+        let targets = self.summary_value("targets_found")?.as_array()?;
+        let absent = self.summary_value("absent").and_then(|a| a.as_array());
+        let in_world: Option<Vec<&str>> = self
+            .summary_value("objects_in_world")
+            .and_then(|o| o.as_array())
+            .map(|o| o.iter().filter_map(|v| v.as_str()).collect());
+        let mut out = String::new();
+        let ended = self
+            .summary_value("outcome")
+            .and_then(|o| o.as_str())
+            .unwrap_or("?");
+        let steps = self
+            .summary_value("steps")
+            .map_or_else(|| "?".to_owned(), |s| s.to_string());
+        let _ = writeln!(out, "episode: {ended}, {steps} steps");
+        if targets.is_empty() {
+            let _ = writeln!(out, "  no search target was chosen");
+        } else {
+            let _ = writeln!(
+                out,
+                "  {:<14} {:<8} {:>6}  in the world",
+                "target", "outcome", "frame"
+            );
+        }
+        for t in targets {
+            let class = t["class"].as_str().unwrap_or("?");
+            let declared = absent.and_then(|a| a.iter().find(|d| d["class"].as_str() == Some(class)));
+            let (outcome, frame) = match (t["frame"].as_u64(), declared) {
+                (Some(f), _) => ("found", f.to_string()),
+                (None, Some(d)) => (
+                    "absent",
+                    d["frame"].as_u64().map_or("?".into(), |f| f.to_string()),
+                ),
+                (None, None) => ("missed", "-".into()),
+            };
+            let there = in_world
+                .as_ref()
+                .map_or("?", |w| if w.contains(&class) { "yes" } else { "no" });
+            let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}  {there}");
+        }
+        if let Some(concepts) = self.summary_value("concepts").and_then(|c| c.as_array()) {
+            let list: Vec<String> = concepts
+                .iter()
+                .filter_map(|c| Some(format!("{} {:.2}", c["name"].as_str()?, c["p"].as_f64()?)))
+                .collect();
+            if !list.is_empty() {
+                let _ = writeln!(out, "  activities: {}", list.join(", "));
+            }
+        }
+        Some(out)
+    }
+
+    /// The report as JSON, for scripts (`sarex run --json`): every stage with its state,
+    /// restarts, last exit, last stats and whole summary.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "pipeline": self.pipeline,
+            "outcome": self.outcome.to_string(),
+            "wall_time_s": self.wall_time.as_secs_f64(),
+            "prefix": self.prefix,
+            "run_dir": self.run_dir,
+            "stages": self.stages.iter().map(|s| serde_json::json!({
+                "name": s.name,
+                "state": s.state.to_string(),
+                "restarts": s.restarts,
+                "last_exit": s.last_exit.map(|e| describe_exit(&e)),
+                "error": s.error,
+                "stats": s.last_stats.map(|st| serde_json::json!({
+                    "rate_hz": st.rate_hz,
+                    "latency_p50_ms": st.latency_p50_ns as f64 / 1e6,
+                    "latency_p99_ms": st.latency_p99_ns as f64 / 1e6,
+                    "dropped": st.dropped,
+                })),
+                "summary": s.summary,
+            })).collect::<Vec<_>>(),
+            "leftovers": self.leftovers,
+        })
+    }
+}
+
+impl fmt::Display for RunReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "run `{}` ended: {} after {:.1} s",
+            self.pipeline,
+            self.outcome,
+            self.wall_time.as_secs_f64()
+        )?;
+        if let Some(episode) = self.episode_lines() {
+            write!(f, "{episode}")?;
+        }
+        let width = self.stages.iter().map(|s| s.name.len()).max().unwrap_or(0).max(5);
+        writeln!(
+            f,
+            "  {:<width$}  {:<11} {:>8}  {:>8} {:>8} {:>8} {:>6}  last exit",
+            "stage", "state", "restarts", "rate Hz", "p50 ms", "p99 ms", "drops"
+        )?;
+        for stage in &self.stages {
+            let exit = stage
+                .last_exit
+                .map_or_else(|| "never ran".to_owned(), |s| describe_exit(&s));
+            let stats = stage.last_stats.map_or_else(
+                || format!("{:>8} {:>8} {:>8} {:>6}", "-", "-", "-", "-"),
+                |st| {
+                    format!(
+                        "{:>8.1} {:>8.2} {:>8.2} {:>6}",
+                        st.rate_hz,
+                        st.latency_p50_ns as f64 / 1e6,
+                        st.latency_p99_ns as f64 / 1e6,
+                        st.dropped
+                    )
+                },
+            );
+            writeln!(
+                f,
+                "  {:<width$}  {:<11} {:>8}  {stats}  {exit}",
+                stage.name,
+                stage.state.to_string(),
+                stage.restarts
+            )?;
+            let pad = " ".repeat(width + 4);
+            if let Some(error) = &stage.error {
+                writeln!(f, "{pad}error: {error}")?;
+            }
+            match (&stage.summary, &stage.summary_error) {
+                (Some(_), _) => {}
+                (None, Some(error)) => writeln!(f, "{pad}summary: {error}")?,
+                (None, None) => writeln!(f, "{pad}summary: none")?,
+            }
+        }
+        if self.run_dir_kept {
+            writeln!(
+                f,
+                "run directory: {} (every stage's whole summary: <stage>.summary.json)",
+                self.run_dir.display()
+            )?;
+        }
+        if self.leftovers.is_empty() {
+            writeln!(f, "iceoryx2 prefix {}: nothing left", self.prefix)
+        } else {
+            writeln!(
+                f,
+                "iceoryx2 prefix {}: {} entries could not be removed",
+                self.prefix,
+                self.leftovers.len()
+            )?;
+            for path in &self.leftovers {
+                writeln!(f, "  {}", path.display())?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// "exit status 3", "killed by signal 9 (SIGKILL)".
+pub fn describe_exit(status: &ExitStatus) -> String {
+    if let Some(code) = status.code() {
+        return format!("exit status {code}");
+    }
+    match status.signal() {
+        Some(signal) => {
+            let name = match signal {
+                1 => " (SIGHUP)",
+                2 => " (SIGINT)",
+                6 => " (SIGABRT)",
+                9 => " (SIGKILL)",
+                11 => " (SIGSEGV)",
+                13 => " (SIGPIPE)",
+                15 => " (SIGTERM)",
+                _ => "",
+            };
+            format!("killed by signal {signal}{name}")
+        }
+        None => format!("{status}"),
+    }
+}
+
+/// The path of a stage's summary file in a run directory.
+pub fn summary_path(run_dir: &Path, stage: &str) -> PathBuf {
+    run_dir.join(format!("{stage}.summary.json"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exits_are_described_by_code_or_signal() {
+        assert_eq!(describe_exit(&ExitStatus::from_raw(3 << 8)), "exit status 3");
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(9)),
+            "killed by signal 9 (SIGKILL)"
+        );
+        assert_eq!(
+            describe_exit(&ExitStatus::from_raw(15)),
+            "killed by signal 15 (SIGTERM)"
+        );
+    }
+
+    #[test]
+    fn outcomes_that_count_as_success() {
+        assert!(Outcome::EpisodeEnd.is_success());
+        assert!(Outcome::StepBudget.is_success());
+        assert!(!Outcome::WallTime.is_success());
+        assert!(!Outcome::Interrupted.is_success());
+        assert!(!Outcome::StageFailed { stage: "a".into() }.is_success());
+        assert_eq!(
+            Outcome::StageFailed { stage: "a".into() }.to_string(),
+            "stage `a` failed"
+        );
+    }
+}
