@@ -124,7 +124,7 @@ pub const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "pol
 pub fn assert_clean(run_dir: &Path, launcher_pid: u32) {
     for stage in STAGES {
         if let Ok(pid) = std::fs::read_to_string(run_dir.join(format!("{stage}.pid"))) {
-            let alive = Path::new(&format!("/proc/{}", pid.trim())).exists();
+            let alive = pid.trim().parse().is_ok_and(running);
             assert!(!alive, "stage {stage} (pid {pid}) is still running");
         }
     }
@@ -137,6 +137,18 @@ pub fn assert_clean(run_dir: &Path, launcher_pid: u32) {
             }
         }
     }
+}
+
+/// Whether process `pid` is running: a zombie (exited, not yet reaped, as a stage re-parented
+/// after its launcher died may stay in a container whose init does not reap) is not.
+pub fn running(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|stat| {
+            stat.rsplit_once(')')
+                .map(|(_, rest)| rest.trim_start().chars().next())
+        })
+        .is_some_and(|state| state != Some('Z'))
 }
 
 /// A stage's `<run-dir>/<stage>.summary.json`.

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{STAGES, Scratch, assert_clean, summary, wait_bounded};
+use crate::common::{STAGES, Scratch, assert_clean, running, summary, wait_bounded};
 
 pub(crate) fn pipeline(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines").join(name)
@@ -104,6 +104,65 @@ fn a_stage_killed_with_sigkill_is_restarted_and_the_episode_still_completes() {
         "every target found or declared absent"
     );
     assert_clean(&run_dir, pid);
+}
+
+/// `kill -9` of `sarex run`: every stage it started stops on its own (the kernel's SIGTERM on
+/// the launcher's death) instead of running on, re-parented, for the rest of its episode.
+#[test]
+fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    let mut command = run_command(&pipeline("default.toml"), &run_dir);
+    command.args(["--max-steps", "100000", "--wall-time", "120"]);
+    let mut child = command.spawn().unwrap();
+    let launcher = child.id();
+    let pid_of = |stage: &str| -> Option<i32> {
+        let text = std::fs::read_to_string(run_dir.join(format!("{stage}.pid"))).ok()?;
+        text.trim().parse().ok()
+    };
+    let start = Instant::now();
+    let stages: Vec<i32> = loop {
+        // (the source starts last: once it runs, every stage does)
+        let pids: Vec<i32> = STAGES.iter().filter_map(|s| pid_of(s)).collect();
+        if pids.len() == STAGES.len() {
+            break pids;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the stages never all started"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let killed = Instant::now();
+    while stages.iter().any(|&pid| running(pid)) {
+        if killed.elapsed() > Duration::from_secs(20) {
+            let left: Vec<i32> = stages.iter().copied().filter(|&pid| running(pid)).collect();
+            for &pid in &left {
+                let _ = rustix::process::kill_process(
+                    rustix::process::Pid::from_raw(pid).unwrap(),
+                    rustix::process::Signal::KILL,
+                );
+            }
+            std::thread::sleep(Duration::from_millis(200));
+            sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
+            panic!("stages still running 20 s after their launcher died: {left:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Each stopped as on SIGTERM: its summary written.
+    for stage in STAGES {
+        assert!(
+            run_dir.join(format!("{stage}.summary.json")).exists(),
+            "{stage} wrote no summary"
+        );
+    }
+    // What only the dead launcher held (its topics' services) is the next run's stale
+    // cleanup; this test removes it itself.
+    sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
+    assert_clean(&run_dir, launcher);
 }
 
 #[test]

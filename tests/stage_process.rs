@@ -1,5 +1,6 @@
 //! A real stage process (`sarex stage semantic`) fed by the test over iceoryx2: malformed
-//! samples are counted and dropped and the stage keeps running.
+//! samples are counted and dropped and the stage keeps running; a pause and resume
+//! (SIGSTOP, SIGCONT) does not end it.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -28,6 +29,102 @@ fn wait_for(what: &str, timeout: Duration, mut ready: impl FnMut() -> bool) {
     }
 }
 
+/// Starts the default pipeline's semantic stage as its own process (`sarex stage semantic
+/// --config FILE`, the file as the launcher writes it) under `prefix`, in `run_dir`.
+fn semantic_stage(prefix: &str, run_dir: &Path) -> std::process::Child {
+    let pipeline =
+        sarex_pipeline::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/default.toml")).unwrap();
+    let place = sarex_pipeline::RunPlace {
+        prefix: prefix.to_owned(),
+        run_dir: run_dir.to_owned(),
+        seed: 1,
+        max_steps: 300,
+    };
+    let configs = sarex_pipeline::resolve::write_stage_configs(&pipeline, &place).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .args(["stage", "semantic", "--config"])
+        .arg(&configs[2])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn signal(pid: u32, signal: rustix::process::Signal) {
+    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), signal).unwrap();
+}
+
+/// A stage paused and resumed (SIGSTOP then SIGCONT: Ctrl-Z and `fg` in a terminal) takes up
+/// where it was: it neither exits nor misses what was sent while it was stopped.
+#[test]
+fn a_stage_paused_and_resumed_keeps_running_and_takes_what_came_meanwhile() {
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let prefix = format!("sxp{}_", std::process::id());
+    let _cleanup = Cleanup(prefix.clone());
+    let mut child = semantic_stage(&prefix, &run_dir);
+    let pid = child.id();
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let mut adapter = Runtime::new(StageConfig::new("adapter", 1, &prefix, run_dir.clone())).unwrap();
+        let mut out = Output::<Detections>::create(&mut adapter, "detections").unwrap();
+        let config =
+            StageConfig::new("probe", 9, &prefix, run_dir.clone()).with_input("state", "semantic.state", 8);
+        let mut probe = Runtime::new(config).unwrap();
+        let mut state_in = Input::<SemanticState>::open(&mut probe, "state").unwrap();
+        wait_for("the stage to start", Duration::from_secs(20), || {
+            run_dir.join("semantic.pid").exists()
+        });
+        std::thread::sleep(Duration::from_millis(300));
+        signal(pid, rustix::process::Signal::STOP);
+        std::thread::sleep(Duration::from_millis(500));
+        let plate = Detection {
+            class_id: 2,
+            confidence: 0.9,
+            ..Detection::default()
+        };
+        out.publish(&mut adapter, &Stamp::origin(0, monotonic_ns()), |d| {
+            d.set(&[plate])
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        signal(pid, rustix::process::Signal::CONT);
+        let mut frames = Vec::new();
+        wait_for(
+            "a state from the frame sent while stopped",
+            Duration::from_secs(20),
+            || {
+                while let Some(s) = state_in.receive(&mut probe).unwrap() {
+                    frames.push(s.header().frame);
+                }
+                !frames.is_empty()
+            },
+        );
+        // and the next frame too, after the resume
+        out.publish(&mut adapter, &Stamp::origin(1, monotonic_ns()), |d| {
+            d.set(&[plate])
+        })
+        .unwrap();
+        wait_for(
+            "a state from the frame sent after the resume",
+            Duration::from_secs(20),
+            || {
+                while let Some(s) = state_in.receive(&mut probe).unwrap() {
+                    frames.push(s.header().frame);
+                }
+                frames.len() >= 2
+            },
+        );
+        assert_eq!(frames, vec![0, 1]);
+        assert!(child.try_wait().unwrap().is_none(), "the stage is still running");
+    }));
+    signal(pid, rustix::process::Signal::CONT);
+    signal(pid, rustix::process::Signal::TERM);
+    let status = child.wait().unwrap();
+    result.unwrap();
+    assert!(status.success(), "the stage exits 0 on SIGTERM: {status}");
+}
+
 #[test]
 fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
     let dir = Scratch::new();
@@ -35,23 +132,7 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
     std::fs::create_dir_all(&run_dir).unwrap();
     let prefix = format!("sxs{}_", std::process::id());
     let _cleanup = Cleanup(prefix.clone());
-    // The configuration the launcher would hand the default pipeline's semantic stage.
-    let pipeline =
-        sarex_pipeline::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/default.toml")).unwrap();
-    let place = sarex_pipeline::RunPlace {
-        prefix: prefix.clone(),
-        run_dir: run_dir.clone(),
-        seed: 1,
-        max_steps: 300,
-    };
-    let configs = sarex_pipeline::resolve::write_stage_configs(&pipeline, &place).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sarex"))
-        .args(["stage", "semantic", "--config"])
-        .arg(&configs[2])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = semantic_stage(&prefix, &run_dir);
     let pid = child.id();
     let result = std::panic::catch_unwind(|| {
         // The test plays the adapter: it publishes on "adapter.detections".
@@ -90,11 +171,7 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
         });
         assert_eq!(frames, vec![1], "only the valid sample produced a state");
     });
-    rustix::process::kill_process(
-        rustix::process::Pid::from_raw(pid as i32).unwrap(),
-        rustix::process::Signal::TERM,
-    )
-    .unwrap();
+    signal(pid, rustix::process::Signal::TERM);
     let status = child.wait().unwrap();
     result.unwrap();
     assert!(status.success(), "the stage exits 0 on SIGTERM: {status}");

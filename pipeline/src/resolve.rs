@@ -53,6 +53,7 @@ pub fn stage_launch(pipeline: &Pipeline, stage: &Stage, run: &RunPlace) -> Stage
             debug_delay_ms: stage.debug_delay_ms,
             base_dir: pipeline.dir().to_path_buf(),
         },
+        launcher_pid: Some(std::process::id()),
     }
 }
 

@@ -44,6 +44,7 @@ fn a_config_of_another_kind_or_bad_params_is_refused_by_name() {
     let launch = StageLaunch {
         kind: "semantic".into(),
         config,
+        launcher_pid: None,
     };
     let path = launch.write().unwrap();
     let (code, err) = policy(&["--config".as_ref(), path.as_os_str()]);
@@ -60,6 +61,7 @@ fn a_config_of_another_kind_or_bad_params_is_refused_by_name() {
     let path = StageLaunch {
         kind: "policy".into(),
         config,
+        launcher_pid: None,
     }
     .write()
     .unwrap();

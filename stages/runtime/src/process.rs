@@ -31,6 +31,10 @@ pub struct StageLaunch {
     pub kind: String,
     /// The stage's resolved configuration.
     pub config: StageConfig,
+    /// The launcher's process id: a stage it started stops (SIGTERM) when it dies, rather
+    /// than outlive it ([`watch_launcher`]). `None`: no launcher to watch.
+    #[serde(default)]
+    pub launcher_pid: Option<u32>,
 }
 
 /// Where the launcher puts stage `stage`'s configuration in run directory `run_dir`.
@@ -91,9 +95,34 @@ pub fn run(kind: &str, path: &Path, stage: StageMain) -> Result<(), String> {
             launch.kind
         ));
     }
+    if let Some(pid) = launch.launcher_pid {
+        watch_launcher(pid)?;
+    }
     let _ = rayon::ThreadPoolBuilder::new().num_threads(1).build_global();
     let name = launch.config.name.clone();
     stage(launch.config).map_err(|e| format!("stage `{name}`: {e}"))
+}
+
+/// Asks the kernel for SIGTERM when this process's parent dies, when that parent is the
+/// launcher `pid` (a stage then stops cleanly, summary written, instead of running on after
+/// a `kill -9` of `sarex run`). A stage started by hand from a kept configuration, whose
+/// parent is not the launcher, is not watched; one whose launcher is already gone refuses to
+/// start.
+pub fn watch_launcher(pid: u32) -> Result<(), String> {
+    use rustix::process::{Pid, Signal, getppid, set_parent_process_death_signal, test_kill_process};
+    let launcher = Pid::from_raw(pid as i32);
+    if getppid() == launcher {
+        set_parent_process_death_signal(Some(Signal::TERM))
+            .map_err(|e| format!("watching the launcher: {e}"))?;
+        // (the launcher may have died between the fork and the request: then no signal comes)
+        if getppid() == launcher {
+            return Ok(());
+        }
+    }
+    match launcher.map(test_kill_process) {
+        Some(Ok(())) => Ok(()), // started by hand while the launcher runs on
+        _ => Err(format!("the launcher (pid {pid}) is gone")),
+    }
 }
 
 /// The whole `main` of a stage binary: `PROGRAM --config FILE`, then [`run`]. Exits 0 on a
@@ -157,6 +186,7 @@ mod tests {
         let launch = StageLaunch {
             kind: "policy".into(),
             config,
+            launcher_pid: Some(7),
         };
         let path = launch.write().unwrap();
         assert_eq!(path, dir.path().join("config/policy.json"));
@@ -172,6 +202,7 @@ mod tests {
         let launch = StageLaunch {
             kind: "semantic".into(),
             config: StageConfig::new("fusion", 2, "sx_", dir.path().to_path_buf()),
+            launcher_pid: None,
         };
         let path = launch.write().unwrap();
         let error = run("policy", &path, never).unwrap_err();
@@ -187,5 +218,17 @@ mod tests {
         );
         let error = run("policy", &dir.path().join("none.json"), never).unwrap_err();
         assert!(error.contains("none.json"), "{error}");
+    }
+
+    #[test]
+    fn a_stage_whose_launcher_is_gone_refuses_to_start() {
+        // A pid that is neither our parent nor alive: a child that has been reaped.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let gone = child.id();
+        child.wait().unwrap();
+        let error = watch_launcher(gone).unwrap_err();
+        assert!(error.contains(&format!("pid {gone}")), "{error}");
+        // A live process that is not the parent (a stage started by hand): not watched.
+        assert_eq!(watch_launcher(std::process::id()), Ok(()));
     }
 }

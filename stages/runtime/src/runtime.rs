@@ -2,6 +2,7 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -208,8 +209,9 @@ impl Runtime {
                 spins = spins.wrapping_add(1);
                 if spins.is_multiple_of(256) && last_report.elapsed() >= period {
                     self.refresh_connections();
-                    if self.node.wait(Duration::ZERO).is_err() {
-                        return Ok(()); // termination requested
+                    // (an interrupted wait, after SIGSTOP/SIGCONT for one, is not a stop)
+                    if let Err(NodeWaitFailure::TerminationRequest) = self.node.wait(Duration::ZERO) {
+                        return Ok(());
                     }
                     self.publish_stats(1, last_report.elapsed().as_secs_f64());
                     last_report = Instant::now();
@@ -242,10 +244,10 @@ impl Runtime {
                     CallbackProgression::Continue
                 })
                 .map_err(ipc("wait"))?;
-            if matches!(
-                outcome,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            // A stop is SIGTERM or SIGINT only. `Interrupt` is a wait cut short by any other
+            // signal: a stage paused (SIGSTOP, Ctrl-Z) and resumed (SIGCONT) takes up where it
+            // was, and the step below takes what arrived meanwhile.
+            if matches!(outcome, WaitSetRunResult::TerminationRequest) {
                 return Ok(());
             }
             if step(self)? == Flow::Stop {
