@@ -7,6 +7,8 @@ use crate::common::{Scratch, assert_clean, p, sarex_ok, wait_bounded};
 use crate::pipeline_run::{pipeline, run_command};
 
 /// Per frame (action, status) of a recording's `policy.action`, via `sarex export --jsonl`.
+/// A frame answered twice (a restarted sensor renders its frame again) must be answered the
+/// same both times; it counts once.
 fn recorded_actions(dir: &Scratch, recording: &std::path::Path) -> Vec<(u64, u64)> {
     let lines = dir.path("actions.jsonl");
     sarex_ok([
@@ -34,10 +36,108 @@ fn recorded_actions(dir: &Scratch, recording: &std::path::Path) -> Vec<(u64, u64
         })
         .collect();
     by_frame.sort_by_key(|f| f.0);
+    by_frame.dedup_by(|later, first| {
+        let again = later.0 == first.0;
+        assert!(
+            !again || later.1 == first.1,
+            "frame {} answered twice, differently",
+            first.0
+        );
+        again
+    });
     for (k, (frame, _)) in by_frame.iter().enumerate() {
         assert_eq!(*frame, k as u64, "one action per frame, in order");
     }
     by_frame.into_iter().map(|(_, a)| a).collect()
+}
+
+/// The (action, status) per frame of the in-process episode of `seed` with the lfd policy.
+fn in_process_actions(dir: &Scratch, seed: u64) -> Vec<(u64, u64)> {
+    let episodes = dir.path(&format!("episodes-{seed}.jsonl"));
+    let s = seed.to_string();
+    sarex_ok([
+        "eval",
+        "explore",
+        "--pipeline",
+        p(&pipeline("default.toml")),
+        "--episodes",
+        "1",
+        "--first-seed",
+        &s,
+        "--policies",
+        "lfd",
+        "--episodes-out",
+        p(&episodes),
+    ]);
+    let text = std::fs::read_to_string(&episodes).unwrap();
+    let episode: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    episode["actions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| (a[0].as_u64().unwrap(), a[1].as_u64().unwrap()))
+        .collect()
+}
+
+/// The sensor killed (SIGKILL) mid-episode and restarted by the launcher takes up the episode
+/// where it was: the run takes the same actions, frame by frame, as the episode undisturbed,
+/// and its step count is the episode's, not the restart's.
+#[test]
+fn a_sensor_killed_mid_episode_is_restarted_into_the_same_episode() {
+    let dir = Scratch::new();
+    let seed = 3u64;
+    let undisturbed = in_process_actions(&dir, seed);
+    assert!(undisturbed.len() > 30, "an episode long enough to interrupt");
+    let _cores = crate::common::recording();
+    let recording = dir.path("run.mcap");
+    let run_dir = dir.path("run");
+    let mut command = run_command(&pipeline("default.toml"), &run_dir);
+    command
+        .args(["--seed", &seed.to_string(), "--record"])
+        .arg(&recording)
+        .args(["--topics", "policy.action"]);
+    let child = command.spawn().unwrap();
+    let pid = child.id();
+    // Kill it once it is 20 frames in (its restart state says which frame it is at).
+    let resume = run_dir.join("sensor.resume.json");
+    let start = std::time::Instant::now();
+    let frame_of = || -> Option<u64> {
+        let state: serde_json::Value = serde_json::from_slice(&std::fs::read(&resume).ok()?).ok()?;
+        state["frame"].as_u64()
+    };
+    while frame_of().is_none_or(|f| f < 20) {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the sensor never reached frame 20"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let victim: i32 = std::fs::read_to_string(run_dir.join("sensor.pid"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    rustix::process::kill_process(
+        rustix::process::Pid::from_raw(victim).unwrap(),
+        rustix::process::Signal::KILL,
+    )
+    .unwrap();
+    let out = wait_bounded(child, Duration::from_secs(300));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("restart"), "the sensor was restarted: {stdout}");
+    assert_clean(&run_dir, pid);
+    let sensor = crate::common::summary(&run_dir, "sensor");
+    assert_eq!(
+        sensor["steps"].as_u64(),
+        Some(undisturbed.len() as u64 - 1),
+        "{sensor}"
+    );
+    assert_eq!(recorded_actions(&dir, &recording), undisturbed);
 }
 
 #[test]

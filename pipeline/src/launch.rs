@@ -230,9 +230,11 @@ fn run_directory(
         source,
     })?;
     let run_dir = std::fs::canonicalize(&run_dir).unwrap_or(run_dir);
-    // A kept run directory may hold an earlier run's summaries: they are not this run's.
+    // A kept run directory may hold an earlier run's summaries and restart states: they are
+    // not this run's.
     for stage in &pipeline.stages {
         let _ = std::fs::remove_file(summary_path(&run_dir, &stage.name));
+        let _ = std::fs::remove_file(sarex_stage_runtime::resume_path(&run_dir, &stage.name));
     }
     Ok((run_dir, kept))
 }

@@ -37,5 +37,5 @@ pub use ports::{
     Input, Loaned, Output, Received, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
     topic_services,
 };
-pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, run_node};
+pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, resume_path, run_node};
 pub use stats::Counters;

@@ -36,6 +36,12 @@ pub fn run_node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, RuntimeE
         .map_err(ipc("create node"))
 }
 
+/// The file a stage keeps its state in for a restart ([`Runtime::remember`]):
+/// `<run-dir>/<stage>.resume.json`.
+pub fn resume_path(run_dir: &std::path::Path, stage: &str) -> std::path::PathBuf {
+    run_dir.join(format!("{stage}.resume.json"))
+}
+
 /// What a step asks the loop to do next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -57,7 +63,7 @@ pub enum RuntimeError {
     /// A payload to send does not fit its fixed capacity.
     #[error("send-side capacity exceeded: {0}")]
     Capacity(#[from] CapacityError),
-    /// The summary file could not be written.
+    /// A file the stage writes (its summary, its restart state) could not be written.
     #[error("writing {path}: {source}")]
     Summary {
         /// The file.
@@ -144,6 +150,37 @@ impl Runtime {
     /// Adds (or replaces) a key of the stage's summary file.
     pub fn set_summary(&mut self, key: &str, value: serde_json::Value) {
         self.summary.insert(key.to_owned(), value);
+    }
+
+    /// What an earlier process of this stage in this run left with [`Runtime::remember`]:
+    /// `Some` only in a stage restarted by the launcher (which removes the file when a run
+    /// starts). A file that does not parse as `S` is none (said on stderr): the stage then
+    /// starts afresh.
+    pub fn recall<S: serde::de::DeserializeOwned>(&self) -> Option<S> {
+        let path = resume_path(&self.config.run_dir, &self.config.name);
+        let bytes = std::fs::read(&path).ok()?;
+        match serde_json::from_slice(&bytes) {
+            Ok(state) => Some(state),
+            Err(e) => {
+                eprintln!("{}: {e}; starting afresh", path.display());
+                None
+            }
+        }
+    }
+
+    /// Keeps `state` for a restart of this stage ([`Runtime::recall`]): written whole or not
+    /// at all (a new file renamed over the old), so a stage killed while writing leaves the
+    /// previous state.
+    pub fn remember<S: serde::Serialize>(&self, state: &S) -> Result<(), RuntimeError> {
+        let path = resume_path(&self.config.run_dir, &self.config.name);
+        let failed = |source: std::io::Error| RuntimeError::Summary {
+            path: path.display().to_string(),
+            source,
+        };
+        let bytes = serde_json::to_vec(state).map_err(|e| failed(std::io::Error::other(e)))?;
+        let partial = path.with_extension("json.partial");
+        std::fs::write(&partial, bytes).map_err(failed)?;
+        std::fs::rename(&partial, &path).map_err(failed)
     }
 
     /// Sleeps [`StageConfig::debug_delay_ms`] once per stamp (`frame`, `start_ns`): called by

@@ -49,6 +49,19 @@ impl Default for Params {
     }
 }
 
+/// A [`Fusion`]'s state without its model ([`Fusion::memory`]), kept for a restart.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, Deserialize)]
+pub struct FusionMemory {
+    /// Best confidence per class.
+    pub confidence: Vec<f64>,
+    /// Where each class was seen at that confidence (m).
+    pub position: Vec<[f32; 3]>,
+    /// The episode's targets, once fixed.
+    pub targets: Vec<usize>,
+    /// The frame each target was found at.
+    pub found_frame: Vec<Option<u64>>,
+}
+
 /// The fused state and the episode's targets (the stage's algorithm, without IPC).
 #[derive(Debug, Clone)]
 pub struct Fusion {
@@ -83,6 +96,35 @@ impl Fusion {
     /// The model.
     pub fn model(&self) -> &SemanticModel {
         &self.model
+    }
+
+    /// What was fused so far (the best confidence and position per class, the episode's
+    /// targets and when each was found): what a restarted stage needs to go on.
+    pub fn memory(&self) -> FusionMemory {
+        FusionMemory {
+            confidence: self.confidence.clone(),
+            position: self.position.clone(),
+            targets: self.targets.clone(),
+            found_frame: self.found_frame.clone(),
+        }
+    }
+
+    /// Takes up what another fusion over the same model remembered. Refused (`false`, nothing
+    /// changed) when it does not fit this model's classes or the number of targets.
+    pub fn restore(&mut self, memory: FusionMemory) -> bool {
+        let m = self.confidence.len();
+        let fits = memory.confidence.len() == m
+            && memory.position.len() == m
+            && memory.targets.len() <= self.wanted
+            && memory.found_frame.len() == memory.targets.len()
+            && memory.targets.iter().all(|&t| t < m);
+        if fits {
+            self.confidence = memory.confidence;
+            self.position = memory.position;
+            self.targets = memory.targets;
+            self.found_frame = memory.found_frame;
+        }
+        fits
     }
 
     /// Adds one frame's detections (class ids already checked against the model).
@@ -188,6 +230,12 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let model = load_model(&config.resolve(&params.model))?;
     let mut fusion = Fusion::new(model, params.tau, params.targets)?;
     let mut rt = Runtime::new(config)?;
+    // (a restart in the run goes on from what the killed process had fused, same targets)
+    if let Some(memory) = rt.recall::<FusionMemory>()
+        && !fusion.restore(memory)
+    {
+        eprintln!("the remembered fusion does not fit the model: starting afresh");
+    }
     let mut input = kind::DETECTIONS.open(&mut rt)?;
     let mut out = kind::STATE.create(&mut rt)?;
     let m = fusion.model().objects.len();
@@ -199,6 +247,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 fusion.state(state);
                 Ok(())
             })?;
+            rt.remember(&fusion.memory())?;
             if let serde_json::Value::Object(summary) = fusion.summary() {
                 for (key, value) in summary {
                     rt.set_summary(&key, value);
@@ -229,6 +278,38 @@ mod tests {
             confidence,
             ..Detection::default()
         }
+    }
+
+    /// A fusion restored from another's memory gives the same states from then on (same
+    /// targets, same found frames); a memory of another model's size is refused.
+    #[test]
+    fn a_restored_fusion_goes_on_as_the_one_it_remembers() {
+        let m = model();
+        let mut original = Fusion::new(m.clone(), 0.5, 2).unwrap();
+        let mut state = zeroed_state();
+        let seen = ["plate", "cup", "fork", "sofa"].map(|name| detection(&m, name, 0.8));
+        for (frame, d) in seen.iter().enumerate() {
+            original.update(frame as u64, std::slice::from_ref(d));
+            original.state(&mut state);
+        }
+        let memory: FusionMemory =
+            serde_json::from_str(&serde_json::to_string(&original.memory()).unwrap()).unwrap();
+        let mut restarted = Fusion::new(m.clone(), 0.5, 2).unwrap();
+        assert!(restarted.restore(memory.clone()));
+        let (mut a, mut b) = (zeroed_state(), zeroed_state());
+        for (frame, name) in [(4, "knife"), (5, "pan")] {
+            let d = [detection(&m, name, 0.9)];
+            original.update(frame, &d);
+            restarted.update(frame, &d);
+            original.state(&mut a);
+            restarted.state(&mut b);
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "frame {frame}");
+        }
+        assert_eq!(original.summary(), restarted.summary());
+        let mut short = memory;
+        short.confidence.pop();
+        let mut other = Fusion::new(m, 0.5, 2).unwrap();
+        assert!(!other.restore(short));
     }
 
     #[test]

@@ -30,7 +30,7 @@ use sarex_ipc_types::{
     WorldTruth, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Output, Runtime, RuntimeError, StageConfig, Stamp, monotonic_ns};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::sim::{Camera, CameraSpec, FrameMut, Noise, Pose, SimWorld};
 
@@ -134,6 +134,23 @@ pub const CAMERA_HEIGHT_M: f64 = 1.0;
 
 /// The simulated household's default probability of leaving out a needed object.
 pub const DEFAULT_DROP_PROBABILITY: f64 = 0.2;
+
+/// The simulation's state before a frame is rendered ([`Simulation::checkpoint`]): what the
+/// stage keeps for a restart, so that a restarted sensor takes up the episode at that frame
+/// instead of starting it again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The frame about to be rendered.
+    pub frame: u64,
+    /// The robot's pose.
+    pub pose: Pose,
+    /// Steps taken.
+    pub step: u32,
+    /// The render noise stream's position (ChaCha word position).
+    pub render_word: u128,
+    /// The motion noise stream's position.
+    pub motion_word: u128,
+}
 
 /// The simulated robot and its sensor: world, camera, pose, noise streams.
 pub struct Simulation {
@@ -301,6 +318,28 @@ impl Simulation {
         self.step
     }
 
+    /// What a restarted sensor needs to render `frame` again exactly as this one would now,
+    /// and to go on from there: the pose, the steps and both noise streams' positions.
+    pub fn checkpoint(&self, frame: u64) -> Checkpoint {
+        Checkpoint {
+            frame,
+            pose: self.pose,
+            step: self.step,
+            render_word: self.render_rng.get_word_pos(),
+            motion_word: self.motion_rng.get_word_pos(),
+        }
+    }
+
+    /// Takes up the episode at `checkpoint` (of a simulation made with the same parameters
+    /// and seed); returns the frame to render next.
+    pub fn restore(&mut self, checkpoint: &Checkpoint) -> u64 {
+        self.pose = checkpoint.pose;
+        self.step = checkpoint.step;
+        self.render_rng.set_word_pos(checkpoint.render_word);
+        self.motion_rng.set_word_pos(checkpoint.motion_word);
+        checkpoint.frame
+    }
+
     /// The simulated world (ground truth, for summaries and tests).
     pub fn world(&self) -> &SimWorld {
         &self.world
@@ -374,7 +413,17 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         truth: crate::kind::TRUTH.create(&mut rt)?,
     };
     let start = sim.robot_pose();
-    let mut frame = 0u64;
+    // (a restart in the run takes up the episode where the killed process was)
+    let mut frame = match rt.recall::<Checkpoint>() {
+        Some(checkpoint) => {
+            eprintln!(
+                "taking up the episode at frame {} (step {})",
+                checkpoint.frame, checkpoint.step
+            );
+            sim.restore(&checkpoint)
+        }
+        None => 0,
+    };
     rt.set_summary("outcome", "interrupted".into());
     let names = sarex_core::generate::vocabulary::Vocabulary::household().class_names();
     let mut present: Vec<&str> = sim
@@ -396,6 +445,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut next_frame = first_frame + period;
     let mut max_lag = Duration::ZERO;
     let mut latest_action: Option<ActionCommand> = None;
+    rt.remember(&sim.checkpoint(frame))?;
     outputs.publish_frame(&mut rt, &mut sim, frame)?;
     rt.run(period.min(Duration::from_millis(100)), |rt| {
         let mut acted = None;
@@ -449,6 +499,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             rt.set_summary("frame_span_s", first_frame.elapsed().as_secs_f64().into());
             rt.set_summary("max_frame_lag_ms", (max_lag.as_secs_f64() * 1e3).into());
         }
+        rt.remember(&sim.checkpoint(frame))?;
         outputs.publish_frame(rt, &mut sim, frame)?;
         finish(rt, &sim, frame, "interrupted");
         Ok(Flow::Continue)
@@ -472,6 +523,44 @@ mod tests {
     use sarex_ipc_types::{MAX_TRUTH_FURNITURE, MAX_TRUTH_OBJECTS, Validate, boxed_default};
 
     use super::*;
+
+    /// A simulation restored from another's checkpoint renders the checkpoint's frame as the
+    /// other did, and moves as it does after it: a restarted sensor takes up the same episode.
+    #[test]
+    fn a_restored_simulation_renders_and_moves_as_the_one_it_was_checkpointed_from() {
+        let params = Params::default();
+        let render = |sim: &mut Simulation| {
+            let mut depth = boxed_default::<DepthFrame>();
+            let mut segmentation = boxed_default::<SegmentationFrame>();
+            sim.render(&mut depth, &mut segmentation).unwrap();
+            (
+                depth.depth_mm.to_vec(),
+                segmentation.class_id.to_vec(),
+                sim.robot_pose().cell,
+            )
+        };
+        let mut original = Simulation::new(&params, 5).unwrap();
+        for action in [Action::Forward, Action::Left, Action::Forward] {
+            render(&mut original);
+            original.apply(action);
+        }
+        let checkpoint = original.checkpoint(3);
+        let through_json: Checkpoint =
+            serde_json::from_str(&serde_json::to_string(&checkpoint).unwrap()).unwrap();
+        let mut restarted = Simulation::new(&params, 5).unwrap();
+        let fresh = render(&mut Simulation::new(&params, 5).unwrap());
+        assert_eq!(restarted.restore(&through_json), 3);
+        let (a, b) = (render(&mut original), render(&mut restarted));
+        assert_eq!(a, b, "the same frame 3");
+        assert_ne!(a, fresh, "(and not the episode's first frame)");
+        for action in [Action::Forward, Action::Right, Action::Forward, Action::Forward] {
+            original.apply(action);
+            restarted.apply(action);
+            assert_eq!(original.robot_pose().cell, restarted.robot_pose().cell);
+            assert_eq!(render(&mut original), render(&mut restarted));
+        }
+        assert_eq!(restarted.steps(), 7);
+    }
 
     /// The truth a recording gets names every object of the simulated world by its class, and
     /// the households of the default size fit its capacity with room to spare.

@@ -78,7 +78,7 @@ use sarex_ipc_types::{NO_CLASS, RobotPose};
 pub const WALL_HEIGHT_M: f64 = 2.5;
 
 /// The robot's planar pose in the map frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Pose {
     /// x (m), along the columns.
     pub x_m: f64,
