@@ -81,7 +81,7 @@ fn in_process_actions(dir: &Scratch, seed: u64) -> Vec<(u64, u64)> {
 
 /// The sensor killed (SIGKILL) mid-episode and restarted by the launcher takes up the episode
 /// where it was: the run takes the same actions, frame by frame, as the episode undisturbed,
-/// and its step count is the episode's, not the restart's.
+/// its step count is the episode's, not the restart's, and its summary counts both processes.
 #[test]
 fn a_sensor_killed_mid_episode_is_restarted_into_the_same_episode() {
     let dir = Scratch::new();

@@ -152,13 +152,6 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Each stopped as on SIGTERM: its summary written.
-    for stage in STAGES {
-        assert!(
-            run_dir.join(format!("{stage}.summary.json")).exists(),
-            "{stage} wrote no summary"
-        );
-    }
     // What only the dead launcher held (its topics' services) is the next run's stale
     // cleanup; this test removes it itself.
     sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));

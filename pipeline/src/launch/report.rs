@@ -4,7 +4,7 @@
 
 use std::fmt;
 use std::os::unix::process::ExitStatusExt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitStatus;
 use std::time::Duration;
 
@@ -316,10 +316,7 @@ pub fn describe_exit(status: &ExitStatus) -> String {
     }
 }
 
-/// The path of a stage's summary file in a run directory.
-pub fn summary_path(run_dir: &Path, stage: &str) -> PathBuf {
-    run_dir.join(format!("{stage}.summary.json"))
-}
+pub use sarex_stage_runtime::summary_path;
 
 #[cfg(test)]
 mod tests {

@@ -21,7 +21,9 @@
 //!
 //! SIGTERM and SIGINT end the loop after the current step; the stage then writes
 //! `<run-dir>/<stage>.summary.json` (the stage's own keys, plus `counters`, `latency_ms` and
-//! `sent`: samples sent per output) and exits 0.
+//! `sent`: samples sent per output) and exits 0. It also writes it every 500 ms, and a
+//! restarted stage's summary counts every process of the stage in the run (`instances`;
+//! the latency figures are the last process's).
 
 mod cleanup;
 mod config;
@@ -37,5 +39,5 @@ pub use ports::{
     Input, Loaned, Output, Received, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
     topic_services,
 };
-pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, resume_path, run_node};
+pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, resume_path, run_node, summary_path};
 pub use stats::Counters;

@@ -36,6 +36,57 @@ pub fn run_node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, RuntimeE
         .map_err(ipc("create node"))
 }
 
+/// A stage's summary file: `<run-dir>/<stage>.summary.json`.
+pub fn summary_path(run_dir: &std::path::Path, stage: &str) -> std::path::PathBuf {
+    run_dir.join(format!("{stage}.summary.json"))
+}
+
+/// The counts of the earlier processes of a stage in this run, from the summary the last of
+/// them wrote (the launcher removes summaries when a run starts, so one found at start-up is
+/// an earlier process's).
+#[derive(Debug, Default)]
+struct Earlier {
+    /// Processes before this one.
+    instances: u64,
+    counters: serde_json::Map<String, serde_json::Value>,
+    sent: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Earlier {
+    /// The counters summed over processes (the latency figures are the last process's).
+    const COUNTS: [&str; 4] = ["received", "published", "dropped", "malformed"];
+
+    fn read(path: &std::path::Path) -> Earlier {
+        let Some(serde_json::Value::Object(mut doc)) = std::fs::read(path)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+        else {
+            return Earlier::default();
+        };
+        let mut take = |key: &str| match doc.remove(key) {
+            Some(serde_json::Value::Object(map)) => map,
+            _ => serde_json::Map::new(),
+        };
+        let (counters, sent) = (take("counters"), take("sent"));
+        let instances = doc
+            .get("instances")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(1);
+        Earlier {
+            instances,
+            counters,
+            sent,
+        }
+    }
+
+    fn count(&self, key: &str) -> u64 {
+        self.counters
+            .get(key)
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(0)
+    }
+}
+
 /// The file a stage keeps its state in for a restart ([`Runtime::remember`]):
 /// `<run-dir>/<stage>.resume.json`.
 pub fn resume_path(run_dir: &std::path::Path, stage: &str) -> std::path::PathBuf {
@@ -105,6 +156,9 @@ pub struct Runtime {
     stats: Publisher<ipc::Service, StageStats, SampleHeader>,
     stats_sequence: u64,
     summary: serde_json::Map<String, serde_json::Value>,
+    /// What the earlier processes of this stage in this run counted (a restart's summary
+    /// counts every process, not only the last).
+    earlier: Earlier,
     /// The stamp (frame, start time) the debug delay was last slept for.
     delayed_stamp: Option<(u64, u64)>,
 }
@@ -125,6 +179,7 @@ impl Runtime {
             .publisher_builder()
             .create()
             .map_err(ipc("stats publisher"))?;
+        let earlier = Earlier::read(&summary_path(&config.run_dir, &config.name));
         // The pid file lets tests and tools find the process (and check it is gone later).
         let pid_file = config.run_dir.join(format!("{}.pid", config.name));
         let _ = std::fs::write(pid_file, std::process::id().to_string());
@@ -138,6 +193,7 @@ impl Runtime {
             stats,
             stats_sequence: 0,
             summary: serde_json::Map::new(),
+            earlier,
             delayed_stamp: None,
         })
     }
@@ -251,6 +307,8 @@ impl Runtime {
                         return Ok(());
                     }
                     self.publish_stats(1, last_report.elapsed().as_secs_f64());
+                    // (a process killed later leaves its counts this fresh for its restart)
+                    let _ = self.write_summary();
                     last_report = Instant::now();
                 }
                 std::hint::spin_loop();
@@ -296,6 +354,8 @@ impl Runtime {
             }
             if last_report.elapsed() >= period {
                 self.publish_stats(1, last_report.elapsed().as_secs_f64());
+                // (a process killed later leaves its counts this fresh for its restart)
+                let _ = self.write_summary();
                 last_report = Instant::now();
             }
         }
@@ -310,15 +370,20 @@ impl Runtime {
     fn write_summary(&mut self) -> Result<(), RuntimeError> {
         let mut doc = self.summary.clone();
         doc.insert("stage".into(), self.config.name.clone().into());
-        let counters = self.counters.to_json();
+        let mut counters = self.counters.to_json();
+        for key in Earlier::COUNTS {
+            counters[key] = (counters[key].as_u64().unwrap_or(0) + self.earlier.count(key)).into();
+        }
         doc.insert("latency_ms".into(), counters["latency_ms"].clone());
         doc.insert("counters".into(), counters);
-        let sent = self.sent.iter().map(|(name, n)| (name.clone(), n.get().into()));
-        doc.insert("sent".into(), serde_json::Value::Object(sent.collect()));
-        let path = self
-            .config
-            .run_dir
-            .join(format!("{}.summary.json", self.config.name));
+        let mut sent = self.earlier.sent.clone();
+        for (name, n) in &self.sent {
+            let before = sent.get(name).and_then(serde_json::Value::as_u64).unwrap_or(0);
+            sent.insert(name.clone(), (before + n.get()).into());
+        }
+        doc.insert("sent".into(), serde_json::Value::Object(sent));
+        doc.insert("instances".into(), (self.earlier.instances + 1).into());
+        let path = summary_path(&self.config.run_dir, &self.config.name);
         let text = serde_json::to_string_pretty(&serde_json::Value::Object(doc)).unwrap_or_default();
         let tmp = path.with_extension("json.tmp");
         std::fs::write(&tmp, text)
