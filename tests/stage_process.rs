@@ -29,9 +29,9 @@ fn wait_for(what: &str, timeout: Duration, mut ready: impl FnMut() -> bool) {
     }
 }
 
-/// Starts the default pipeline's semantic stage as its own process (`sarex stage semantic
+/// Starts stage `index` of the default pipeline as its own process (`sarex stage KIND
 /// --config FILE`, the file as the launcher writes it) under `prefix`, in `run_dir`.
-fn semantic_stage(prefix: &str, run_dir: &Path) -> std::process::Child {
+fn default_stage(index: usize, kind: &str, prefix: &str, run_dir: &Path) -> std::process::Child {
     let pipeline =
         sarex_pipeline::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/default.toml")).unwrap();
     let place = sarex_pipeline::RunPlace {
@@ -42,12 +42,38 @@ fn semantic_stage(prefix: &str, run_dir: &Path) -> std::process::Child {
     };
     let configs = sarex_pipeline::resolve::write_stage_configs(&pipeline, &place).unwrap();
     Command::new(env!("CARGO_BIN_EXE_sarex"))
-        .args(["stage", "semantic", "--config"])
-        .arg(&configs[2])
+        .args(["stage", kind, "--config"])
+        .arg(&configs[index])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
+}
+
+/// A lockstep sensor whose actions never come (a stage downstream drops every sample, say)
+/// says so after its watchdog period instead of waiting mutely, and records where it stalled.
+#[test]
+fn a_lockstep_sensor_waiting_for_an_action_says_so() {
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    let prefix = format!("sxw{}_", std::process::id());
+    let _cleanup = Cleanup(prefix.clone());
+    let child = default_stage(0, "sensor-bridge", &prefix, &run_dir);
+    let pid = child.id();
+    std::thread::sleep(sarex_sensor_bridge::bridge::WATCHDOG + Duration::from_secs(2));
+    signal(pid, rustix::process::Signal::TERM);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("no action for frame 0 after 5 s"), "{stderr}");
+    assert_eq!(summary(&run_dir, "sensor")["stalled_at_frame"], 0);
+}
+
+/// Starts the default pipeline's semantic stage as its own process (`sarex stage semantic
+/// --config FILE`, the file as the launcher writes it) under `prefix`, in `run_dir`.
+fn semantic_stage(prefix: &str, run_dir: &Path) -> std::process::Child {
+    default_stage(2, "semantic", prefix, run_dir)
 }
 
 fn signal(pid: u32, signal: rustix::process::Signal) {
@@ -118,11 +144,18 @@ fn a_stage_paused_and_resumed_keeps_running_and_takes_what_came_meanwhile() {
         assert_eq!(frames, vec![0, 1]);
         assert!(child.try_wait().unwrap().is_none(), "the stage is still running");
     }));
+    // (a stage left stopped by a failed assertion is resumed first; iceoryx2 keeps the last
+    // signal only, so SIGTERM goes once the SIGCONT has been taken)
     signal(pid, rustix::process::Signal::CONT);
+    std::thread::sleep(Duration::from_millis(200));
     signal(pid, rustix::process::Signal::TERM);
-    let status = child.wait().unwrap();
+    let out = crate::common::wait_bounded_named(child, Duration::from_secs(20), "the semantic stage");
     result.unwrap();
-    assert!(status.success(), "the stage exits 0 on SIGTERM: {status}");
+    assert!(
+        out.status.success(),
+        "the stage exits 0 on SIGTERM: {}",
+        out.status
+    );
 }
 
 #[test]

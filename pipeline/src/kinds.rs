@@ -9,6 +9,9 @@ pub use sarex_stage_runtime::kind::{
 /// `sarex/StageStats/v1`, the payload of every stage's implicit [`STATS_OUTPUT`].
 pub const STAGE_STATS: &str = sarex_ipc_types::type_names::STAGE_STATS;
 
+/// `sarex/ActionCommand/v1`, what a lockstep sensor waits for.
+pub const ACTION_COMMAND: &str = sarex_ipc_types::type_names::ACTION_COMMAND;
+
 /// The kind of the pipeline's source: the first stage of this kind ends the episode when it
 /// exits with status 0.
 pub const SOURCE_KIND: &str = sarex_sensor_bridge::kind::NAME;

@@ -1028,6 +1028,35 @@ impl Validator {
                         Some(example),
                     );
                 }
+                // A simulated sensor on the lockstep clock renders a frame only after the
+                // action for the one before: without its `action` input it would stall at
+                // frame 0, silently, until the wall-time limit.
+                let param = |key: &str| stage.params.get(key).and_then(toml::Value::as_str);
+                if spec.name == kinds::SOURCE_KIND
+                    && param("source") != Some("replay")
+                    && param("clock") != Some("realtime")
+                    && !stage.mentioned_inputs.contains("action")
+                {
+                    let span = stage
+                        .inputs_span
+                        .clone()
+                        .unwrap_or_else(|| stage.table_span.clone());
+                    let example = stages_publishing(&outputs, kinds::ACTION_COMMAND, &stage.name)
+                        .map(|source| {
+                            format!("e.g. `action = \"{source}\"` in {place}, or clock = \"realtime\"")
+                        })
+                        .unwrap_or_else(|| "connect `action`, or set clock = \"realtime\"".to_owned());
+                    self.c.report(
+                        ProblemKind::MissingInput,
+                        span,
+                        format!(
+                            "the lockstep sensor `{}` needs its `action` input: it renders each frame after the action for the one before",
+                            stage.name
+                        ),
+                        "no `action` input",
+                        Some(example),
+                    );
+                }
             }
         }
     }

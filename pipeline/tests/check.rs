@@ -1006,6 +1006,10 @@ fn sensor_values_the_simulator_cannot_run_are_refused() {
         ("resolution_m = 0.125", "resolution_m = 5e-324"),
         ("max_range_m = 6.0", "max_range_m = 1e308"),
         ("fov_deg = 70.0", "fov_deg = 5e-324"),
+        // (the value map's: a basis of infinities that the policy drops as malformed, and the
+        // lockstep episode stalls)
+        ("sigma_min = 0.05", "sigma_min = 1e308"),
+        ("r_min = 0.01", "r_min = 1e308"),
     ] {
         assert!(text.contains(line), "{line}");
         // (checked as if it were the file, so its relative paths resolve; nothing is written
@@ -1021,4 +1025,32 @@ fn sensor_values_the_simulator_cannot_run_are_refused() {
             "{bad}: {problems}"
         );
     }
+}
+
+/// A simulated lockstep sensor without its `action` input would stall at frame 0 with no
+/// message: `check` refuses it, and accepts it on the realtime clock or as a replay.
+#[test]
+fn a_lockstep_sensor_without_its_action_input_is_refused() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let without = text.replacen("[stages.sensor.inputs]\naction = \"policy.action\"\n", "", 1);
+    assert_ne!(without, text);
+    let problems = sarex_pipeline::parse(&without, &file).unwrap_err();
+    let problem = problems
+        .problems()
+        .iter()
+        .find(|p| p.kind() == ProblemKind::MissingInput)
+        .unwrap_or_else(|| panic!("{problems}"));
+    assert!(
+        problem
+            .message()
+            .contains("lockstep sensor `sensor` needs its `action` input"),
+        "{problem}"
+    );
+    assert!(
+        problem.hint().is_some_and(|h| h.contains("policy.action")),
+        "{problem}"
+    );
+    let realtime = without.replacen("clock = \"lockstep\"", "clock = \"realtime\"", 1);
+    assert!(sarex_pipeline::parse(&realtime, &file).is_ok());
 }

@@ -230,6 +230,79 @@ impl KindSpec {
     }
 }
 
+impl ParamType {
+    /// Checks `value` against this type and its allowed values: the limits `sarex check`
+    /// applies to the pipeline file, applied again by the stage to the configuration it is
+    /// handed (a hand-edited one included). `Err` says what is wrong, without the place.
+    pub fn check(&self, value: &toml::Value) -> Result<(), String> {
+        let number = |v: &toml::Value| match v {
+            toml::Value::Float(f) => Some(*f),
+            toml::Value::Integer(i) => Some(*i as f64),
+            _ => None,
+        };
+        match (self, value) {
+            (ParamType::Enum(allowed), toml::Value::String(s)) if allowed.contains(&s.as_str()) => Ok(()),
+            (ParamType::Enum(allowed), _) => Err(format!("expected one of {allowed:?}, found {value}")),
+            (ParamType::Integer { min, max }, toml::Value::Integer(i)) if (min..=max).contains(&i) => Ok(()),
+            (ParamType::Integer { min, max }, _) => {
+                Err(format!("expected an integer in {min}..={max}, found {value}"))
+            }
+            (ParamType::Float(range), v) if number(v).is_some_and(|f| range.contains(f)) => Ok(()),
+            (ParamType::Float(range), _) => Err(format!("expected a number in {range}, found {value}")),
+            (
+                ParamType::FloatArray {
+                    range,
+                    min_len,
+                    max_len,
+                },
+                toml::Value::Array(items),
+            ) if (min_len..=max_len).contains(&&items.len())
+                && items.iter().all(|v| number(v).is_some_and(|f| range.contains(f))) =>
+            {
+                Ok(())
+            }
+            (
+                ParamType::FloatArray {
+                    range,
+                    min_len,
+                    max_len,
+                },
+                _,
+            ) => Err(format!(
+                "expected {min_len} to {max_len} numbers, each in {range}, found {value}"
+            )),
+            (ParamType::Bool, toml::Value::Boolean(_)) => Ok(()),
+            (ParamType::Bool, _) => Err(format!("expected true or false, found {value}")),
+            (ParamType::StringArray, toml::Value::Array(items)) if items.iter().all(toml::Value::is_str) => {
+                Ok(())
+            }
+            (ParamType::StringArray, _) => Err(format!("expected an array of strings, found {value}")),
+            (ParamType::Path { .. }, toml::Value::String(_)) => Ok(()),
+            (ParamType::Path { .. }, _) => Err(format!("expected a path, found {value}")),
+        }
+    }
+}
+
+impl KindSpec {
+    /// Checks a stage's parameters against this kind's: each key declared, each value within
+    /// its limits ([`ParamType::check`]). What the stage process does with the configuration
+    /// it is handed before it runs; the first problem is the error.
+    pub fn check_values(&self, stage: &str, params: &toml::Table) -> Result<(), String> {
+        for (key, value) in params {
+            let spec = self.param(key).ok_or_else(|| {
+                format!(
+                    "[stages.{stage}.params]: a `{}` stage has no parameter `{key}`",
+                    self.name
+                )
+            })?;
+            spec.ty
+                .check(value)
+                .map_err(|e| format!("[stages.{stage}.params] `{key}`: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
 /// A typed input port: what a stage opens ([`InputPort::open`]) and what its kind's spec
 /// lists ([`InputPort::spec`]), from one constant.
 #[derive(Debug)]
@@ -384,6 +457,43 @@ mod tests {
             error.contains("declared but not read by its Params: [\"gamma\"]"),
             "{error}"
         );
+    }
+
+    #[test]
+    fn values_are_checked_against_the_declared_limits() {
+        const PARAMS: &[ParamSpec] = &[
+            param("rate_hz", float(POSITIVE)),
+            param("stride", int(1, 9)),
+            param("clock", ParamType::Enum(&["lockstep", "realtime"])),
+            param(
+                "radii_m",
+                ParamType::FloatArray {
+                    range: POSITIVE,
+                    min_len: 1,
+                    max_len: 2,
+                },
+            ),
+        ];
+        let kind = spec(PARAMS);
+        let table = |text: &str| -> toml::Table { text.parse().unwrap() };
+        let ok = table("rate_hz = 30\nstride = 9\nclock = \"realtime\"\nradii_m = [0.5, 1]");
+        assert_eq!(kind.check_values("s", &ok), Ok(()));
+        for (bad, says) in [
+            ("rate_hz = 0.0", "`rate_hz`: expected a number in (0, inf)"),
+            ("rate_hz = inf", "`rate_hz`"),
+            ("stride = 10", "`stride`: expected an integer in 1..=9"),
+            ("stride = 2.0", "`stride`"),
+            ("clock = \"slow\"", "`clock`: expected one of"),
+            ("radii_m = []", "`radii_m`: expected 1 to 2 numbers"),
+            ("radii_m = [1.0, -1.0]", "`radii_m`"),
+            ("gamma = 0.5", "has no parameter `gamma`"),
+        ] {
+            let error = kind.check_values("s", &table(bad)).unwrap_err();
+            assert!(
+                error.contains(says) && error.starts_with("[stages.s.params]"),
+                "{bad}: {error}"
+            );
+        }
     }
 
     #[test]

@@ -15,6 +15,7 @@ use std::process::ExitCode;
 use serde::{Deserialize, Serialize};
 
 use crate::config::StageConfig;
+use crate::kind::KindSpec;
 use crate::runtime::RuntimeError;
 
 /// The directory of the run directory that holds the stages' configuration files.
@@ -82,19 +83,23 @@ fn config_argument(mut args: impl Iterator<Item = std::ffi::OsString>) -> Result
     }
 }
 
-/// Reads the configuration at `path` and runs it as a stage of `kind` with `stage`. The
-/// pipeline's parallelism is its processes, so the stage's own rayon pool is limited to one
-/// thread (its workers would spin on the cores the other stages need).
-pub fn run(kind: &str, path: &Path, stage: StageMain) -> Result<(), String> {
+/// Reads the configuration at `path` and runs it as a stage of `kind` with `stage`, once its
+/// parameters pass the kind's limits (the ones `sarex check` applies: a hand-edited file gets
+/// them too). The pipeline's parallelism is its processes, so the stage's own rayon pool is
+/// limited to one thread (its workers would spin on the cores the other stages need).
+pub fn run(kind: &KindSpec, path: &Path, stage: StageMain) -> Result<(), String> {
     let launch = StageLaunch::read(path)?;
-    if launch.kind != kind {
+    if launch.kind != kind.name {
         return Err(format!(
-            "{}: stage `{}` is of kind `{}`, not `{kind}`",
+            "{}: stage `{}` is of kind `{}`, not `{}`",
             path.display(),
             launch.config.name,
-            launch.kind
+            launch.kind,
+            kind.name
         ));
     }
+    kind.check_values(&launch.config.name, &launch.config.params)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     if let Some(pid) = launch.launcher_pid {
         watch_launcher(pid)?;
     }
@@ -127,12 +132,12 @@ pub fn watch_launcher(pid: u32) -> Result<(), String> {
 
 /// The whole `main` of a stage binary: `PROGRAM --config FILE`, then [`run`]. Exits 0 on a
 /// clean stop (episode end, SIGTERM), 1 with the error on stderr otherwise.
-pub fn main(kind: &str, stage: StageMain) -> ExitCode {
+pub fn main(kind: &KindSpec, stage: StageMain) -> ExitCode {
     let result = config_argument(std::env::args_os().skip(1)).and_then(|path| run(kind, &path, stage));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {kind} stage: {e}");
+            eprintln!("error: {} stage: {e}", kind.name);
             ExitCode::FAILURE
         }
     }
@@ -193,11 +198,43 @@ mod tests {
         assert_eq!(StageLaunch::read(&path).unwrap(), launch);
     }
 
+    const POLICY: KindSpec = KindSpec {
+        name: "policy",
+        summary: "",
+        inputs: &[],
+        outputs: &[],
+        params: &[crate::kind::param(
+            "gamma",
+            crate::kind::float(crate::kind::PROBABILITY),
+        )],
+        required_unless: &[],
+    };
+
+    fn never(_: StageConfig) -> Result<(), RuntimeError> {
+        panic!("the stage must not start")
+    }
+
+    #[test]
+    fn a_value_past_the_kind_s_limits_is_refused_before_the_stage_starts() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = StageConfig::new("policy", 4, "sx_", dir.path().to_path_buf());
+        config.params.insert("gamma".into(), toml::Value::Float(1.5));
+        let path = StageLaunch {
+            kind: "policy".into(),
+            config,
+            launcher_pid: None,
+        }
+        .write()
+        .unwrap();
+        let error = run(&POLICY, &path, never).unwrap_err();
+        assert!(
+            error.contains("[stages.policy.params] `gamma`: expected a number in [0, 1]"),
+            "{error}"
+        );
+    }
+
     #[test]
     fn a_file_of_another_kind_or_a_broken_file_is_refused_by_name() {
-        fn never(_: StageConfig) -> Result<(), RuntimeError> {
-            panic!("the stage must not start")
-        }
         let dir = tempfile::tempdir().unwrap();
         let launch = StageLaunch {
             kind: "semantic".into(),
@@ -205,18 +242,18 @@ mod tests {
             launcher_pid: None,
         };
         let path = launch.write().unwrap();
-        let error = run("policy", &path, never).unwrap_err();
+        let error = run(&POLICY, &path, never).unwrap_err();
         assert!(
             error.contains("`fusion` is of kind `semantic`, not `policy`"),
             "{error}"
         );
         std::fs::write(&path, "{\"kind\": \"policy\"").unwrap();
-        let error = run("policy", &path, never).unwrap_err();
+        let error = run(&POLICY, &path, never).unwrap_err();
         assert!(
             error.contains("fusion.json") && error.contains("line 1"),
             "{error}"
         );
-        let error = run("policy", &dir.path().join("none.json"), never).unwrap_err();
+        let error = run(&POLICY, &dir.path().join("none.json"), never).unwrap_err();
         assert!(error.contains("none.json"), "{error}");
     }
 

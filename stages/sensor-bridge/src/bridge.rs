@@ -129,6 +129,10 @@ impl Default for Params {
     }
 }
 
+/// How long a lockstep sensor waits for a frame's action before it says so (and again after
+/// each further period).
+pub const WATCHDOG: Duration = Duration::from_secs(5);
+
 /// Height of the camera above the floor (m).
 pub const CAMERA_HEIGHT_M: f64 = 1.0;
 
@@ -405,6 +409,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let max_steps = config.max_steps;
     let mut rt = Runtime::new(config)?;
     let mut action_in = crate::kind::ACTION.open_optional(&mut rt)?;
+    if params.clock == Clock::Lockstep && action_in.is_none() {
+        return Err(RuntimeError::Stage(
+            "the lockstep clock renders each frame after the action for the one before: connect the `action` input, or use clock = \"realtime\"".into(),
+        ));
+    }
     let mut outputs = Outputs {
         depth: crate::kind::DEPTH.create(&mut rt)?,
         segmentation: crate::kind::SEGMENTATION.create(&mut rt)?,
@@ -447,6 +456,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut latest_action: Option<ActionCommand> = None;
     rt.remember(&sim.checkpoint(frame))?;
     outputs.publish_frame(&mut rt, &mut sim, frame)?;
+    let (mut frame_sent, mut next_warning) = (Instant::now(), WATCHDOG);
     rt.run(period.min(Duration::from_millis(100)), |rt| {
         let mut acted = None;
         if let Some(input) = action_in.as_mut() {
@@ -459,6 +469,17 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         match params.clock {
             Clock::Lockstep => {
                 let Some(action) = acted else {
+                    // (the watchdog: a stage that drops its inputs, malformed ones for
+                    // instance, stalls a lockstep episode; say so instead of waiting mutely)
+                    let waited = frame_sent.elapsed();
+                    if waited >= next_warning {
+                        eprintln!(
+                            "no action for frame {frame} after {:.0} s: is a stage dropping its inputs (malformed samples) or stopped?",
+                            waited.as_secs_f64()
+                        );
+                        rt.set_summary("stalled_at_frame", frame.into());
+                        next_warning = waited + WATCHDOG;
+                    }
                     return Ok(Flow::Continue);
                 };
                 if action.status == STATUS_DONE {
@@ -501,6 +522,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         }
         rt.remember(&sim.checkpoint(frame))?;
         outputs.publish_frame(rt, &mut sim, frame)?;
+        (frame_sent, next_warning) = (Instant::now(), WATCHDOG);
         finish(rt, &sim, frame, "interrupted");
         Ok(Flow::Continue)
     })

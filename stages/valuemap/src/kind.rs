@@ -23,6 +23,14 @@ pub const BASIS: OutputPort<BasisMaps> = OutputPort::new("basis");
 /// Where each target is likely to be.
 pub const TARGETS: OutputPort<TargetEstimates> = OutputPort::new("targets");
 
+/// The floor of a spatial spread (m): (0, 100], wider than any map (512 cells of 0.125 m).
+const SIGMA_MIN_M: FloatRange = FloatRange {
+    min: 0.0,
+    min_open: true,
+    max: 100.0,
+    max_open: false,
+};
+
 /// (0, 1]
 const PRIOR: FloatRange = FloatRange {
     min: 0.0,
@@ -47,8 +55,8 @@ pub const KIND: KindSpec = KindSpec {
     outputs: &[BASIS.spec(), TARGETS.spec()],
     params: &[
         param("model", ParamType::Path { must_exist: true }),
-        param("sigma_min", float(POSITIVE)),
-        param("r_min", float(NON_NEGATIVE)),
+        param("sigma_min", float(SIGMA_MIN_M)),
+        param("r_min", float(PROBABILITY)),
         param(
             "radii_m",
             ParamType::FloatArray {

@@ -1,5 +1,5 @@
 //! The `valuemap` stage as its own binary: what a pipeline file's `binary = ...` runs.
 
 fn main() -> std::process::ExitCode {
-    sarex_stage_runtime::process::main("valuemap", sarex_valuemap_stage::run)
+    sarex_stage_runtime::process::main(&sarex_valuemap_stage::kind::KIND, sarex_valuemap_stage::run)
 }

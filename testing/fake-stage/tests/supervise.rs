@@ -68,6 +68,10 @@ impl Setup {
             }
             text.push_str(fake.keys);
             text.push('\n');
+            if fake.source {
+                // (a lockstep source would need an `action` input: the fakes have none)
+                text.push_str(&format!("[stages.{}.params]\nclock = \"realtime\"\n", fake.name));
+            }
             std::fs::write(
                 dir.path().join(format!("{}.fake.toml", fake.name)),
                 fake.behaviour,
