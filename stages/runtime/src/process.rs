@@ -111,22 +111,43 @@ pub fn run(kind: &KindSpec, path: &Path, stage: StageMain) -> Result<(), String>
 /// Asks the kernel for SIGTERM when this process's parent dies, when that parent is the
 /// launcher `pid` (a stage then stops cleanly, summary written, instead of running on after
 /// a `kill -9` of `sarex run`). A stage started by hand from a kept configuration, whose
-/// parent is not the launcher, is not watched; one whose launcher is already gone refuses to
-/// start.
+/// parent is not the launcher, is not watched. A stage that finds itself orphaned (its parent
+/// is init) with its launcher gone refuses to start: the launcher died while starting it.
 pub fn watch_launcher(pid: u32) -> Result<(), String> {
     use rustix::process::{Pid, Signal, getppid, set_parent_process_death_signal, test_kill_process};
     let launcher = Pid::from_raw(pid as i32);
     if getppid() == launcher {
         set_parent_process_death_signal(Some(Signal::TERM))
             .map_err(|e| format!("watching the launcher: {e}"))?;
-        // (the launcher may have died between the fork and the request: then no signal comes)
-        if getppid() == launcher {
-            return Ok(());
-        }
     }
-    match launcher.map(test_kill_process) {
-        Some(Ok(())) => Ok(()), // started by hand while the launcher runs on
-        _ => Err(format!("the launcher (pid {pid}) is gone")),
+    let parent = getppid();
+    let start = Start {
+        parent_is_launcher: parent == launcher,
+        launcher_alive: launcher.map(test_kill_process).is_some_and(|r| r.is_ok()),
+        orphaned: parent.is_none_or(|p| p.as_raw_nonzero().get() == 1),
+    };
+    match start.allowed() {
+        true => Ok(()),
+        false => Err(format!("the launcher (pid {pid}) is gone")),
+    }
+}
+
+/// How a stage process finds itself at start-up, for [`watch_launcher`].
+#[derive(Debug, Clone, Copy)]
+struct Start {
+    /// Its parent is the launcher named in its configuration (after the watch was asked for).
+    parent_is_launcher: bool,
+    /// That launcher is alive.
+    launcher_alive: bool,
+    /// Its parent is init: whoever started it has died.
+    orphaned: bool,
+}
+
+impl Start {
+    /// Whether the stage may run: started by its launcher (watched), or by hand, during the
+    /// run or after it; not when orphaned by a launcher that died while starting it.
+    fn allowed(self) -> bool {
+        self.parent_is_launcher || self.launcher_alive || !self.orphaned
     }
 }
 
@@ -258,14 +279,28 @@ mod tests {
     }
 
     #[test]
-    fn a_stage_whose_launcher_is_gone_refuses_to_start() {
-        // A pid that is neither our parent nor alive: a child that has been reaped.
+    fn a_stage_orphaned_by_its_launcher_refuses_to_start_and_one_started_by_hand_runs() {
+        let start = |parent_is_launcher, launcher_alive, orphaned| {
+            Start {
+                parent_is_launcher,
+                launcher_alive,
+                orphaned,
+            }
+            .allowed()
+        };
+        assert!(start(true, true, false), "started by its launcher");
+        assert!(start(false, true, false), "by hand during the run");
+        assert!(start(false, false, false), "by hand after the run");
+        assert!(
+            !start(false, false, true),
+            "orphaned: the launcher died while starting it"
+        );
+        // This test process: started by cargo, not by the launcher pid it names (a reaped
+        // child's), and not orphaned: a by-hand start, allowed.
         let mut child = std::process::Command::new("true").spawn().unwrap();
         let gone = child.id();
         child.wait().unwrap();
-        let error = watch_launcher(gone).unwrap_err();
-        assert!(error.contains(&format!("pid {gone}")), "{error}");
-        // A live process that is not the parent (a stage started by hand): not watched.
+        assert_eq!(watch_launcher(gone), Ok(()));
         assert_eq!(watch_launcher(std::process::id()), Ok(()));
     }
 }
