@@ -134,6 +134,19 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
         std::thread::sleep(Duration::from_millis(10));
     };
     std::thread::sleep(Duration::from_millis(500));
+    // The run's shared memory is the owner's only: no other user reads or writes its samples.
+    let prefix = format!("sx{launcher}_");
+    // (checked now, asserted once everything is stopped and removed)
+    let modes: Vec<(String, u32)> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = e.metadata().map_or(0, |m| m.permissions().mode() & 0o777);
+            (e.file_name().to_string_lossy().into_owned(), mode)
+        })
+        .collect();
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let killed = Instant::now();
@@ -156,6 +169,9 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
     // cleanup; this test removes it itself.
     sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
     assert_clean(&run_dir, launcher);
+    assert!(!modes.is_empty(), "no shared memory of the run found");
+    let loose: Vec<&(String, u32)> = modes.iter().filter(|(_, mode)| *mode != 0o600).collect();
+    assert!(loose.is_empty(), "not owner-only: {loose:?}");
 }
 
 #[test]

@@ -172,6 +172,8 @@ pub fn launch_with(
         remove_prefixed_entries(&prefix);
         return Err(LaunchError::Hook(e));
     }
+    // (iceoryx2 makes one management segment of the prefix world-writable: not ours)
+    sarex_stage_runtime::restrict_shm(&prefix);
     let mut children = Children::new(pipeline, options, &configs);
     // (a limit too far away to represent is no limit)
     let deadline = started

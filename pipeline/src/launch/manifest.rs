@@ -73,7 +73,7 @@ impl RunManifest {
     pub(crate) fn publish(&self) -> std::io::Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
         std::fs::write(self.run_dir.join("run.json"), &text)?;
-        std::fs::create_dir_all(runs_dir())?;
+        private_dir(&runs_dir())?;
         let entry = registry_entry(&self.id);
         let tmp = entry.with_extension("json.tmp");
         std::fs::write(&tmp, text)?;
@@ -91,6 +91,50 @@ pub fn runs_dir() -> PathBuf {
     std::env::temp_dir().join("sarex-runs")
 }
 
+/// Creates `dir` private to this user (0700) if it is missing, and checks that it is a
+/// directory (not a link) this user owns: the registry tells tools which shared memory to
+/// open, so another user's directory is refused. One of this user's that others may use (an
+/// older sarex made it 0755) is made private again; the entries are read only from files this
+/// user owns.
+pub fn private_dir(dir: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(e),
+    }
+    let meta = std::fs::symlink_metadata(dir)?;
+    let me = rustix::process::geteuid().as_raw();
+    let refuse = |why: String| {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            format!(
+                "{}: {why}; refusing to use it for the run registry",
+                dir.display()
+            ),
+        ))
+    };
+    if !meta.is_dir() {
+        return refuse("not a directory".into());
+    }
+    if meta.uid() != me {
+        return refuse(format!(
+            "owned by uid {}, not by this user (uid {me})",
+            meta.uid()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))?;
+    }
+    Ok(())
+}
+
+fn owned_by_me(meta: &std::fs::Metadata) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    meta.uid() == rustix::process::geteuid().as_raw()
+}
+
 fn registry_entry(id: &str) -> PathBuf {
     runs_dir().join(format!("{id}.json"))
 }
@@ -102,12 +146,17 @@ fn alive(pid: u32) -> bool {
 
 /// The pipelines running on this machine (entries of dead launchers are removed).
 pub fn running_pipelines() -> Vec<RunManifest> {
+    // (a registry others could have written is not read: its manifests name shared memory)
+    if private_dir(&runs_dir()).is_err() {
+        return Vec::new();
+    }
     let Ok(entries) = std::fs::read_dir(runs_dir()) else {
         return Vec::new();
     };
     let mut runs: Vec<RunManifest> = entries
         .flatten()
         .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .filter(|e| e.metadata().is_ok_and(|m| owned_by_me(&m)))
         .filter_map(|e| {
             let manifest: RunManifest = serde_json::from_slice(&std::fs::read(e.path()).ok()?).ok()?;
             if alive(manifest.pid) {
@@ -148,5 +197,43 @@ pub fn find_running(id: Option<&str>) -> Result<RunManifest, String> {
                 list()
             )),
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::os::unix::fs::PermissionsExt;
+
+    use super::*;
+
+    #[test]
+    fn the_registry_directory_is_private_and_another_user_s_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let registry = dir.path().join("sarex-runs");
+        private_dir(&registry).unwrap();
+        let mode = std::fs::metadata(&registry).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o700);
+        private_dir(&registry).unwrap();
+        // One of ours that others may use is made private again.
+        std::fs::set_permissions(&registry, std::fs::Permissions::from_mode(0o777)).unwrap();
+        private_dir(&registry).unwrap();
+        let mode = std::fs::metadata(&registry).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o700);
+        let file = dir.path().join("a-file");
+        std::fs::write(&file, "").unwrap();
+        assert!(
+            private_dir(&file)
+                .unwrap_err()
+                .to_string()
+                .contains("not a directory")
+        );
+        // Another user's directory (only root can make one to test with).
+        if rustix::process::geteuid().is_root() {
+            let theirs = dir.path().join("theirs");
+            private_dir(&theirs).unwrap();
+            std::os::unix::fs::chown(&theirs, Some(65534), None).unwrap();
+            let error = private_dir(&theirs).unwrap_err();
+            assert!(error.to_string().contains("owned by uid 65534"), "{error}");
+        }
     }
 }

@@ -37,6 +37,33 @@ pub fn prefixed_entries(prefix: &str) -> Vec<PathBuf> {
 /// the run has ended: iceoryx2 removes a node's own resources when the node drops, but the
 /// prefix's global management segment outlives the last node.
 pub fn remove_prefixed_entries(prefix: &str) -> Vec<PathBuf> {
+    remove_entries(prefix)
+}
+
+/// Makes every shared-memory file of run `prefix` in [`SHM_DIR`] owner-only (0600). iceoryx2
+/// 0.10 creates its per-prefix node-management segment (`..._node..global_mgmt`, 16 bytes)
+/// 0666, the others 0600; the launcher calls this once its own node exists, before any stage
+/// starts (the stages run as the same user and open it as before). Returns the files changed.
+pub fn restrict_shm(prefix: &str) -> Vec<PathBuf> {
+    use std::os::unix::fs::PermissionsExt;
+    let mut changed = Vec::new();
+    let Ok(entries) = fs::read_dir(SHM_DIR) else {
+        return changed;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let ours = entry.file_name().to_string_lossy().starts_with(prefix);
+        let loose = entry
+            .metadata()
+            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o077 != 0);
+        if ours && loose && fs::set_permissions(&path, fs::Permissions::from_mode(0o600)).is_ok() {
+            changed.push(path);
+        }
+    }
+    changed
+}
+
+fn remove_entries(prefix: &str) -> Vec<PathBuf> {
     let entries = prefixed_entries(prefix);
     let mut removed = Vec::new();
     let mut parents = BTreeSet::new();

@@ -33,7 +33,7 @@ pub mod process;
 mod runtime;
 mod stats;
 
-pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, walk};
+pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, restrict_shm, walk};
 pub use config::{ConfigError, InputSource, StageConfig};
 pub use ports::{
     Input, Loaned, Output, Received, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
