@@ -870,4 +870,8 @@ pub struct ExportArgs {
     /// Write uncompressed chunks (default: zstd).
     #[arg(long, conflicts_with = "jsonl")]
     pub no_compression: bool,
+    /// Accept a partial export of a damaged recording: what was lost is still reported (count
+    /// and byte offset), as a warning, and the exit status is 0.
+    #[arg(long)]
+    pub keep_going: bool,
 }

@@ -348,4 +348,17 @@ fn a_damaged_compression_name_fails_the_export_with_what_was_lost() {
         "{lines} of {} exported",
         all.messages
     );
+    // `--keep-going` accepts the partial export: the same lines, the loss still said.
+    let kept = dir.path("kept.jsonl");
+    let result = sarex(["export", p(&file), "--jsonl", "-o", p(&kept), "--keep-going"]);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning") && stderr.contains("at byte") && stderr.contains("`zsdd`"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&kept).unwrap().lines().count() as u64,
+        lines
+    );
 }

@@ -11,7 +11,8 @@ use crate::cli::ExportArgs;
 
 /// Reads `args.file`, writes `args.output` (through a temporary file) and the episode plot
 /// (`--plot`), prints what was exported. A damaged input still gives an output with
-/// everything readable, and then fails naming the byte offset of the damage.
+/// everything readable, and then fails naming the byte offset of the damage (with
+/// `--keep-going`, says so as a warning and succeeds).
 pub fn export(args: &ExportArgs) -> anyhow::Result<()> {
     if let Some(plot) = &args.plot {
         crate::commands::profile::check_plot_path(plot)?;
@@ -113,24 +114,30 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
     for skipped in &report.outcome.skipped {
         eprintln!("note: {skipped}");
     }
-    if let Some(damage) = &report.outcome.damage {
-        bail!(
-            "{}: damaged at byte {}: {}; {} exported what was readable before it",
+    let lost = if let Some(damage) = &report.outcome.damage {
+        Some(format!(
+            "{}: damaged at byte {}: {}; {} holds what was readable before it",
             path.display(),
             damage.offset,
             damage.message,
             output.display()
-        );
-    }
-    if let Some(first) = report.outcome.bad_records.first() {
-        let n = report.outcome.bad_records.len();
-        bail!(
-            "{}: {n} unreadable record{} (the rest was exported), the first at byte {}: {}",
-            path.display(),
-            if n == 1 { "" } else { "s" },
-            first.offset,
-            first.message
-        );
+        ))
+    } else {
+        report.outcome.bad_records.first().map(|first| {
+            let n = report.outcome.bad_records.len();
+            format!(
+                "{}: {n} unreadable record{} (the rest was exported), the first at byte {}: {}",
+                path.display(),
+                if n == 1 { "" } else { "s" },
+                first.offset,
+                first.message
+            )
+        })
+    };
+    match lost {
+        Some(lost) if args.keep_going => eprintln!("warning: {lost} (accepted: --keep-going)"),
+        Some(lost) => bail!("{lost}; --keep-going accepts the partial export"),
+        None => {}
     }
     Ok(())
 }
