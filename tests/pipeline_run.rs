@@ -169,6 +169,19 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
     // cleanup; this test removes it itself.
     sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
     assert_clean(&run_dir, launcher);
+    // The dead launcher's registry entry stays until the next listing (any run's start).
+    let runs = sarex_pipeline::launch::runs_dir();
+    let ours = |name: &std::ffi::OsStr| name.to_string_lossy().starts_with(&format!("sx{launcher}_"));
+    let entries = || {
+        std::fs::read_dir(&runs)
+            .unwrap()
+            .flatten()
+            .filter(|e| ours(&e.file_name()))
+            .count()
+    };
+    assert_eq!(entries(), 1, "the killed launcher's run is still registered");
+    sarex_pipeline::running_pipelines();
+    assert_eq!(entries(), 0, "the dead run is dropped from the registry");
     assert!(!modes.is_empty(), "no shared memory of the run found");
     let loose: Vec<&(String, u32)> = modes.iter().filter(|(_, mode)| *mode != 0o600).collect();
     assert!(loose.is_empty(), "not owner-only: {loose:?}");

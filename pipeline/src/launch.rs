@@ -145,6 +145,8 @@ pub fn launch_with(
 
     let out = StatusView::new(options.status, pipeline, options.progress.as_ref());
     let stale = clean_stale_resources();
+    // (and the registry entries of dead launchers: listing the runs drops them)
+    let _ = running_pipelines();
     if stale.dead_nodes > 0 || !stale.stale_prefixes.is_empty() {
         out.note(&format!(
             "removed stale iceoryx2 resources: {} dead nodes, {} earlier runs ({} entries)",
