@@ -676,6 +676,10 @@ pub struct RunControl {
     /// `sarex play --loop`).
     #[arg(long)]
     pub wall_time: Option<f64>,
+    /// Say so when a stage has published nothing for this many seconds after the source
+    /// started, naming the stage that holds the pipeline (default 5; 0: never).
+    #[arg(long, value_name = "S")]
+    pub stall_after: Option<f64>,
     /// No live status area: one status line per stage every 5 s.
     #[arg(long)]
     pub headless: bool,

@@ -281,6 +281,7 @@ mod tests {
             run_dir_kept: false,
             stages,
             leftovers: Vec::new(),
+            stalls: Vec::new(),
         }
     }
 

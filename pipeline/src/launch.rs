@@ -37,6 +37,7 @@ mod options;
 mod report;
 mod stats;
 mod status;
+mod watchdog;
 
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -47,12 +48,13 @@ pub use ipc::{
     prefixed_entries, remove_prefixed_entries, unique_prefix,
 };
 pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
-pub use options::{LaunchError, LaunchOptions, Progress, StatusMode};
+pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode};
 pub use report::{Outcome, RunReport, StageReport, StageState, describe_exit, summary_path};
 pub use stats::StatsMonitor;
 
 use children::{Children, Slot};
 use status::{StatusView, status_line};
+use watchdog::Watchdog;
 
 use crate::model::Pipeline;
 use crate::resolve::{RunPlace, write_stage_configs};
@@ -181,7 +183,18 @@ pub fn launch_with(
     let deadline = started
         .checked_add(wall_time)
         .unwrap_or_else(|| started + Duration::from_secs(100 * 365 * 24 * 3600));
-    let ending = supervise(&mut children, &mut monitor, pipeline, options, &out, deadline);
+    let mut watchdog = options
+        .stall_after
+        .map(|after| Watchdog::new(after, pipeline.stages.len()));
+    let ending = supervise(
+        &mut children,
+        &mut monitor,
+        &mut watchdog,
+        pipeline,
+        options,
+        &out,
+        deadline,
+    );
     children.stop(options.grace, &out);
     children.drain_output(&out, OUTPUT_DRAIN);
     out.finish();
@@ -212,6 +225,7 @@ pub fn launch_with(
         run_dir_kept: kept,
         stages,
         leftovers,
+        stalls: watchdog.map(|w| w.stalls).unwrap_or_default(),
     })
 }
 
@@ -375,6 +389,7 @@ enum Ending {
 fn supervise(
     children: &mut Children,
     monitor: &mut Option<StatsMonitor>,
+    watchdog: &mut Option<Watchdog>,
     pipeline: &Pipeline,
     options: &LaunchOptions,
     out: &StatusView,
@@ -391,6 +406,12 @@ fn supervise(
         }
     }
     let mut source_waits = source.map(|index| (index, Instant::now() + options.source_wait));
+    let names: Vec<String> = children.slots.iter().map(|s| s.name.clone()).collect();
+    if source.is_none()
+        && let Some(watchdog) = watchdog.as_mut()
+    {
+        watchdog.arm(Instant::now());
+    }
     let mut next_status = Instant::now();
     loop {
         children.print_output(out, TICK);
@@ -434,6 +455,16 @@ fn supervise(
         }
         if let Some(monitor) = monitor.as_mut() {
             monitor.poll();
+            if let Some(watchdog) = watchdog.as_mut() {
+                for index in 0..children.slots.len() {
+                    if let Some((stats, _)) = monitor.latest(index) {
+                        watchdog.observe(index, stats, now);
+                    }
+                }
+                if let Some(stall) = watchdog.check(&names, now) {
+                    out.note(&stall);
+                }
+            }
         }
         for (index, slot) in children.slots.iter_mut().enumerate() {
             let Some(since) = slot.started_at else { continue };
@@ -467,6 +498,9 @@ fn supervise(
                 if let Err(e) = children.start(index) {
                     out.note(&format!("cannot start `{}`: {e}", children.slots[index].name));
                     return Ending::Failed(index);
+                }
+                if let Some(watchdog) = watchdog.as_mut() {
+                    watchdog.arm(now);
                 }
                 source_waits = None;
             }

@@ -42,6 +42,16 @@ pub fn run_loaded(
     let exe = std::env::current_exe().context("cannot find the sarex executable")?;
     let mut options = LaunchOptions::new(exe);
     options.max_steps = args.control.max_steps;
+    if let Some(seconds) = args.control.stall_after {
+        options.stall_after = match seconds {
+            0.0 => None,
+            s => Some(
+                Duration::try_from_secs_f64(s)
+                    .ok()
+                    .context("--stall-after must be a number of seconds, 0 or more")?,
+            ),
+        };
+    }
     options.wall_time = wall_time;
     options.seed = args.seed;
     options.run_dir = args.control.run_dir.clone();

@@ -49,7 +49,13 @@ pub struct LaunchOptions {
     pub overrides: Vec<ParamOverride>,
     /// A progress bar (live status) or line (headless) for one stage's work of known size.
     pub progress: Option<Progress>,
+    /// Say so when a stage has published nothing for this long after the source started
+    /// ([`STALL_AFTER`] by default; `None`: never). The run goes on.
+    pub stall_after: Option<Duration>,
 }
+
+/// How long a stage may publish nothing before the run says the pipeline stalled.
+pub const STALL_AFTER: Duration = Duration::from_secs(5);
 
 /// A stage's progress through work of known size (`sarex play`: the messages of a recording),
 /// measured by the samples it has published.
@@ -80,6 +86,7 @@ impl LaunchOptions {
             interrupt: None,
             overrides: Vec::new(),
             progress: None,
+            stall_after: Some(STALL_AFTER),
         }
     }
 }

@@ -125,6 +125,8 @@ pub struct RunReport {
     /// iceoryx2 and shared-memory entries with the prefix that could not be removed (empty
     /// after a clean run).
     pub leftovers: Vec<PathBuf>,
+    /// What the stall watchdog said during the run (empty: no stall).
+    pub stalls: Vec<String>,
 }
 
 impl RunReport {
@@ -199,6 +201,7 @@ impl RunReport {
             "wall_time_s": self.wall_time.as_secs_f64(),
             "prefix": self.prefix,
             "run_dir": self.run_dir,
+            "stalls": self.stalls,
             "stages": self.stages.iter().map(|s| serde_json::json!({
                 "name": s.name,
                 "state": s.state.to_string(),
@@ -229,6 +232,9 @@ impl fmt::Display for RunReport {
         )?;
         if let Some(episode) = self.episode_lines() {
             write!(f, "{episode}")?;
+        }
+        for stall in &self.stalls {
+            writeln!(f, "  {stall}")?;
         }
         let width = self.stages.iter().map(|s| s.name.len()).max().unwrap_or(0).max(5);
         writeln!(

@@ -16,6 +16,7 @@
 //!                        # latency p50 = 1 ms, p99 = 2 ms, dropped = the sample count);
 //!                        # after the third, <run-dir>/<S>.stats-sent appears
 //! stats_after_ms = 0     # the first stats only this long after the start
+//! stall_after_stats = 3  # its stats' `published` stops growing after 3 (`received` goes on)
 //! summary = { steps = 12, detected = ["cup"] }   # written to <run-dir>/<S>.summary.json on exit
 //! ```
 //!
@@ -147,7 +148,8 @@ fn run() -> Result<u8, String> {
             && Instant::now() >= next_stats
         {
             sent += 1;
-            stats.publish(args.index, sent)?;
+            let published = int(&behaviour, "stall_after_stats").map_or(sent, |n| sent.min(n.max(0) as u64));
+            stats.publish(args.index, published, sent)?;
             if sent == 3 {
                 let marker = args.run_dir.join(format!("{}.stats-sent", args.stage));
                 std::fs::write(marker, "3").map_err(|e| e.to_string())?;
@@ -205,11 +207,12 @@ impl StatsPublisher {
         })
     }
 
-    fn publish(&self, stage: u32, sent: u64) -> Result<(), String> {
+    fn publish(&self, stage: u32, published: u64, sent: u64) -> Result<(), String> {
         let stats = StageStats {
             stage,
             state: 1,
-            published: sent,
+            received: sent,
+            published,
             dropped: sent,
             latency_p50_ns: 1_000_000,
             latency_p99_ns: 2_000_000,

@@ -589,3 +589,28 @@ fn the_source_waits_at_most_source_wait_for_a_stage_that_never_reports() {
     let (mute, sensor) = (setup.start_times("mute")[0], setup.start_times("sensor")[0]);
     assert!(sensor >= mute + 300_000_000, "the source did not wait");
 }
+
+/// A stage that takes samples and publishes nothing for the watchdog's time is named as the one
+/// holding the pipeline; the run goes on, and the report keeps what was said.
+#[test]
+fn the_watchdog_names_the_stage_that_holds_a_stalled_pipeline() {
+    let setup = Setup::new(&[
+        source("exit_when = \"done\"\npublish_stats = true"),
+        stage("worker", "", "publish_stats = true\nstall_after_stats = 3"),
+    ]);
+    let mut options = setup.options();
+    options.stall_after = Some(Duration::from_millis(600));
+    let run = setup.launch(options);
+    // (the worker's stats stop growing after 3, at ~300 ms; the source's never grow past 0…)
+    std::thread::sleep(Duration::from_millis(2_500));
+    setup.done();
+    let report = join(run);
+    assert_eq!(report.outcome, Outcome::EpisodeEnd);
+    let said = report.stalls.join("\n");
+    assert!(
+        said.contains("stalled: no sample from") && said.contains("`worker`"),
+        "{said}"
+    );
+    assert!(said.contains("held at `worker`: it took"), "{said}");
+    assert!(report.to_string().contains("held at `worker`"), "{report}");
+}
