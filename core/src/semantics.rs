@@ -45,9 +45,28 @@ pub struct NamedDetection {
     pub confidence: f64,
 }
 
+/// Most object classes a model is learned over: the spatial statistics are one entry per pair
+/// of classes (memory grows with the square: 3,000 classes took 3.4 GB), and the pipeline's
+/// payloads carry at most 64 (`sarex_ipc_types::MAX_CLASSES`).
+pub const MAX_LEARNED_CLASSES: usize = 512;
+
+/// Most concepts a model is learned over.
+pub const MAX_LEARNED_CONCEPTS: usize = 512;
+
 /// What went wrong while learning a semantic model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LearnError {
+    /// The scenes name more classes or concepts than a model is learned over (checked before
+    /// anything of that size is allocated).
+    #[error("the scenes name {found} {what}: at most {limit} are learned over")]
+    TooMany {
+        /// `classes` or `concepts`.
+        what: &'static str,
+        /// How many the scenes (or the given vocabulary) name.
+        found: usize,
+        /// The limit ([`MAX_LEARNED_CLASSES`], [`MAX_LEARNED_CONCEPTS`]).
+        limit: usize,
+    },
     /// No scene had any object.
     #[error("no scene has any object: nothing to learn")]
     NoObjects,
@@ -296,6 +315,14 @@ impl SemanticModel {
             scene_labels.push(ids);
         }
         let (m, n) = (classes.names.len(), labels.names.len());
+        for (what, found, limit) in [
+            ("classes", m, MAX_LEARNED_CLASSES),
+            ("concepts", n, MAX_LEARNED_CONCEPTS),
+        ] {
+            if found > limit {
+                return Err(LearnError::TooMany { what, found, limit });
+            }
+        }
         if m == 0 {
             return Err(LearnError::NoObjects);
         }
@@ -671,6 +698,36 @@ pub use spatial::DEFAULT_SIGMA_MIN;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn more_classes_than_the_limit_are_refused_before_anything_is_learned() {
+        let scene = |first: usize, count: usize| LabelledScene {
+            objects: (first..first + count)
+                .map(|k| SceneObject {
+                    class: format!("c{k}"),
+                    position: [0.0; 3],
+                })
+                .collect(),
+            concepts: vec!["a".into()],
+        };
+        let at_limit = [
+            scene(0, MAX_LEARNED_CLASSES / 2),
+            scene(MAX_LEARNED_CLASSES / 2, MAX_LEARNED_CLASSES / 2),
+        ];
+        assert!(SemanticModel::learn(&at_limit, None, None).is_ok());
+        let past = [
+            scene(0, MAX_LEARNED_CLASSES / 2),
+            scene(MAX_LEARNED_CLASSES / 2, MAX_LEARNED_CLASSES / 2 + 1),
+        ];
+        assert_eq!(
+            SemanticModel::learn(&past, None, None).unwrap_err(),
+            LearnError::TooMany {
+                what: "classes",
+                found: MAX_LEARNED_CLASSES + 1,
+                limit: MAX_LEARNED_CLASSES
+            }
+        );
+    }
     use crate::generate::scenes::SceneSampler;
     use crate::generate::vocabulary::Vocabulary;
 
