@@ -153,3 +153,31 @@ fn eval_irl_writes_one_row_per_method_and_count() {
         assert!((0.0..=1.0).contains(&agreement));
     }
 }
+
+/// Sizes past their stated limits are refused before anything is built (a 100,000-cell side
+/// would allocate gigabytes).
+#[test]
+fn gen_demos_refuses_sizes_past_their_limits() {
+    let dir = Scratch::new();
+    let (demos, basis) = (dir.path("demos.jsonl"), dir.path("basis.json"));
+    for (flags, says) in [
+        (
+            &["--width", "100000"][..],
+            "--width 100000: a world side is 16 to 4096 cells",
+        ),
+        (&["--height", "8"], "--height 8"),
+        (
+            &["--count", "1000000", "--length", "1000000"],
+            "at most 10000000 states",
+        ),
+        (&["--resolution", "0"], "--resolution 0"),
+        (&["--targets", "0"], "--targets 0"),
+        (&["--gamma", "1"], "--gamma"),
+    ] {
+        let mut args = vec!["gen", "demos", "--out", p(&demos), "--basis-out", p(&basis)];
+        args.extend_from_slice(flags);
+        let err = sarex_err(args);
+        assert!(err.contains(says), "{flags:?}: {err}");
+        assert!(!basis.exists(), "{flags:?}: nothing is written");
+    }
+}

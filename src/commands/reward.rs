@@ -91,8 +91,40 @@ fn basis_file(problem: &IrlProblem) -> BasisFile {
     }
 }
 
-/// Generates a problem and its demonstrations.
+/// Most grid cells per side `gen demos` builds (as `sarex valuemap`).
+const MAX_SIDE: usize = 4096;
+/// Most demonstration states `gen demos` writes (count × length).
+const MAX_DEMO_STATES: usize = 10_000_000;
+
+/// Generates a problem and its demonstrations, once its sizes are within their stated limits.
 pub fn gen_demos(args: &GenDemosArgs) -> anyhow::Result<()> {
+    use sarex_stage_runtime::kind::{CELL_SIDE_M, MIN_WORLD_SIDE};
+    let min_side = MIN_WORLD_SIDE as usize;
+    for (flag, side) in [("--width", args.width), ("--height", args.height)] {
+        anyhow::ensure!(
+            (min_side..=MAX_SIDE).contains(&side),
+            "{flag} {side}: a world side is {min_side} to {MAX_SIDE} cells"
+        );
+    }
+    anyhow::ensure!(
+        CELL_SIDE_M.contains(args.resolution),
+        "--resolution {}: a cell side (m) is in {CELL_SIDE_M}",
+        args.resolution
+    );
+    anyhow::ensure!(
+        args.count >= 1 && args.length >= 1 && args.count.saturating_mul(args.length) <= MAX_DEMO_STATES,
+        "--count {} --length {}: at least 1 each and at most {MAX_DEMO_STATES} states in all",
+        args.count,
+        args.length
+    );
+    anyhow::ensure!(
+        (1..=sarex_ipc_types::MAX_TARGETS).contains(&args.targets),
+        "--targets {}: 1 to {}",
+        args.targets,
+        sarex_ipc_types::MAX_TARGETS
+    );
+    anyhow::ensure!((0.0..1.0).contains(&args.gamma), "--gamma must be within [0, 1)");
+    anyhow::ensure!((0.0..=1.0).contains(&args.slip), "--slip must be within [0, 1]");
     let spec = ProblemSpec {
         world: WorldSpec {
             width: args.width,
