@@ -198,3 +198,77 @@ fn the_in_process_episode_takes_the_actions_of_the_stage_processes() {
         }
     }
 }
+
+/// The fault table's SIGKILL row: each stage in turn killed mid-episode (lockstep, seed 3) is
+/// restarted and the episode completes with the same targets as without the fault.
+#[test]
+fn each_stage_killed_mid_episode_is_restarted_and_the_episode_keeps_its_targets() {
+    let dir = Scratch::new();
+    let seed = "3";
+    let targets = |run_dir: &std::path::Path| -> Vec<String> {
+        let semantic = crate::common::summary(run_dir, "semantic");
+        let found = semantic["targets_found"].as_array().cloned().unwrap_or_default();
+        found
+            .iter()
+            .map(|t| t["class"].as_str().unwrap_or("").to_owned())
+            .collect()
+    };
+    let run = |name: &str, victim: Option<&str>| -> std::path::PathBuf {
+        let run_dir = dir.path(name);
+        let mut command = run_command(&pipeline("default.toml"), &run_dir);
+        command.args(["--seed", seed]);
+        let child = command.spawn().unwrap();
+        let pid = child.id();
+        if let Some(victim) = victim {
+            let resume = run_dir.join("sensor.resume.json");
+            let start = std::time::Instant::now();
+            let frame = || -> Option<u64> {
+                let state: serde_json::Value = serde_json::from_slice(&std::fs::read(&resume).ok()?).ok()?;
+                state["frame"].as_u64()
+            };
+            while frame().is_none_or(|f| f < 20) {
+                assert!(
+                    start.elapsed() < Duration::from_secs(120),
+                    "{victim}: never reached frame 20"
+                );
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            let pid: i32 = std::fs::read_to_string(run_dir.join(format!("{victim}.pid")))
+                .unwrap()
+                .trim()
+                .parse()
+                .unwrap();
+            rustix::process::kill_process(
+                rustix::process::Pid::from_raw(pid).unwrap(),
+                rustix::process::Signal::KILL,
+            )
+            .unwrap();
+        }
+        let out = wait_bounded(child, Duration::from_secs(300));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{victim:?}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_clean(&run_dir, pid);
+        let sensor = crate::common::summary(&run_dir, "sensor");
+        assert_eq!(
+            sensor["outcome"], "every target found or declared absent",
+            "{victim:?}: {sensor}"
+        );
+        run_dir
+    };
+    let undisturbed = targets(&run("undisturbed", None));
+    assert_eq!(undisturbed.len(), 2, "{undisturbed:?}");
+    for victim in crate::common::STAGES {
+        let run_dir = run(&format!("killed-{victim}"), Some(victim));
+        let restarted = crate::common::summary(&run_dir, victim)["instances"].as_u64();
+        assert_eq!(restarted, Some(2), "{victim} was killed and restarted once");
+        assert_eq!(
+            targets(&run_dir),
+            undisturbed,
+            "{victim} killed: the same targets"
+        );
+    }
+}

@@ -291,6 +291,8 @@ impl Runtime {
         let period = Duration::from_millis(500);
         let mut last_report = Instant::now();
         self.publish_stats(1, 0.0);
+        // (at once too: a process killed before its first period still counts as one)
+        let _ = self.write_summary();
         if self.config.busy_poll {
             // No listeners to drain: a busy-polling stage's inputs open none.
             let mut spins = 0u32;
