@@ -199,10 +199,11 @@ fn the_in_process_episode_takes_the_actions_of_the_stage_processes() {
     }
 }
 
-/// The fault table's SIGKILL row: each stage in turn killed mid-episode (lockstep, seed 3) is
-/// restarted and the episode completes with the same targets as without the fault.
+/// The fault table's SIGKILL and SIGSTOP rows: each stage in turn killed mid-episode
+/// (lockstep, seed 3) is restarted, or paused for a second and resumed goes on, and the
+/// episode completes with the same targets as without the fault.
 #[test]
-fn each_stage_killed_mid_episode_is_restarted_and_the_episode_keeps_its_targets() {
+fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
     let dir = Scratch::new();
     let seed = "3";
     let targets = |run_dir: &std::path::Path| -> Vec<String> {
@@ -213,7 +214,7 @@ fn each_stage_killed_mid_episode_is_restarted_and_the_episode_keeps_its_targets(
             .map(|t| t["class"].as_str().unwrap_or("").to_owned())
             .collect()
     };
-    let run = |name: &str, victim: Option<&str>| -> std::path::PathBuf {
+    let run = |name: &str, victim: Option<&str>, pause: bool| -> std::path::PathBuf {
         let run_dir = dir.path(name);
         let mut command = run_command(&pipeline("default.toml"), &run_dir);
         command.args(["--seed", seed]);
@@ -238,11 +239,15 @@ fn each_stage_killed_mid_episode_is_restarted_and_the_episode_keeps_its_targets(
                 .trim()
                 .parse()
                 .unwrap();
-            rustix::process::kill_process(
-                rustix::process::Pid::from_raw(pid).unwrap(),
-                rustix::process::Signal::KILL,
-            )
-            .unwrap();
+            let pid = rustix::process::Pid::from_raw(pid).unwrap();
+            if pause {
+                // Paused a second (Ctrl-Z), then resumed (`fg`).
+                rustix::process::kill_process(pid, rustix::process::Signal::STOP).unwrap();
+                std::thread::sleep(Duration::from_secs(1));
+                rustix::process::kill_process(pid, rustix::process::Signal::CONT).unwrap();
+            } else {
+                rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+            }
         }
         let out = wait_bounded(child, Duration::from_secs(300));
         let stdout = String::from_utf8_lossy(&out.stdout);
@@ -259,10 +264,10 @@ fn each_stage_killed_mid_episode_is_restarted_and_the_episode_keeps_its_targets(
         );
         run_dir
     };
-    let undisturbed = targets(&run("undisturbed", None));
+    let undisturbed = targets(&run("undisturbed", None, false));
     assert_eq!(undisturbed.len(), 2, "{undisturbed:?}");
     for victim in crate::common::STAGES {
-        let run_dir = run(&format!("killed-{victim}"), Some(victim));
+        let run_dir = run(&format!("killed-{victim}"), Some(victim), false);
         let restarted = crate::common::summary(&run_dir, victim)["instances"].as_u64();
         assert_eq!(restarted, Some(2), "{victim} was killed and restarted once");
         assert_eq!(
