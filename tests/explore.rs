@@ -79,6 +79,30 @@ fn in_process_actions(dir: &Scratch, seed: u64) -> Vec<(u64, u64)> {
         .collect()
 }
 
+/// The process of `stage` once the run in `run_dir` is `frame` frames in (the sensor's
+/// restart state says which frame it is at).
+fn stage_at_frame(run_dir: &std::path::Path, stage: &str, frame: u64) -> rustix::process::Pid {
+    let resume = run_dir.join("sensor.resume.json");
+    let start = std::time::Instant::now();
+    let frame_now = || -> Option<u64> {
+        let state: serde_json::Value = serde_json::from_slice(&std::fs::read(&resume).ok()?).ok()?;
+        state["frame"].as_u64()
+    };
+    while frame_now().is_none_or(|f| f < frame) {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the sensor never reached frame {frame}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let pid: i32 = std::fs::read_to_string(run_dir.join(format!("{stage}.pid")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    rustix::process::Pid::from_raw(pid).unwrap()
+}
+
 /// The sensor killed (SIGKILL) mid-episode and restarted by the launcher takes up the episode
 /// where it was: the run takes the same actions, frame by frame, as the episode undisturbed,
 /// its step count is the episode's, not the restart's, and its summary counts both processes.
@@ -98,30 +122,9 @@ fn a_sensor_killed_mid_episode_is_restarted_into_the_same_episode() {
         .args(["--topics", "policy.action"]);
     let child = command.spawn().unwrap();
     let pid = child.id();
-    // Kill it once it is 20 frames in (its restart state says which frame it is at).
-    let resume = run_dir.join("sensor.resume.json");
-    let start = std::time::Instant::now();
-    let frame_of = || -> Option<u64> {
-        let state: serde_json::Value = serde_json::from_slice(&std::fs::read(&resume).ok()?).ok()?;
-        state["frame"].as_u64()
-    };
-    while frame_of().is_none_or(|f| f < 20) {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "the sensor never reached frame 20"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let victim: i32 = std::fs::read_to_string(run_dir.join("sensor.pid"))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    rustix::process::kill_process(
-        rustix::process::Pid::from_raw(victim).unwrap(),
-        rustix::process::Signal::KILL,
-    )
-    .unwrap();
+    // Kill it once it is 20 frames in.
+    let victim = stage_at_frame(&run_dir, "sensor", 20);
+    rustix::process::kill_process(victim, rustix::process::Signal::KILL).unwrap();
     let out = wait_bounded(child, Duration::from_secs(300));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -144,38 +147,14 @@ fn a_sensor_killed_mid_episode_is_restarted_into_the_same_episode() {
 fn the_in_process_episode_takes_the_actions_of_the_stage_processes() {
     let dir = Scratch::new();
     for seed in [3u64, 4, 7] {
-        // In process.
-        let episodes = dir.path(&format!("episodes-{seed}.jsonl"));
-        let s = seed.to_string();
-        sarex_ok([
-            "eval",
-            "explore",
-            "--pipeline",
-            p(&pipeline("default.toml")),
-            "--episodes",
-            "1",
-            "--first-seed",
-            &s,
-            "--policies",
-            "lfd",
-            "--episodes-out",
-            p(&episodes),
-        ]);
-        let text = std::fs::read_to_string(&episodes).unwrap();
-        let episode: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
-        let in_process: Vec<(u64, u64)> = episode["actions"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|a| (a[0].as_u64().unwrap(), a[1].as_u64().unwrap()))
-            .collect();
+        let in_process = in_process_actions(&dir, seed);
         // Real processes, recorded.
         let _cores = crate::common::recording();
         let recording = dir.path(&format!("run-{seed}.mcap"));
         let run_dir = dir.path(&format!("run-{seed}"));
         let mut command = run_command(&pipeline("default.toml"), &run_dir);
         command
-            .args(["--seed", &s, "--record"])
+            .args(["--seed", &seed.to_string(), "--record"])
             .arg(&recording)
             .args(["--topics", "policy.action"]);
         let child = command.spawn().unwrap();
@@ -221,25 +200,7 @@ fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
         let child = command.spawn().unwrap();
         let pid = child.id();
         if let Some(victim) = victim {
-            let resume = run_dir.join("sensor.resume.json");
-            let start = std::time::Instant::now();
-            let frame = || -> Option<u64> {
-                let state: serde_json::Value = serde_json::from_slice(&std::fs::read(&resume).ok()?).ok()?;
-                state["frame"].as_u64()
-            };
-            while frame().is_none_or(|f| f < 20) {
-                assert!(
-                    start.elapsed() < Duration::from_secs(120),
-                    "{victim}: never reached frame 20"
-                );
-                std::thread::sleep(Duration::from_millis(2));
-            }
-            let pid: i32 = std::fs::read_to_string(run_dir.join(format!("{victim}.pid")))
-                .unwrap()
-                .trim()
-                .parse()
-                .unwrap();
-            let pid = rustix::process::Pid::from_raw(pid).unwrap();
+            let pid = stage_at_frame(&run_dir, victim, 20);
             if pause {
                 // Paused a second (Ctrl-Z), then resumed (`fg`).
                 rustix::process::kill_process(pid, rustix::process::Signal::STOP).unwrap();

@@ -80,6 +80,36 @@ fn signal(pid: u32, signal: rustix::process::Signal) {
     rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), signal).unwrap();
 }
 
+/// The test's side of a semantic stage under test: it plays the adapter (publishing on
+/// "adapter.detections") and a probe reading "semantic.state".
+struct Peers {
+    adapter: Runtime,
+    out: Output<Detections>,
+    probe: Runtime,
+    state_in: Input<SemanticState>,
+}
+
+impl Peers {
+    /// The peers of the semantic stage of run `prefix`, once the stage has started.
+    fn around(prefix: &str, run_dir: &Path) -> Peers {
+        let mut adapter = Runtime::new(StageConfig::new("adapter", 1, prefix, run_dir.to_owned())).unwrap();
+        let out = Output::<Detections>::create(&mut adapter, "detections").unwrap();
+        let config =
+            StageConfig::new("probe", 9, prefix, run_dir.to_owned()).with_input("state", "semantic.state", 8);
+        let mut probe = Runtime::new(config).unwrap();
+        let state_in = Input::<SemanticState>::open(&mut probe, "state").unwrap();
+        wait_for("the stage to start", Duration::from_secs(20), || {
+            run_dir.join("semantic.pid").exists()
+        });
+        Peers {
+            adapter,
+            out,
+            probe,
+            state_in,
+        }
+    }
+}
+
 /// A stage paused and resumed (SIGSTOP then SIGCONT: Ctrl-Z and `fg` in a terminal) takes up
 /// where it was: it neither exits nor misses what was sent while it was stopped.
 #[test]
@@ -92,15 +122,12 @@ fn a_stage_paused_and_resumed_keeps_running_and_takes_what_came_meanwhile() {
     let mut child = semantic_stage(&prefix, &run_dir);
     let pid = child.id();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let mut adapter = Runtime::new(StageConfig::new("adapter", 1, &prefix, run_dir.clone())).unwrap();
-        let mut out = Output::<Detections>::create(&mut adapter, "detections").unwrap();
-        let config =
-            StageConfig::new("probe", 9, &prefix, run_dir.clone()).with_input("state", "semantic.state", 8);
-        let mut probe = Runtime::new(config).unwrap();
-        let mut state_in = Input::<SemanticState>::open(&mut probe, "state").unwrap();
-        wait_for("the stage to start", Duration::from_secs(20), || {
-            run_dir.join("semantic.pid").exists()
-        });
+        let Peers {
+            mut adapter,
+            mut out,
+            mut probe,
+            mut state_in,
+        } = Peers::around(&prefix, &run_dir);
         std::thread::sleep(Duration::from_millis(300));
         signal(pid, rustix::process::Signal::STOP);
         std::thread::sleep(Duration::from_millis(500));
@@ -168,16 +195,12 @@ fn a_malformed_sample_is_counted_and_dropped_and_the_stage_keeps_running() {
     let mut child = semantic_stage(&prefix, &run_dir);
     let pid = child.id();
     let result = std::panic::catch_unwind(|| {
-        // The test plays the adapter: it publishes on "adapter.detections".
-        let mut adapter = Runtime::new(StageConfig::new("adapter", 1, &prefix, run_dir.clone())).unwrap();
-        let mut out = Output::<Detections>::create(&mut adapter, "detections").unwrap();
-        let config =
-            StageConfig::new("probe", 9, &prefix, run_dir.clone()).with_input("state", "semantic.state", 8);
-        let mut probe = Runtime::new(config).unwrap();
-        let mut state_in = Input::<SemanticState>::open(&mut probe, "state").unwrap();
-        wait_for("the stage to start", Duration::from_secs(20), || {
-            run_dir.join("semantic.pid").exists()
-        });
+        let Peers {
+            mut adapter,
+            mut out,
+            mut probe,
+            mut state_in,
+        } = Peers::around(&prefix, &run_dir);
         std::thread::sleep(Duration::from_millis(200));
         let bad = Detection {
             class_id: 200,

@@ -120,6 +120,12 @@ mod tests {
         log: &'a std::cell::RefCell<Vec<String>>,
     }
 
+    impl<'a> Logged<'a> {
+        fn new(name: &'static str, refuse: bool, log: &'a std::cell::RefCell<Vec<String>>) -> Self {
+            Logged { name, refuse, log }
+        }
+    }
+
     impl RunHooks for Logged<'_> {
         fn before_stages(&mut self, _: &RunManifest) -> Result<(), String> {
             self.log.borrow_mut().push(format!("start {}", self.name));
@@ -142,18 +148,7 @@ mod tests {
     #[test]
     fn hooks_start_in_order_stop_in_reverse_and_unwind_a_refusal() {
         let log = std::cell::RefCell::new(Vec::new());
-        let (mut a, mut b) = (
-            Logged {
-                name: "a",
-                refuse: false,
-                log: &log,
-            },
-            Logged {
-                name: "b",
-                refuse: false,
-                log: &log,
-            },
-        );
+        let (mut a, mut b) = (Logged::new("a", false, &log), Logged::new("b", false, &log));
         let mut hooks = Hooks(vec![&mut a, &mut b]);
         hooks.before_stages(&manifest()).unwrap();
         hooks.after_stages();
@@ -161,21 +156,9 @@ mod tests {
 
         log.borrow_mut().clear();
         let (mut a, mut b, mut c) = (
-            Logged {
-                name: "a",
-                refuse: false,
-                log: &log,
-            },
-            Logged {
-                name: "b",
-                refuse: true,
-                log: &log,
-            },
-            Logged {
-                name: "c",
-                refuse: false,
-                log: &log,
-            },
+            Logged::new("a", false, &log),
+            Logged::new("b", true, &log),
+            Logged::new("c", false, &log),
         );
         let mut hooks = Hooks(vec![&mut a, &mut b, &mut c]);
         assert_eq!(hooks.before_stages(&manifest()), Err("b refused".into()));

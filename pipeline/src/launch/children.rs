@@ -39,6 +39,18 @@ pub(super) struct Slot {
 }
 
 impl Slot {
+    /// Slot `index` called `s<index>`, running `program args`, with the default policy.
+    #[cfg(test)]
+    pub(super) fn for_test(index: usize, program: &str, args: &[&str]) -> Slot {
+        Slot::new(
+            index,
+            format!("s{index}"),
+            program.into(),
+            args.iter().map(OsString::from).collect(),
+            RestartPolicy::default(),
+        )
+    }
+
     /// A slot not yet started: stage `index` called `name`, run as `program args`.
     pub(super) fn new(
         index: usize,
@@ -119,6 +131,11 @@ impl Children {
                 Slot::new(stage.index, stage.name.clone(), program, argv, stage.restart)
             })
             .collect();
+        Children::with_slots(slots)
+    }
+
+    /// Children for `slots`, none started.
+    pub(super) fn with_slots(slots: Vec<Slot>) -> Self {
         let (tx, rx) = mpsc::channel();
         Children {
             slots,
@@ -324,24 +341,11 @@ mod tests {
     use crate::launch::ipc;
 
     fn slot(index: usize, program: &str, args: &[&str]) -> Slot {
-        Slot::new(
-            index,
-            format!("s{index}"),
-            program.into(),
-            args.iter().map(OsString::from).collect(),
-            RestartPolicy::default(),
-        )
+        Slot::for_test(index, program, args)
     }
 
     fn children(slots: Vec<Slot>) -> Children {
-        let (tx, rx) = mpsc::channel();
-        Children {
-            slots,
-            tx,
-            rx,
-            open_streams: 0,
-            pending: VecDeque::new(),
-        }
+        Children::with_slots(slots)
     }
 
     #[test]

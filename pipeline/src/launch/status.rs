@@ -156,25 +156,12 @@ impl StatusView {
 
 #[cfg(test)]
 mod tests {
-    use std::ffi::OsString;
-
     use super::*;
     use crate::launch::report::StageState;
-    use crate::model::RestartPolicy;
-
-    fn slot(index: usize, program: &str, args: &[&str]) -> Slot {
-        Slot::new(
-            index,
-            format!("s{index}"),
-            program.into(),
-            args.iter().map(OsString::from).collect(),
-            RestartPolicy::default(),
-        )
-    }
 
     #[test]
     fn the_status_line_shows_the_stats_or_dashes() {
-        let mut s = slot(0, "x", &[]);
+        let mut s = Slot::for_test(0, "x", &[]);
         s.name = "policy".into();
         s.state = StageState::Running;
         s.restarts = 2;

@@ -82,8 +82,8 @@ impl Watchdog {
         let since = |i: usize| {
             let (seen, latest) = (self.seen[i]?, self.latest[i]?);
             Some((
-                latest.received - seen.received.min(latest.received),
-                latest.malformed - seen.malformed.min(latest.malformed),
+                latest.received.saturating_sub(seen.received),
+                latest.malformed.saturating_sub(seen.malformed),
             ))
         };
         let quiet_names: Vec<String> = quiet.iter().map(|&i| format!("`{}`", names[i])).collect();

@@ -3,7 +3,7 @@
 
 use sarex_ipc_types::{ActionCommand, BasisMaps, MAX_MAP_SIDE, RobotPose, ValueGrid};
 use sarex_stage_runtime::kind::{
-    CELL_SIDE_M, FloatRange, InputPort, KindSpec, MIN_WORLD_SIDE, OutputPort, POSITIVE, PROBABILITY,
+    BELOW_ONE, CELL_SIDE_M, InputPort, KindSpec, MIN_WORLD_SIDE, OutputPort, POSITIVE, PROBABILITY,
     ParamType, float, int, param,
 };
 
@@ -21,14 +21,6 @@ pub const VALUES: OutputPort<ValueGrid> = OutputPort::new("values");
 
 /// The methods that need no learned weights.
 pub const WITHOUT_WEIGHTS: &[&str] = &["greedy", "frontier", "random", "oracle"];
-
-/// [0, 1): a discount.
-const DISCOUNT: FloatRange = FloatRange {
-    min: 0.0,
-    min_open: false,
-    max: 1.0,
-    max_open: true,
-};
 
 /// The kind.
 pub const KIND: KindSpec = KindSpec {
@@ -50,7 +42,7 @@ pub const KIND: KindSpec = KindSpec {
             ]),
         ),
         param("weights", ParamType::Path { must_exist: true }),
-        param("gamma", float(DISCOUNT)),
+        param("gamma", float(BELOW_ONE)),
         param("slip", float(PROBABILITY)),
         param("epsilon", float(POSITIVE)),
         param("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),

@@ -191,6 +191,14 @@ pub const DEPTH_RANGE_M: FloatRange = FloatRange {
 /// The smallest world side (cells) the household generator builds rooms in.
 pub const MIN_WORLD_SIDE: i64 = 16;
 
+/// [0, 1): a discount, a threshold that must stay below certainty.
+pub const BELOW_ONE: FloatRange = FloatRange {
+    min: 0.0,
+    min_open: false,
+    max: 1.0,
+    max_open: true,
+};
+
 /// [0, 1]
 pub const PROBABILITY: FloatRange = FloatRange {
     min: 0.0,
@@ -393,16 +401,6 @@ pub const fn float(range: FloatRange) -> ParamType {
 /// An integer parameter type in `min..=max`.
 pub const fn int(min: i64, max: i64) -> ParamType {
     ParamType::Integer { min, max }
-}
-
-/// A float range from `min` to `max`, closed at both ends.
-pub const fn closed(min: f64, max: f64) -> FloatRange {
-    FloatRange {
-        min,
-        min_open: false,
-        max,
-        max_open: false,
-    }
 }
 
 #[cfg(test)]

@@ -238,6 +238,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     }
     let mut input = kind::DETECTIONS.open(&mut rt)?;
     let mut out = kind::STATE.create(&mut rt)?;
+    let mut remembered: Option<FusionMemory> = None;
     let m = fusion.model().objects.len();
     rt.run(Duration::from_millis(100), |rt| {
         while let Some(sample) = input.receive_checked(rt, |d| d.validate_classes(m))? {
@@ -247,7 +248,12 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
                 fusion.state(state);
                 Ok(())
             })?;
-            rt.remember(&fusion.memory())?;
+            // (written only when it changed: most frames add nothing new)
+            let memory = fusion.memory();
+            if remembered.as_ref() != Some(&memory) {
+                rt.remember(&memory)?;
+                remembered = Some(memory);
+            }
             if let serde_json::Value::Object(summary) = fusion.summary() {
                 for (key, value) in summary {
                     rt.set_summary(&key, value);

@@ -5,8 +5,8 @@ use sarex_ipc_types::{
     BasisMaps, DepthFrame, MAX_COSTMAPS, MAX_TARGETS, OccupancyMap, SemanticState, TargetEstimates,
 };
 use sarex_stage_runtime::kind::{
-    FloatRange, InputPort, KindSpec, NON_NEGATIVE, OutputPort, POSITIVE, PROBABILITY, ParamType, float, int,
-    param,
+    BELOW_ONE, FloatRange, InputPort, KindSpec, NON_NEGATIVE, OutputPort, POSITIVE, PROBABILITY, ParamType,
+    float, int, param,
 };
 
 /// The kind's name in a pipeline file.
@@ -37,14 +37,6 @@ const PRIOR: FloatRange = FloatRange {
     min_open: true,
     max: 1.0,
     max_open: false,
-};
-
-/// [0, 1)
-const BELOW_ONE: FloatRange = FloatRange {
-    min: 0.0,
-    min_open: false,
-    max: 1.0,
-    max_open: true,
 };
 
 /// The kind.
