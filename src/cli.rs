@@ -550,6 +550,10 @@ pub enum BenchTarget {
     /// Recorder throughput (100 B, 10 KiB, 1 MiB samples, zstd on and off) and the
     /// recorder's effect on end-to-end pipeline latency (not part of `all`).
     Record,
+    /// The realtime pipeline at 30 Hz for `--minutes`, every stage's memory, descriptors,
+    /// shared memory, losses and end-to-end latency sampled every `--every` seconds; a table,
+    /// a verdict and a plot (not part of `all`).
+    Soak,
 }
 
 /// `sarex bench`
@@ -574,6 +578,15 @@ pub struct BenchArgs {
     /// `hop`: only these modes.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub modes: Vec<HopMode>,
+    /// `soak`: how long the pipeline runs, minutes.
+    #[arg(long, default_value_t = 30.0)]
+    pub minutes: f64,
+    /// `soak`: seconds between samples.
+    #[arg(long, default_value_t = 60.0)]
+    pub every: f64,
+    /// `soak`: the plot's file (.png or .svg).
+    #[arg(long, default_value = "soak.png")]
+    pub plot: PathBuf,
 }
 
 /// How a `sarex bench hop` measurement moves its samples.
@@ -677,7 +690,8 @@ pub struct RunControl {
     #[arg(long)]
     pub wall_time: Option<f64>,
     /// Say so when a stage has published nothing for this many seconds after the source
-    /// started, naming the stage that holds the pipeline (default 5; 0: never).
+    /// started, naming the stage that holds the pipeline and what it last took on each input
+    /// (default 5; at least 1; 0: never).
     #[arg(long, value_name = "S")]
     pub stall_after: Option<f64>,
     /// No live status area: one status line per stage every 5 s.

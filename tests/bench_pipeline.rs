@@ -44,3 +44,61 @@ fn bench_pipeline_quick_prints_every_row_and_leaves_no_shared_memory() {
         assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
     }
 }
+
+/// `sarex bench soak` on a short run: a row per sample with every stage's memory and
+/// descriptors, actions in every interval, a PNG plot, a JSON document whose verdict agrees
+/// with the exit status, and nothing left in shared memory.
+#[test]
+fn bench_soak_samples_every_stage_and_draws_its_plot() {
+    let dir = crate::common::Scratch::new();
+    let plot = dir.path("soak.png");
+    let out = crate::common::sarex([
+        "bench",
+        "soak",
+        "--minutes",
+        "0.25",
+        "--every",
+        "5",
+        "--json",
+        "--plot",
+        crate::common::p(&plot),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let json: serde_json::Value = serde_json::from_str(
+        stdout
+            .lines()
+            .find(|l| l.starts_with("{\"soak\""))
+            .unwrap_or_else(|| panic!("no JSON line in:\n{stdout}\n{stderr}")),
+    )
+    .unwrap();
+    let soak = &json["soak"];
+    let samples = soak["samples"].as_array().unwrap();
+    assert!(samples.len() >= 2, "{soak}");
+    for sample in samples {
+        let processes = sample["processes"].as_array().unwrap();
+        let stages: Vec<&str> = processes.iter().map(|p| p["stage"].as_str().unwrap()).collect();
+        assert_eq!(stages, crate::common::STAGES, "{sample}");
+        for p in processes {
+            assert!(p["rss_kib"].as_u64().unwrap() > 1000, "{p}");
+            assert!(p["fds"].as_u64().unwrap() >= 3, "{p}");
+        }
+        assert!(sample["actions"].as_u64().unwrap() > 0, "{sample}");
+        assert!(sample["shm_bytes"].as_u64().unwrap() > 0, "{sample}");
+    }
+    assert_eq!(
+        stdout.matches("\n| 0.").count(),
+        samples.len(),
+        "a table row per sample:\n{stdout}"
+    );
+    let passed = soak["verdict"]["failures"].as_array().unwrap().is_empty();
+    assert_eq!(out.status.success(), passed, "{stdout}\n{stderr}");
+    if !passed {
+        assert!(stderr.contains("the soak did not hold"), "{stderr}");
+    }
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let prefix = soak["run"]["prefix"].as_str().expect("the run's prefix");
+    let left = sarex_stage_runtime::prefixed_entries(prefix);
+    assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+}

@@ -193,7 +193,7 @@ fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
             .map(|t| t["class"].as_str().unwrap_or("").to_owned())
             .collect()
     };
-    let run = |name: &str, victim: Option<&str>, pause: bool| -> std::path::PathBuf {
+    let run = |name: &str, victim: Option<&str>, pause: bool| -> (std::path::PathBuf, String) {
         let run_dir = dir.path(name);
         let mut command = run_command(&pipeline("default.toml"), &run_dir);
         command.args(["--seed", seed]);
@@ -223,18 +223,106 @@ fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
             sensor["outcome"], "every target found or declared absent",
             "{victim:?}: {sensor}"
         );
-        run_dir
+        (
+            run_dir,
+            format!("{stdout}{}", String::from_utf8_lossy(&out.stderr)),
+        )
     };
-    let undisturbed = targets(&run("undisturbed", None, false));
+    let undisturbed = targets(&run("undisturbed", None, false).0);
     assert_eq!(undisturbed.len(), 2, "{undisturbed:?}");
     for victim in crate::common::STAGES {
-        let run_dir = run(&format!("killed-{victim}"), Some(victim), false);
+        let (run_dir, stdout) = run(&format!("killed-{victim}"), Some(victim), false);
         let restarted = crate::common::summary(&run_dir, victim)["instances"].as_u64();
         assert_eq!(restarted, Some(2), "{victim} was killed and restarted once");
+        // (the time to recover is measured, not asserted: the fault table's figure)
+        let recovered = stdout
+            .lines()
+            .find(|l| l.contains(&format!("`{victim}` running again")))
+            .unwrap_or_else(|| panic!("{victim}: no recovery said:\n{stdout}"));
+        eprintln!("fault table: {victim} killed: {}", recovered.trim());
         assert_eq!(
             targets(&run_dir),
             undisturbed,
             "{victim} killed: the same targets"
         );
     }
+    for victim in crate::common::STAGES {
+        let (run_dir, stdout) = run(&format!("paused-{victim}"), Some(victim), true);
+        let instances = crate::common::summary(&run_dir, victim)["instances"].as_u64();
+        assert_eq!(
+            instances,
+            Some(1),
+            "{victim} paused and resumed, not restarted: {stdout}"
+        );
+        assert_eq!(
+            targets(&run_dir),
+            undisturbed,
+            "{victim} paused: the same targets"
+        );
+    }
+}
+
+/// The fault table's stalled row: the value map stopped (SIGSTOP) past the watchdog's time
+/// holds a lockstep episode; the launcher names it as the stage that holds the pipeline, with
+/// what it last took on each input, and once resumed the episode completes.
+#[test]
+fn a_stage_stopped_past_the_watchdog_time_is_named_with_what_it_last_took() {
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    let mut command = run_command(&pipeline("default.toml"), &run_dir);
+    command.args(["--seed", "3", "--stall-after", "1.5"]);
+    let child = command.spawn().unwrap();
+    let pid = child.id();
+    let victim = stage_at_frame(&run_dir, "valuemap", 20);
+    // (once its stats, every 500 ms with its summary, show samples taken)
+    let start = std::time::Instant::now();
+    let received = || -> Option<u64> {
+        let text = std::fs::read(run_dir.join("valuemap.summary.json")).ok()?;
+        let summary: serde_json::Value = serde_json::from_slice(&text).ok()?;
+        summary["counters"]["received"].as_u64()
+    };
+    while received().is_none_or(|n| n == 0) {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the value map took nothing"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    rustix::process::kill_process(victim, rustix::process::Signal::STOP).unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    rustix::process::kill_process(victim, rustix::process::Signal::CONT).unwrap();
+    let out = wait_bounded(child, Duration::from_secs(300));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_clean(&run_dir, pid);
+    let stall = stdout
+        .lines()
+        .find(|l| l.contains("stalled: "))
+        .unwrap_or_else(|| panic!("no stall said:\n{stdout}"));
+    assert!(
+        stall.contains("held at `valuemap`: it has sent no stats for"),
+        "{stall}"
+    );
+    // (its inputs in name order, each with the frame it last took: the value map waits for
+    // nothing, it is stopped with frame K in hand)
+    let taken = stall.split_once("it last took ").expect("its inputs").1;
+    let inputs: Vec<&str> = taken
+        .split(", `")
+        .map(|i| i.trim_start_matches('`').split('`').next().unwrap())
+        .collect();
+    assert_eq!(inputs, ["depth", "map", "state"], "{stall}");
+    assert!(
+        taken.contains("(sensor.depth): frame ") && taken.contains("(semantic.state): frame "),
+        "{stall}"
+    );
+    assert_eq!(stdout.matches("stalled: ").count(), 1, "said once:\n{stdout}");
+    let sensor = crate::common::summary(&run_dir, "sensor");
+    assert_eq!(
+        sensor["outcome"], "every target found or declared absent",
+        "{sensor}"
+    );
 }

@@ -150,28 +150,27 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let killed = Instant::now();
-    while stages.iter().any(|&pid| running(pid)) {
-        if killed.elapsed() > Duration::from_secs(20) {
-            let left: Vec<i32> = stages.iter().copied().filter(|&pid| running(pid)).collect();
-            for &pid in &left {
-                let _ = rustix::process::kill_process(
-                    rustix::process::Pid::from_raw(pid).unwrap(),
-                    rustix::process::Signal::KILL,
-                );
-            }
-            std::thread::sleep(Duration::from_millis(200));
-            sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
-            panic!("stages still running 20 s after their launcher died: {left:?}");
-        }
+    // The fault table's bound: no stage alive 2 s after its launcher's death.
+    while stages.iter().any(|&pid| running(pid)) && killed.elapsed() < Duration::from_secs(2) {
         std::thread::sleep(Duration::from_millis(20));
     }
-    // What only the dead launcher held (its topics' services) is the next run's stale
-    // cleanup; this test removes it itself.
-    sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
-    assert_clean(&run_dir, launcher);
-    // The dead launcher's registry entry stays until the next listing (any run's start).
+    let left: Vec<i32> = stages.iter().copied().filter(|&pid| running(pid)).collect();
+    if !left.is_empty() {
+        for &pid in &left {
+            let _ = rustix::process::kill_process(
+                rustix::process::Pid::from_raw(pid).unwrap(),
+                rustix::process::Signal::KILL,
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        sarex_stage_runtime::remove_prefixed_entries(&format!("sx{launcher}_"));
+        panic!("stages still running 2 s after their launcher died: {left:?}");
+    }
+    // What only the dead launcher held (its topics' services) and its registry entry stay
+    // until the next run starts (another test's run may be that one).
+    let prefix = format!("sx{launcher}_");
     let runs = sarex_pipeline::launch::runs_dir();
-    let ours = |name: &std::ffi::OsStr| name.to_string_lossy().starts_with(&format!("sx{launcher}_"));
+    let ours = |name: &std::ffi::OsStr| name.to_string_lossy().starts_with(&prefix);
     let entries = || {
         std::fs::read_dir(&runs)
             .unwrap()
@@ -179,9 +178,23 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
             .filter(|e| ours(&e.file_name()))
             .count()
     };
-    assert_eq!(entries(), 1, "the killed launcher's run is still registered");
-    sarex_pipeline::running_pipelines();
+    // The next run removes what the dead one left: its shared memory and its registry entry.
+    let next_dir = dir.path("next");
+    let next = run_command(&pipeline("default.toml"), &next_dir)
+        .args(["--max-steps", "2"])
+        .spawn()
+        .unwrap();
+    let next_pid = next.id();
+    let out = crate::common::wait_bounded(next, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_clean(&next_dir, next_pid);
+    let left = sarex_stage_runtime::prefixed_entries(&prefix);
+    assert!(
+        left.is_empty(),
+        "the next run left the dead run's files: {left:?}"
+    );
     assert_eq!(entries(), 0, "the dead run is dropped from the registry");
+    assert_clean(&run_dir, launcher);
     assert!(!modes.is_empty(), "no shared memory of the run found");
     let loose: Vec<&(String, u32)> = modes.iter().filter(|(_, mode)| *mode != 0o600).collect();
     assert!(loose.is_empty(), "not owner-only: {loose:?}");

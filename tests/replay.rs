@@ -229,3 +229,57 @@ fn a_vanishing_replay_rate_neither_panics_nor_restarts() {
     assert_eq!((row[1], row[2]), ("stopped", "0"), "{stdout}");
     assert_clean(&run_dir, pid);
 }
+
+/// A replay left paused (`--start-paused`) is no stall: the watchdog stays quiet however long
+/// the pause, and the replay, resumed, plays to its end.
+#[test]
+fn a_replay_left_paused_is_not_a_stall() {
+    let (recording, _) = bundled().into_iter().next().expect("a bundled recording");
+    let _cores = crate::common::recording();
+    let dir = Scratch::new();
+    let run_dir = dir.path("paused-run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .arg("play")
+        .arg(&recording)
+        .args([
+            "--start-paused",
+            "--as-fast-as-possible",
+            "--headless",
+            "--stall-after",
+            "1",
+        ])
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let pause = run_dir.join("sensor.paused");
+    let start = std::time::Instant::now();
+    while !crate::common::STAGES
+        .iter()
+        .all(|s| run_dir.join(format!("{s}.pid")).exists())
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the stages never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Paused three times the watchdog's time, then resumed (what Enter does).
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(pause.exists(), "the replay is paused");
+    std::fs::remove_file(&pause).unwrap();
+    let stdin = child.stdin.take();
+    let result = wait_bounded(child, Duration::from_secs(120));
+    drop(stdin);
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stdout}\n{stderr}");
+    assert!(!stdout.contains("stalled"), "a pause said as a stall:\n{stdout}");
+    let sensor = crate::common::summary(&run_dir, "sensor");
+    assert!(sensor["frames"].as_u64().is_some_and(|n| n > 0), "{sensor}");
+    assert_clean(&run_dir, pid);
+}

@@ -14,11 +14,14 @@
 //!   recording is complete;
 //! - [`profile`]: [`LiveProfile`] (taps feeding a profiler on their own thread, plus the
 //!   stages' own drop counts), [`ProfileHook`], and the profiler's configuration for a run;
+//! - [`soak`]: [`SoakHook`], a long run's memory, descriptors, shared memory, losses and
+//!   latency sampled at intervals;
 //! - [`Hooks`]: several hooks in order.
 
 pub mod profile;
 pub mod record;
 mod services;
+pub mod soak;
 
 use std::time::Duration;
 
@@ -27,6 +30,7 @@ use sarex_pipeline::{RunHooks, RunManifest};
 pub use profile::{LiveProfile, ProfileHook, StageDrops, with_stage_drops};
 pub use record::{RecordHook, RecordingChoice};
 pub use services::ServiceHold;
+pub use soak::SoakHook;
 
 /// Why an attached tool could not do its work.
 #[derive(Debug, thiserror::Error)]

@@ -207,6 +207,13 @@ impl LiveProfile {
         with_stage_drops(profiler, &lock(&self.stage_drops)).report()
     }
 
+    /// A copy of the profiler as it is now (without the stages' drops), and the stages'
+    /// drops so far: for figures over a window of a run still going.
+    pub fn snapshot(&self) -> (Profiler, StageDrops) {
+        let profiler = lock(&self.profiler).clone();
+        (profiler, lock(&self.stage_drops).clone())
+    }
+
     /// Stops: takes what is still queued on the topics, then hands over the profiler (without
     /// the stages' drops) and the stages' drops as their last stats gave them.
     pub fn stop(self) -> Result<(Profiler, StageDrops), AttachError> {

@@ -242,6 +242,7 @@ mod tests {
             name: name.into(),
             state: StageState::Stopped,
             restarts,
+            recoveries: Vec::new(),
             last_exit: None,
             pids: Vec::new(),
             error: None,

@@ -44,6 +44,15 @@ pub const MAX_CLASSES: usize = 64;
 pub const MAX_CONCEPTS: usize = 16;
 /// Search targets K (value-map basis functions) at once.
 pub const MAX_TARGETS: usize = 4;
+/// The finest cell side (m) of a map: a finer one would make a map of a room millions of
+/// cells, and what a stage allocates per cell beyond what any machine has.
+pub const MIN_CELL_SIDE_M: f64 = 0.01;
+/// The coarsest cell side (m) of a map.
+pub const MAX_CELL_SIDE_M: f64 = 1.0;
+/// Inputs per stage whose last sample a [`StageStats`] reports.
+pub const MAX_STATS_INPUTS: usize = 6;
+/// A [`StageStats`] entry of an input that has taken no sample yet.
+pub const NOT_TAKEN: u64 = u64::MAX;
 /// Costmaps H in the basis.
 pub const MAX_COSTMAPS: usize = 3;
 /// Exploration basis functions (unobserved free cells, method.md §6).

@@ -349,7 +349,7 @@ pub struct ValueGrid {
 /// A stage's counters, published twice a second for `sarex run`'s status line.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, PlacementDefault, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("sarex/StageStats/v1")]
+#[type_name("sarex/StageStats/v2")]
 pub struct StageStats {
     /// Index of the stage in its pipeline file.
     pub stage: u32,
@@ -373,6 +373,17 @@ pub struct StageStats {
     pub latency_p99_ns: u64,
     /// Publish rate (Hz) over the last period.
     pub rate_hz: f64,
+    /// How many of the stage's inputs `taken_frame` and `taken_sequence` describe: its first
+    /// ones in name order, at most [`crate::MAX_STATS_INPUTS`].
+    pub inputs: u32,
+    /// Explicit padding.
+    pub _reserved: u32,
+    /// Per input (in name order), the frame of the last sample taken, [`crate::NOT_TAKEN`]
+    /// before the first: what a stalled stage last had to work on.
+    pub taken_frame: [u64; crate::MAX_STATS_INPUTS],
+    /// Per input, the sequence number of the last sample taken, [`crate::NOT_TAKEN`] before the
+    /// first.
+    pub taken_sequence: [u64; crate::MAX_STATS_INPUTS],
 }
 
 // SAFETY (all five): the fields are integers, floats, and arrays and `#[repr(C)]` structs of

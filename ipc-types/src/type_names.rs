@@ -60,5 +60,5 @@ type_names! {
     /// [`crate::ValueGrid`].
     VALUE_GRID = ValueGrid, "sarex/ValueGrid/v1";
     /// [`crate::StageStats`].
-    STAGE_STATS = StageStats, "sarex/StageStats/v1";
+    STAGE_STATS = StageStats, "sarex/StageStats/v2";
 }

@@ -152,10 +152,17 @@ impl Validate for OccupancyMap {
             "map",
             [self.resolution_m, self.origin_x_m, self.origin_y_m].map(f64::from),
         )?;
-        if self.resolution_m.is_nan() || self.resolution_m <= 0.0 || self.width == 0 || self.height == 0 {
+        if self.width == 0 || self.height == 0 {
             return Err(PayloadError::Invalid {
                 field: "map",
-                what: "empty grid or non-positive resolution",
+                what: "empty grid",
+            });
+        }
+        // (compared as the f32 a map holds: the sensor's 0.01 m is the f32 nearest 0.01)
+        if !(crate::MIN_CELL_SIDE_M as f32..=crate::MAX_CELL_SIDE_M as f32).contains(&self.resolution_m) {
+            return Err(PayloadError::Invalid {
+                field: "resolution_m",
+                what: "a cell side outside [MIN_CELL_SIDE_M, MAX_CELL_SIDE_M] (0.01 to 1 m)",
             });
         }
         Ok(())
@@ -463,6 +470,12 @@ impl Validate for ValueGrid {
 
 impl Validate for StageStats {
     fn validate(&self) -> Result<(), PayloadError> {
+        if self.inputs as usize > crate::MAX_STATS_INPUTS {
+            return Err(PayloadError::Invalid {
+                field: "inputs",
+                what: "more than MAX_STATS_INPUTS",
+            });
+        }
         finite("rate_hz", [self.rate_hz])
     }
 }
@@ -470,6 +483,28 @@ impl Validate for StageStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found by the payload fuzz target: a map of cells of `f32::MIN_POSITIVE` metres
+    /// validated, and the value map, working per metre of view, allocated 23 GB on it. The
+    /// cell side is bounded to what a sensor may publish, 1 cm to 1 m.
+    #[test]
+    fn a_map_of_cells_finer_than_a_centimetre_or_coarser_than_a_metre_is_malformed() {
+        let mut map = crate::boxed_default::<OccupancyMap>();
+        (map.width, map.height) = (16, 16);
+        for (side, ok) in [
+            (f32::MIN_POSITIVE, false),
+            (0.009, false),
+            (0.01, true),
+            (0.125, true),
+            (1.0, true),
+            (1.01, false),
+            (f32::INFINITY, false),
+            (f32::NAN, false),
+        ] {
+            map.resolution_m = side;
+            assert_eq!(map.validate().is_ok(), ok, "cell side {side}");
+        }
+    }
 
     #[test]
     fn a_nan_pose_and_an_out_of_range_class_are_malformed() {

@@ -6,7 +6,7 @@ pub use sarex_stage_runtime::kind::{
     FloatRange, KindInput, KindOutput, KindSpec, ParamSpec, ParamType, STATS_OUTPUT,
 };
 
-/// `sarex/StageStats/v1`, the payload of every stage's implicit [`STATS_OUTPUT`].
+/// `sarex/StageStats/v2`, the payload of every stage's implicit [`STATS_OUTPUT`].
 pub const STAGE_STATS: &str = sarex_ipc_types::type_names::STAGE_STATS;
 
 /// `sarex/ActionCommand/v1`, what a lockstep sensor waits for.

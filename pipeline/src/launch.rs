@@ -51,10 +51,11 @@ pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, 
 pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode};
 pub use report::{Outcome, RunReport, StageReport, StageState, describe_exit, summary_path};
 pub use stats::StatsMonitor;
+pub use watchdog::MIN_STALL_AFTER;
 
 use children::{Children, Slot};
 use status::{StatusView, status_line};
-use watchdog::Watchdog;
+use watchdog::{Watchdog, WatchedStage};
 
 use crate::model::Pipeline;
 use crate::resolve::{RunPlace, write_stage_configs};
@@ -183,9 +184,17 @@ pub fn launch_with(
     let deadline = started
         .checked_add(wall_time)
         .unwrap_or_else(|| started + Duration::from_secs(100 * 365 * 24 * 3600));
-    let mut watchdog = options
-        .stall_after
-        .map(|after| Watchdog::new(after, pipeline.stages.len()));
+    let mut watchdog = options.stall_after.map(|after| {
+        // (a replay paused on purpose, `start_paused`, holds every stage: no stall)
+        let pause = pipeline
+            .source()
+            .map(|s| sarex_sensor_bridge::replay::pause_file(&run_dir, &s.name));
+        Watchdog::new(
+            after,
+            pipeline.stages.iter().map(WatchedStage::of).collect(),
+            pause,
+        )
+    });
     let ending = supervise(
         &mut children,
         &mut monitor,
@@ -350,6 +359,7 @@ fn on_exit(
             slot.consecutive += 1;
             let delay = slot.policy.delay(slot.consecutive);
             slot.restart_at = Some(now + delay);
+            slot.exited_at = Some(now);
             slot.state = StageState::Restarting;
             out.note(&format!(
                 "`{}` {what}: restart {} of {} in {} ms",
@@ -406,7 +416,6 @@ fn supervise(
         }
     }
     let mut source_waits = source.map(|index| (index, Instant::now() + options.source_wait));
-    let names: Vec<String> = children.slots.iter().map(|s| s.name.clone()).collect();
     if source.is_none()
         && let Some(watchdog) = watchdog.as_mut()
     {
@@ -457,11 +466,11 @@ fn supervise(
             monitor.poll();
             if let Some(watchdog) = watchdog.as_mut() {
                 for index in 0..children.slots.len() {
-                    if let Some((stats, _)) = monitor.latest(index) {
-                        watchdog.observe(index, stats, now);
+                    if let Some((stats, received)) = monitor.latest(index) {
+                        watchdog.observe(index, stats, *received, now);
                     }
                 }
-                if let Some(stall) = watchdog.check(&names, now) {
+                if let Some(stall) = watchdog.check(now) {
                     out.note(&stall);
                 }
             }
@@ -473,6 +482,20 @@ fn supervise(
                 .as_ref()
                 .and_then(|m| m.latest(index))
                 .is_some_and(|(stats, at)| *at >= since && stats.state >= 1);
+            // (a restarted process that reported: not the dead one, in the loop that saw it go)
+            if slot.reported
+                && let Some(exited) = slot.exited_at
+                && since > exited
+            {
+                slot.exited_at = None;
+                let down = now.duration_since(exited);
+                slot.recoveries.push(down);
+                out.note(&format!(
+                    "`{}` running again {:.2} s after its exit",
+                    slot.name,
+                    down.as_secs_f64()
+                ));
+            }
             if slot.state == StageState::Starting
                 && (slot.reported || now.duration_since(since) >= RUNNING_AFTER)
             {

@@ -42,7 +42,7 @@
 //! | `valuemap` | `state`, `map`, (`depth`) | `basis`, `targets` |
 //! | `policy` | `basis`, `pose` | `action`, `values` |
 //!
-//! Every stage also has the output `stats` (`sarex/StageStats/v1`), which `sarex run` reads.
+//! Every stage also has the output `stats` (`sarex/StageStats/v2`), which `sarex run` reads.
 //! An input must name an existing stage and output, must not name its own stage, and the
 //! output's payload type must be the one the input expects; every required input must be
 //! connected. A parameter may be omitted (the stage has a default), except `weights` of

@@ -789,7 +789,7 @@ fn a_custom_stage_declares_its_outputs_and_is_type_checked_downstream() {
         [
             ("detections", "sarex/Detections/v1"),
             ("debug", "lab/DebugImage/v2"),
-            ("stats", "sarex/StageStats/v1")
+            ("stats", "sarex/StageStats/v2")
         ]
     );
     assert_eq!(detector.input("frames").unwrap().type_name, "lab/Frames/v1");

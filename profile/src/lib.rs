@@ -101,6 +101,7 @@ pub mod canvas;
 mod plot;
 mod profiler;
 mod report;
+pub mod soak;
 
 pub use plot::{PLOT_HEIGHT_PER_PANEL, PLOT_WIDTH, PlotError};
 pub use profiler::{DEFAULT_DEDUP_WINDOW_NS, HISTOGRAM_MAX_NS, Profiler, ProfilerConfig, SIGNIFICANT_DIGITS};

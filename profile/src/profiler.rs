@@ -333,6 +333,12 @@ impl Profiler {
         self.topics.get(topic).map(|t| &t.end_to_end)
     }
 
+    /// The end-to-end latencies (ns) of `topic` so far, if it was observed: for statistics
+    /// over a window of the run, the histogram now minus the one at the window's start.
+    pub fn end_to_end_histogram(&self, topic: &str) -> Option<&Histogram<u64>> {
+        self.end_to_end_series(topic).map(|s| &s.histogram)
+    }
+
     /// Everything observed so far, as statistics: O(rows × histogram size).
     pub fn report(&self) -> Report {
         let stages = self

@@ -37,6 +37,19 @@ fn config() -> impl bincode::config::Config {
         .with_fixed_int_encoding()
 }
 
+/// The most bytes one decoded message may claim: more than the largest payload's used part
+/// (a full [`BasisMaps`], 8.5 MiB) and its header. A corrupt length beyond it is a
+/// [`CodecError::Decode`], not an allocation of that many bytes (which aborts the process).
+pub const MAX_MESSAGE_BYTES: usize = 1 << 24;
+
+/// [`config`] with the [`MAX_MESSAGE_BYTES`] limit, for decoding.
+fn decode_config() -> impl bincode::config::Config {
+    bincode::config::standard()
+        .with_little_endian()
+        .with_fixed_int_encoding()
+        .with_limit::<MAX_MESSAGE_BYTES>()
+}
+
 /// Why a message could not be encoded or decoded.
 #[derive(Debug, thiserror::Error)]
 pub enum CodecError {
@@ -113,12 +126,12 @@ pub fn encode<P: Recordable>(
 }
 
 fn split_header(bytes: &[u8]) -> Result<(SampleHeader, &[u8]), CodecError> {
-    let (header, used): (SampleHeader, usize) = bincode::serde::decode_from_slice(bytes, config())?;
+    let (header, used): (SampleHeader, usize) = bincode::serde::decode_from_slice(bytes, decode_config())?;
     Ok((header, &bytes[used..]))
 }
 
 fn decode_wire<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, CodecError> {
-    let (wire, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config())?;
+    let (wire, used): (T, usize) = bincode::serde::decode_from_slice(bytes, decode_config())?;
     match bytes.len() - used {
         0 => Ok(wire),
         extra => Err(CodecError::Trailing(extra)),
@@ -219,7 +232,7 @@ pub enum Decoded {
     Action(ActionCommand),
     /// `sarex/ValueGrid/v1`
     Values(ValueGridWire<'static>),
-    /// `sarex/StageStats/v1`
+    /// `sarex/StageStats/v2`
     Stats(StageStats),
 }
 
@@ -859,7 +872,7 @@ impl Recordable for ValueGrid {
 
 #[cfg(test)]
 mod tests {
-    use sarex_ipc_types::{MAX_CONCEPTS, TraceHop, boxed_default};
+    use sarex_ipc_types::{MAX_CONCEPTS, MAX_MAP_SIDE, TraceHop, boxed_default};
 
     use super::*;
 
@@ -1145,6 +1158,47 @@ mod tests {
             decode("sarex/Nope/v1", &bytes),
             Err(CodecError::UnknownType(_))
         ));
+    }
+
+    /// Found by the codec fuzz target: a byte string's length field claiming 2^55 bytes made
+    /// the decoder allocate them (the process aborted, "memory allocation of
+    /// 36028797018963976 bytes failed"). Decoding is limited to [`MAX_MESSAGE_BYTES`]; a
+    /// full-size basis, the largest payload, still decodes.
+    #[test]
+    fn a_corrupt_length_is_an_error_not_an_allocation() {
+        // An occupancy map message: the header (288 bytes), 2 × 2 cells of 0.1 m at the
+        // origin, and a cell byte string whose length says 2^55.
+        let mut bytes = vec![0u8; 288];
+        for field in [
+            2u32.to_le_bytes(),
+            2u32.to_le_bytes(),
+            0.1f32.to_le_bytes(),
+            [0; 4],
+            [0; 4],
+        ] {
+            bytes.extend(field);
+        }
+        bytes.extend((1u64 << 55).to_le_bytes());
+        bytes.extend([0u8; 4]);
+        assert!(matches!(
+            decode(type_names::OCCUPANCY_MAP, &bytes),
+            Err(CodecError::Decode(_))
+        ));
+        let mut map = boxed_default::<OccupancyMap>();
+        assert!(decode_into(&bytes, &mut *map).is_err());
+
+        let mut basis = boxed_default::<BasisMaps>();
+        basis.width = MAX_MAP_SIDE as u32;
+        basis.height = MAX_MAP_SIDE as u32;
+        basis.num_values = MAX_TARGETS as u16;
+        basis.num_explore = MAX_EXPLORE as u16;
+        basis.num_costmaps = (MAX_BASIS - MAX_TARGETS - MAX_EXPLORE) as u16;
+        let mut encoded = Vec::new();
+        encode(&header(), &*basis, &mut encoded).unwrap();
+        assert!(encoded.len() > 8 << 20 && encoded.len() < MAX_MESSAGE_BYTES);
+        let mut back = boxed_default::<BasisMaps>();
+        decode_into(&encoded, &mut *back).unwrap();
+        assert_eq!((back.width, back.num_costmaps), (basis.width, basis.num_costmaps));
     }
 
     #[test]

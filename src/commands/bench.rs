@@ -12,6 +12,7 @@ use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 
 pub mod hop;
 pub mod pipeline;
+pub mod soak;
 
 /// Runs the chosen benchmarks and prints markdown tables.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
@@ -22,6 +23,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if args.target == BenchTarget::Record {
         return super::bench_record::run(args);
+    }
+    if args.target == BenchTarget::Soak {
+        return soak::run(args);
     }
     let all = args.target == BenchTarget::All;
     if all || args.target == BenchTarget::Vi {

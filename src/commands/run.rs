@@ -48,7 +48,13 @@ pub fn run_loaded(
             s => Some(
                 Duration::try_from_secs_f64(s)
                     .ok()
-                    .context("--stall-after must be a number of seconds, 0 or more")?,
+                    .filter(|d| *d >= sarex_pipeline::launch::MIN_STALL_AFTER)
+                    .with_context(|| {
+                        format!(
+                            "--stall-after must be 0 (never) or at least {} s (two stats periods, to tell a stopped stage from a waiting one), not {s}",
+                            sarex_pipeline::launch::MIN_STALL_AFTER.as_secs_f64()
+                        )
+                    })?,
             ),
         };
     }

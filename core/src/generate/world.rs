@@ -165,16 +165,20 @@ impl World {
                 occupied[s] = false;
             }
         };
+        // A doorway is cut short at the end of its wall when the wall is shorter than a door
+        // (a small world of fine cells; the subtraction must not underflow there either).
         let door_on_column = |lo: usize, hi: usize, rng: &mut rand_chacha::ChaCha8Rng| {
-            let start = rng.random_range(lo + 1..(hi - door).max(lo + 2));
-            (start..start + door)
+            let start = rng.random_range(lo + 1..hi.saturating_sub(door).max(lo + 2));
+            (start..(start + door).min(hi))
                 .map(move |row| row * w + split_col)
                 .collect::<Vec<_>>()
         };
         let d1 = door_on_column(0, split_row, &mut rng);
         let d2 = door_on_column(split_row, h - 1, &mut rng);
-        let start = rng.random_range(split_col + 2..(w - 1 - door).max(split_col + 3));
-        let d3: Vec<usize> = (start..start + door).map(|col| split_row * w + col).collect();
+        let start = rng.random_range(split_col + 2..(w - 1).saturating_sub(door).max(split_col + 3));
+        let d3: Vec<usize> = (start..(start + door).min(w - 1))
+            .map(|col| split_row * w + col)
+            .collect();
         for d in [d1, d2, d3] {
             open(d, &mut occupied);
         }
@@ -396,6 +400,37 @@ mod tests {
             assert_eq!(concepts.len(), 3, "distinct concepts per room");
             for f in &world.furniture {
                 assert!(world.objects.iter().any(|o| o.class == f.class));
+            }
+        }
+    }
+
+    /// Found by the pipeline-file fuzz target (`sensor.world_height=16` over the default
+    /// file's 0.125 m cells): a wall shorter than a doorway (8 cells) underflowed in the
+    /// doorway's placement, a panic in the sensor bridge's start-up. The smallest worlds
+    /// `sarex check` accepts (16 cells a side) at the finest and coarsest cells it accepts
+    /// generate, walled, with every free cell reachable.
+    #[test]
+    fn the_smallest_worlds_with_doors_longer_than_their_walls_generate() {
+        let v = Vocabulary::household();
+        for (w, h, res) in [
+            (64, 16, 0.125),
+            (16, 16, 0.125),
+            (16, 64, 0.01),
+            (16, 16, 1.0),
+            (17, 16, 0.01),
+        ] {
+            for seed in 0..8 {
+                let spec = WorldSpec::complete(w, h, res, 0.2);
+                let world = World::generate(&v, &spec, seed).unwrap();
+                assert_eq!((world.width, world.height), (w, h));
+                for col in 0..w {
+                    assert!(
+                        world.occupied[col] && world.occupied[(h - 1) * w + col],
+                        "{w}x{h} at {res}"
+                    );
+                }
+                let free = world.free().iter().filter(|&&f| f).count();
+                assert_eq!(reachable(&world), free, "{w}x{h} at {res}, seed {seed}");
             }
         }
     }

@@ -33,6 +33,10 @@ pub(super) struct Slot {
     /// Its current process has published stats (so its ports exist).
     pub(super) reported: bool,
     pub(super) restart_at: Option<Instant>,
+    /// When its last process exited, until a restarted one reports running.
+    pub(super) exited_at: Option<Instant>,
+    /// Per restart, the time from the exit to the new process reporting running.
+    pub(super) recoveries: Vec<Duration>,
     pub(super) last_exit: Option<ExitStatus>,
     pub(super) error: Option<String>,
     pub(super) pids: Vec<u32>,
@@ -72,6 +76,8 @@ impl Slot {
             started_at: None,
             reported: false,
             restart_at: None,
+            exited_at: None,
+            recoveries: Vec::new(),
             last_exit: None,
             error: None,
             pids: Vec::new(),
@@ -83,6 +89,7 @@ impl Slot {
             name: self.name.clone(),
             state: self.state,
             restarts: self.restarts,
+            recoveries: self.recoveries.clone(),
             last_exit: self.last_exit,
             pids: self.pids.clone(),
             error: self.error.clone(),

@@ -91,6 +91,9 @@ pub struct StageReport {
     pub state: StageState,
     /// Restarts over the run.
     pub restarts: u32,
+    /// Per restart whose process came up, the time from the exit to the new process
+    /// reporting running (its backoff included).
+    pub recoveries: Vec<Duration>,
     /// How its last process ended.
     pub last_exit: Option<ExitStatus>,
     /// The pid of every process started for it, in order.
@@ -206,6 +209,7 @@ impl RunReport {
                 "name": s.name,
                 "state": s.state.to_string(),
                 "restarts": s.restarts,
+                "recovery_ms": s.recoveries.iter().map(|d| d.as_secs_f64() * 1e3).collect::<Vec<f64>>(),
                 "last_exit": s.last_exit.map(|e| describe_exit(&e)),
                 "error": s.error,
                 "stats": s.last_stats.map(|st| serde_json::json!({

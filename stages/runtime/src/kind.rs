@@ -174,9 +174,9 @@ pub const NON_NEGATIVE: FloatRange = FloatRange {
 /// A map cell's side (m): from 1 cm (a 512² map is then 5 m across) to 1 m (the generator's
 /// furniture is 1 m × 0.6 m, at least 2 cells).
 pub const CELL_SIDE_M: FloatRange = FloatRange {
-    min: 0.01,
+    min: sarex_ipc_types::MIN_CELL_SIDE_M,
     min_open: false,
-    max: 1.0,
+    max: sarex_ipc_types::MAX_CELL_SIDE_M,
     max_open: false,
 };
 

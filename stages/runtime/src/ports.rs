@@ -188,6 +188,9 @@ pub struct Input<T: Debug + ZeroCopySend + 'static> {
     name: String,
     subscriber: Subscriber<ipc::Service, T, SampleHeader>,
     next_sequence: Option<u64>,
+    /// Where the stats report this input's last sample: its place among the stage's inputs
+    /// in name order (`None` past [`sarex_ipc_types::MAX_STATS_INPUTS`]).
+    slot: Option<usize>,
 }
 
 impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
@@ -235,10 +238,17 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
                 .map_err(ipc(service))?;
             rt.listeners.push(listener);
         }
+        let slot = rt
+            .config
+            .inputs
+            .keys()
+            .position(|k| k == name)
+            .filter(|&i| i < sarex_ipc_types::MAX_STATS_INPUTS);
         Ok(Input {
             name: name.to_owned(),
             subscriber,
             next_sequence: None,
+            slot,
         })
     }
 
@@ -277,6 +287,9 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
             match sample.payload().validate().and_then(|()| check(sample.payload())) {
                 Ok(()) if hops <= MAX_TRACE_HOPS => {
                     rt.counters.received += 1;
+                    if let Some(slot) = self.slot {
+                        rt.counters.taken[slot] = (sample.user_header().frame, sequence);
+                    }
                     return Ok(Some(Received { sample, receive_ns }));
                 }
                 Ok(()) => {

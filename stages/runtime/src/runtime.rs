@@ -183,13 +183,15 @@ impl Runtime {
         // The pid file lets tests and tools find the process (and check it is gone later).
         let pid_file = config.run_dir.join(format!("{}.pid", config.name));
         let _ = std::fs::write(pid_file, std::process::id().to_string());
+        let mut counters = Counters::default();
+        counters.inputs = config.inputs.len().min(sarex_ipc_types::MAX_STATS_INPUTS) as u32;
         Ok(Runtime {
             config,
             node,
             listeners: Vec::new(),
             publishers: Vec::new(),
             sent: Vec::new(),
-            counters: Counters::default(),
+            counters,
             stats,
             stats_sequence: 0,
             summary: serde_json::Map::new(),

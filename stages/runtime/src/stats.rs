@@ -1,7 +1,7 @@
 //! A stage's counters and latency histograms.
 
 use hdrhistogram::Histogram;
-use sarex_ipc_types::StageStats;
+use sarex_ipc_types::{MAX_STATS_INPUTS, NOT_TAKEN, StageStats};
 
 /// Counts and HDR histograms (ns, 3 significant digits) kept by a running stage.
 #[derive(Debug, Clone)]
@@ -14,6 +14,11 @@ pub struct Counters {
     pub dropped: u64,
     /// Samples rejected as malformed.
     pub malformed: u64,
+    /// Per input in name order, the (frame, sequence) of the last valid sample taken
+    /// ([`NOT_TAKEN`] before the first), for the stats' `taken_frame` and `taken_sequence`.
+    pub taken: [(u64, u64); MAX_STATS_INPUTS],
+    /// How many entries of `taken` are the stage's inputs.
+    pub inputs: u32,
     /// Processing time of each published sample (start of processing → publish), up to the
     /// last report (the current period is added at each [`Counters::report`]).
     pub process: Histogram<u64>,
@@ -37,6 +42,8 @@ impl Default for Counters {
             published: 0,
             dropped: 0,
             malformed: 0,
+            taken: [(NOT_TAKEN, NOT_TAKEN); MAX_STATS_INPUTS],
+            inputs: 0,
             process: histogram(),
             latency: histogram(),
             period_process: histogram(),
@@ -76,6 +83,10 @@ impl Counters {
             } else {
                 0.0
             },
+            inputs: self.inputs,
+            _reserved: 0,
+            taken_frame: self.taken.map(|(frame, _)| frame),
+            taken_sequence: self.taken.map(|(_, sequence)| sequence),
         };
         // (same bounds and precision: adding cannot fail)
         let _ = self.process.add(&self.period_process);

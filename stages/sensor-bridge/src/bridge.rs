@@ -314,7 +314,8 @@ impl Simulation {
     pub fn apply(&mut self, action: Action) {
         let u: f64 = self.motion_rng.random();
         self.pose = self.world.step_with(&self.motion, &self.pose, action, u);
-        self.step += 1;
+        // (a restored checkpoint may say any count: it stops at the largest, never wraps)
+        self.step = self.step.saturating_add(1);
     }
 
     /// Steps taken.
@@ -582,6 +583,29 @@ mod tests {
             assert_eq!(render(&mut original), render(&mut restarted));
         }
         assert_eq!(restarted.steps(), 7);
+    }
+
+    /// Found by the JSON fuzz target: a resume file whose `step` is 4294967295 (a hand-edited
+    /// or damaged `<stage>.resume.json`) made the next action overflow the step counter, a
+    /// panic of the restarted sensor. The count now stops at its largest value.
+    #[test]
+    fn a_checkpoint_at_the_largest_step_count_takes_the_next_action() {
+        let params = Params {
+            world_width: 24,
+            world_height: 24,
+            image_width: 32,
+            image_height: 24,
+            ..Default::default()
+        };
+        let mut sim = Simulation::new(&params, 3).unwrap();
+        let text = serde_json::to_string(&sim.checkpoint(7)).unwrap();
+        let step = format!("\"step\":{}", sim.steps());
+        assert!(text.contains(&step), "{text}");
+        let text = text.replace(&step, "\"step\":4294967295");
+        let checkpoint: Checkpoint = serde_json::from_str(&text).unwrap();
+        assert_eq!(sim.restore(&checkpoint), 7);
+        sim.apply(Action::Forward);
+        assert_eq!(sim.steps(), u32::MAX);
     }
 
     /// The truth a recording gets names every object of the simulated world by its class, and

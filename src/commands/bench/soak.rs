@@ -1,0 +1,112 @@
+//! `sarex bench soak`: `pipelines/realtime.toml` at its own 30 Hz for `--minutes`, sampled
+//! every `--every` seconds by a [`SoakHook`]; the table, the verdict against the bounds of
+//! [`SoakCriterion`] and a plot.
+//!
+//! So that one episode lasts the whole soak, the value map never declares a target absent
+//! (`valuemap.absent_below = 0`): the run's seed has a target that is not in the world, so
+//! the robot searches for it until the wall time, the whole pipeline at work every frame.
+
+use std::path::Path;
+use std::time::Duration;
+
+use sarex_attach::SoakHook;
+use sarex_pipeline::{LaunchOptions, Outcome, ParamOverride, StatusMode};
+use sarex_profile::soak::{SoakCriterion, SoakTable, judge, plot};
+
+use crate::cli::BenchArgs;
+
+/// `sarex bench soak --minutes M --every S --plot FILE [--json]`.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.minutes.is_finite() && args.minutes > 0.0 && args.minutes <= 7.0 * 24.0 * 60.0,
+        "--minutes must be above 0 and at most a week (10080), not {}",
+        args.minutes
+    );
+    anyhow::ensure!(
+        args.every.is_finite() && args.every >= 1.0 && args.every <= args.minutes * 60.0 / 2.0,
+        "--every must be at least 1 s and at most half the soak ({:.0} s), so there are two samples to compare, not {}",
+        args.minutes * 30.0,
+        args.every
+    );
+    sarex_profile::canvas::check_path(&args.plot)?;
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
+    let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let dir = tempfile_dir()?;
+    let mut options = LaunchOptions::new(std::env::current_exe()?);
+    options.status = StatusMode::Quiet;
+    options.run_dir = Some(dir.clone());
+    options.max_steps = Some(u64::MAX / 2);
+    // (a little past the last sample, so that it is taken while the stages run)
+    options.wall_time = Some(Duration::from_secs_f64(args.minutes * 60.0 + 2.0));
+    options.overrides.push(ParamOverride {
+        stage: "valuemap".into(),
+        key: "absent_below".into(),
+        value: toml::Value::Float(0.0),
+    });
+    println!(
+        "\n## Soak: {} at 30 Hz for {} min, sampled every {} s\n",
+        file.display(),
+        args.minutes,
+        args.every
+    );
+    let mut hook = SoakHook::new(Duration::from_secs_f64(args.every));
+    let run = sarex_pipeline::launch_with(&pipeline, &options, &mut hook);
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = run?;
+    let samples = hook.samples()?;
+    print!("{}", SoakTable(&samples));
+    let verdict = judge(&samples, SoakCriterion::default());
+    println!();
+    for (stage, growth) in &verdict.rss_growth {
+        match growth {
+            Some(g) => println!(
+                "{stage}: resident memory {:+.3} % from the first sample to the last",
+                g * 100.0
+            ),
+            None => println!("{stage}: restarted, not compared"),
+        }
+    }
+    println!(
+        "end-to-end p99 over each interval: median {:.2} ms, farthest {:.1} % from it; {} lost; fds {:+}; shared memory {:+} bytes",
+        verdict.p99_median_ns as f64 / 1e6,
+        verdict.p99_spread * 100.0,
+        verdict.dropped,
+        verdict.fds_growth,
+        verdict.shm_growth
+    );
+    let title = format!(
+        "soak: realtime pipeline, 30 Hz, {} min, {}",
+        args.minutes,
+        super::machine()
+    );
+    plot(&samples, &title, &args.plot)?;
+    println!("plot: {}", args.plot.display());
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "soak": { "samples": samples, "verdict": verdict, "run": run.to_json() } })
+        );
+    }
+    anyhow::ensure!(
+        run.outcome == Outcome::WallTime,
+        "the soak's run ended before its time: {}",
+        run.outcome
+    );
+    anyhow::ensure!(
+        run.leftovers.is_empty(),
+        "the run left shared memory behind: {:?}",
+        run.leftovers
+    );
+    if !verdict.passed() {
+        anyhow::bail!("the soak did not hold: {}", verdict.failures.join("; "));
+    }
+    println!("verdict: held (resident memory < 1 % growth, no loss, p99 within 20 %)");
+    Ok(())
+}
+
+/// A fresh run directory under the temporary directory.
+fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("sarex-bench-soak-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
