@@ -587,6 +587,9 @@ pub struct BenchArgs {
     /// `soak`: the plot's file (.png or .svg).
     #[arg(long, default_value = "soak.png")]
     pub plot: PathBuf,
+    /// `soak`: no run; the table, verdict and plot of an earlier soak's `--json` output.
+    #[arg(long, value_name = "FILE")]
+    pub from: Option<PathBuf>,
 }
 
 /// How a `sarex bench hop` measurement moves its samples.

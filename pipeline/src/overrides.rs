@@ -73,6 +73,16 @@ impl Pipeline {
                 .expect("checked: the stage exists");
             resolved.stages[index].params.insert(o.key, o.value);
         }
+        // (then the rule across each overridden stage's parameters, on what they resolve to,
+        // said at the stage's last override)
+        for (i, o) in overrides.iter().enumerate() {
+            let last = !overrides[i + 1..].iter().any(|later| later.stage == o.stage);
+            let stage = resolved.stage(&o.stage).expect("checked: the stage exists");
+            if let (true, Some(spec)) = (last, stage.spec) {
+                let place = format!("--set {}.{}", o.stage, o.key);
+                crate::validate::check_together(spec, &o.stage, &stage.params, &place)?;
+            }
+        }
         Ok(resolved)
     }
 }

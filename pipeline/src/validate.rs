@@ -185,6 +185,29 @@ pub(crate) fn check_override(
     }
 }
 
+/// The rule across stage `stage`'s parameters ([`KindSpec::together`]) on its parameters
+/// after the overrides `place` (`--set stage.key`, the last one given for the stage).
+pub(crate) fn check_together(
+    spec: &KindSpec,
+    stage: &str,
+    params: &toml::Table,
+    place: &str,
+) -> Result<(), Diagnostics> {
+    let Some(together) = spec.together else {
+        return Ok(());
+    };
+    let Err((key, message)) = together(params) else {
+        return Ok(());
+    };
+    let mut c = Collector::new(place, "");
+    c.report_whole(
+        ProblemKind::InvalidValue,
+        format!("{place}: `{key}` in [stages.{stage}.params]: {message}"),
+        None,
+    );
+    Err(c.finish().expect("a problem was reported"))
+}
+
 /// A stage as read from its table, before the connections between stages are checked.
 struct RawStage {
     name: String,
@@ -576,9 +599,36 @@ impl Validator {
             }
         }
         if let (Some(spec), true) = (s.spec, self.complete) {
-            self.required_params(spec, &s.params, body, &s.table_span, name);
+            self.param_rules(spec, &s.params, body, &s.table_span, name);
         }
         s
+    }
+
+    /// The kind's rule across its parameters ([`KindSpec::together`]), once each parameter
+    /// passed its own check: the problem at the blamed key's value.
+    fn together(
+        &mut self,
+        spec: &KindSpec,
+        params: &toml::Table,
+        body: &DeTable<'_>,
+        span: Range<usize>,
+        name: &str,
+    ) {
+        let Some(together) = spec.together else { return };
+        if self.c.has_problems() {
+            return;
+        }
+        if let Err((key, message)) = together(params) {
+            let raw = body.get("params").and_then(|v| v.get_ref().as_table());
+            let span = raw.and_then(|t| t.get(key)).map_or(span, |v| v.span());
+            self.c.report(
+                ProblemKind::InvalidValue,
+                span,
+                format!("`{key}` in [stages.{name}.params]: {message}"),
+                "refused with the other parameters",
+                None,
+            );
+        }
     }
 
     fn binary(&mut self, place: &str, value: &Val<'_>) -> Option<PathBuf> {
@@ -745,7 +795,9 @@ impl Validator {
         false
     }
 
-    fn required_params(
+    /// The kind's rules over a stage's parameters as a whole: those required unless another
+    /// has a value, then the rule across them ([`Validator::together`]).
+    fn param_rules(
         &mut self,
         spec: &KindSpec,
         params: &toml::Table,
@@ -783,6 +835,7 @@ impl Validator {
                 )),
             );
         }
+        self.together(spec, params, body, span, name);
     }
 
     fn inputs(&mut self, s: &mut RawStage, table: &DeTable<'_>, place: &str) {

@@ -11,13 +11,13 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::canvas::{FONT, Figure, draw_error, render};
 use crate::plot::PlotError;
 
 /// One stage process at one sample.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessSample {
     /// The stage.
     pub stage: String,
@@ -30,7 +30,7 @@ pub struct ProcessSample {
 }
 
 /// Everything sampled at one instant, and the end-to-end latency over the interval before it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SoakSample {
     /// Seconds since the run started.
     pub at_s: f64,
@@ -70,8 +70,8 @@ impl SoakSample {
 /// What a soak must show: the bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SoakCriterion {
-    /// Largest growth of any stage's resident memory from the first sample to the last, as a
-    /// fraction of the first.
+    /// Largest growth of any stage's resident memory, and of the run's shared memory, from the
+    /// first sample to the last, as a fraction of the first.
     pub max_rss_growth: f64,
     /// Largest distance of an interval's p99 from the median of the intervals' p99s, as a
     /// fraction of that median.
@@ -114,10 +114,10 @@ impl SoakVerdict {
     }
 }
 
-/// Judges `samples` (in time order) against `criterion`: resident memory from the first
-/// sample (taken after the first interval, so start-up allocation is not growth) to the last,
-/// no sample lost, every interval's p99 within the spread of their median, and file
-/// descriptors and shared memory not growing. At least two samples are needed.
+/// Judges `samples` (in time order) against `criterion`: resident and shared memory from the
+/// first sample (taken after the first interval, so start-up allocation is not growth) to the
+/// last, no sample lost, every interval's p99 within the spread of their median, and file
+/// descriptors not growing. At least two samples are needed.
 pub fn judge(samples: &[SoakSample], criterion: SoakCriterion) -> SoakVerdict {
     let mut failures = Vec::new();
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
@@ -194,9 +194,14 @@ pub fn judge(samples: &[SoakSample], criterion: SoakCriterion) -> SoakVerdict {
     if fds_growth > 0 {
         failures.push(format!("{fds_growth} more open file descriptors at the end"));
     }
+    // (a page touched for the first time by a sample slot is no leak: shared memory may grow
+    // as much as resident memory may)
     let shm_growth = last.shm_bytes as i64 - first.shm_bytes as i64;
-    if shm_growth > 0 {
-        failures.push(format!("{shm_growth} more bytes of shared memory at the end"));
+    if shm_growth as f64 > criterion.max_rss_growth * first.shm_bytes as f64 {
+        failures.push(format!(
+            "{shm_growth} more bytes of shared memory at the end ({:.2} %)",
+            shm_growth as f64 * 100.0 / first.shm_bytes.max(1) as f64
+        ));
     }
     SoakVerdict {
         rss_growth,
@@ -313,19 +318,34 @@ impl Figure for SoakFigure<'_> {
             })
             .collect();
         panel(&panels[0], "resident memory per stage (MiB)", &rss)?;
+        // (the axis is the p99s' with room: a maximum far above it, one stall, is drawn at the
+        // top and named in the caption rather than flattening the rest)
+        let with_actions = || self.samples.iter().filter(|s| s.actions > 0);
+        let top_ms = with_actions()
+            .map(|s| s.e2e_p99_ns as f64 / 1e6)
+            .fold(0.0, f64::max)
+            * 2.0;
+        let clipped: Vec<String> = with_actions()
+            .filter(|s| s.e2e_max_ns as f64 / 1e6 > top_ms)
+            .map(|s| format!("{:.1} ms at {:.1} min", s.e2e_max_ns as f64 / 1e6, minutes(s)))
+            .collect();
         let latency = [("max", 2usize), ("p99", 1), ("p50", 0)].map(|(label, which)| Line {
             label: label.to_owned(),
-            points: self
-                .samples
-                .iter()
-                .filter(|s| s.actions > 0)
+            points: with_actions()
                 .map(|s| {
                     let ns = [s.e2e_p50_ns, s.e2e_p99_ns, s.e2e_max_ns][which];
-                    (minutes(s), ns as f64 / 1e6)
+                    (minutes(s), (ns as f64 / 1e6).min(top_ms))
                 })
                 .collect(),
         });
-        panel(&panels[1], "end to end over each interval (ms)", &latency)?;
+        let title = match clipped.is_empty() {
+            true => "end to end over each interval (ms)".to_owned(),
+            false => format!(
+                "end to end over each interval (ms); max above the axis, drawn at its top: {}",
+                clipped.join(", ")
+            ),
+        };
+        panel(&panels[1], &title, &latency)?;
         let fds: Vec<Line> = stages
             .iter()
             .map(|stage| Line {
@@ -493,9 +513,17 @@ mod tests {
             vec!["3 samples lost".to_owned()]
         );
 
-        let mut fd_leak = steady;
+        let mut fd_leak = steady.clone();
         fd_leak[2].processes[0].fds = 11;
         assert_eq!(judge(&fd_leak, SoakCriterion::default()).fds_growth, 1);
+        assert_eq!(judge(&fd_leak, SoakCriterion::default()).failures.len(), 1);
+
+        // one page more of 1 MiB (0.4 %) passes; 1 % does not
+        let mut paged = steady.clone();
+        paged[2].shm_bytes += 4096;
+        assert!(judge(&paged, SoakCriterion::default()).passed());
+        paged[2].shm_bytes = (1 << 20) + 10_486;
+        assert_eq!(judge(&paged, SoakCriterion::default()).failures.len(), 1);
         assert_eq!(judge(&[], SoakCriterion::default()).failures.len(), 1);
     }
 

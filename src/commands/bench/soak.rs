@@ -9,14 +9,19 @@
 use std::path::Path;
 use std::time::Duration;
 
+use anyhow::Context as _;
 use sarex_attach::SoakHook;
 use sarex_pipeline::{LaunchOptions, Outcome, ParamOverride, StatusMode};
-use sarex_profile::soak::{SoakCriterion, SoakTable, judge, plot};
+use sarex_profile::soak::{SoakCriterion, SoakSample, SoakTable, SoakVerdict, judge, plot};
 
 use crate::cli::BenchArgs;
 
-/// `sarex bench soak --minutes M --every S --plot FILE [--json]`.
+/// `sarex bench soak --minutes M --every S --plot FILE [--json]`, or `--from FILE` for an
+/// earlier soak's figures.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    if let Some(saved) = &args.from {
+        return from_saved(saved, &args.plot);
+    }
     anyhow::ensure!(
         args.minutes.is_finite() && args.minutes > 0.0 && args.minutes <= 7.0 * 24.0 * 60.0,
         "--minutes must be above 0 and at most a week (10080), not {}",
@@ -54,8 +59,35 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     let run = run?;
     let samples = hook.samples()?;
-    print!("{}", SoakTable(&samples));
-    let verdict = judge(&samples, SoakCriterion::default());
+    let title = format!(
+        "soak: realtime pipeline, 30 Hz, {} min, {}",
+        args.minutes,
+        super::machine()
+    );
+    let verdict = report(&samples, &title, &args.plot)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "soak": { "title": title, "samples": samples, "verdict": verdict, "run": run.to_json() } })
+        );
+    }
+    anyhow::ensure!(
+        run.outcome == Outcome::WallTime,
+        "the soak's run ended before its time: {}",
+        run.outcome
+    );
+    anyhow::ensure!(
+        run.leftovers.is_empty(),
+        "the run left shared memory behind: {:?}",
+        run.leftovers
+    );
+    verdict_said(&verdict)
+}
+
+/// The table, the verdict's lines and the plot of `samples`; the verdict.
+fn report(samples: &[SoakSample], title: &str, plot_path: &Path) -> anyhow::Result<SoakVerdict> {
+    print!("{}", SoakTable(samples));
+    let verdict = judge(samples, SoakCriterion::default());
     println!();
     for (stage, growth) in &verdict.rss_growth {
         match growth {
@@ -74,34 +106,41 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         verdict.fds_growth,
         verdict.shm_growth
     );
-    let title = format!(
-        "soak: realtime pipeline, 30 Hz, {} min, {}",
-        args.minutes,
-        super::machine()
-    );
-    plot(&samples, &title, &args.plot)?;
-    println!("plot: {}", args.plot.display());
-    if args.json {
-        println!(
-            "{}",
-            serde_json::json!({ "soak": { "samples": samples, "verdict": verdict, "run": run.to_json() } })
-        );
-    }
-    anyhow::ensure!(
-        run.outcome == Outcome::WallTime,
-        "the soak's run ended before its time: {}",
-        run.outcome
-    );
-    anyhow::ensure!(
-        run.leftovers.is_empty(),
-        "the run left shared memory behind: {:?}",
-        run.leftovers
-    );
+    plot(samples, title, plot_path)?;
+    println!("plot: {}", plot_path.display());
+    Ok(verdict)
+}
+
+fn verdict_said(verdict: &SoakVerdict) -> anyhow::Result<()> {
     if !verdict.passed() {
         anyhow::bail!("the soak did not hold: {}", verdict.failures.join("; "));
     }
-    println!("verdict: held (resident memory < 1 % growth, no loss, p99 within 20 %)");
+    println!("verdict: held (resident and shared memory < 1 % growth, no loss, p99 within 20 %)");
     Ok(())
+}
+
+/// `--from FILE`: the figures of an earlier soak, from the JSON line its `--json` printed.
+fn from_saved(saved: &Path, plot_path: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(saved).with_context(|| format!("cannot read {}", saved.display()))?;
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("{\"soak\""))
+        .with_context(|| {
+            format!(
+                "{}: no `{{\"soak\": ...}}` line (the output of `sarex bench soak --json`)",
+                saved.display()
+            )
+        })?;
+    let doc: serde_json::Value =
+        serde_json::from_str(line).with_context(|| format!("{}: the soak line", saved.display()))?;
+    let samples: Vec<SoakSample> = serde_json::from_value(doc["soak"]["samples"].clone())
+        .with_context(|| format!("{}: the soak's samples", saved.display()))?;
+    let title = doc["soak"]["title"].as_str().map_or_else(
+        || format!("soak, redrawn from {}", saved.display()),
+        str::to_owned,
+    );
+    let verdict = report(&samples, &title, plot_path)?;
+    verdict_said(&verdict)
 }
 
 /// A fresh run directory under the temporary directory.

@@ -51,6 +51,7 @@ pub const KIND: KindSpec = KindSpec {
         param("drop_probability", float(PROBABILITY)),
     ],
     required_unless: &[("weights", "method", WITHOUT_WEIGHTS)],
+    together: None,
 };
 
 #[cfg(test)]

@@ -36,7 +36,14 @@ pub struct KindSpec {
     /// Parameters required unless another parameter has one of the given values:
     /// `(required, other, values)`; an omitted `other` counts as having none of them.
     pub required_unless: &'static [(&'static str, &'static str, &'static [&'static str])],
+    /// A rule across parameters, checked once each has passed its own limits (a parameter
+    /// that needs another): `Err((key, message))` blames `key`. `sarex check`, `--set` and
+    /// the stage all apply it ([`KindSpec::check_values`]).
+    pub together: Option<Together>,
 }
+
+/// See [`KindSpec::together`].
+pub type Together = fn(&toml::Table) -> Result<(), (&'static str, String)>;
 
 impl KindSpec {
     /// The input called `name`.
@@ -307,7 +314,12 @@ impl KindSpec {
                 .check(value)
                 .map_err(|e| format!("[stages.{stage}.params] `{key}`: {e}"))?;
         }
-        Ok(())
+        match self.together {
+            Some(together) => {
+                together(params).map_err(|(key, e)| format!("[stages.{stage}.params] `{key}`: {e}"))
+            }
+            None => Ok(()),
+        }
     }
 }
 
@@ -435,6 +447,7 @@ mod tests {
             outputs: &[],
             params,
             required_unless: &[],
+            together: None,
         }
     }
 

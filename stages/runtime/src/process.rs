@@ -229,6 +229,7 @@ mod tests {
             crate::kind::float(crate::kind::PROBABILITY),
         )],
         required_unless: &[],
+        together: None,
     };
 
     fn never(_: StageConfig) -> Result<(), RuntimeError> {

@@ -28,6 +28,7 @@ pub const KIND: KindSpec = KindSpec {
         param("min_confidence", float(PROBABILITY)),
     ],
     required_unless: &[],
+    together: None,
 };
 
 #[cfg(test)]

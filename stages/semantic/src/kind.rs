@@ -24,6 +24,7 @@ pub const KIND: KindSpec = KindSpec {
         param("targets", int(1, MAX_TARGETS as i64)),
     ],
     required_unless: &[],
+    together: None,
 };
 
 #[cfg(test)]

@@ -77,6 +77,7 @@ pub const KIND: KindSpec = KindSpec {
         param("start_paused", ParamType::Bool),
     ],
     required_unless: &[],
+    together: None,
 };
 
 #[cfg(test)]

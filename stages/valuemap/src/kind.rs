@@ -79,7 +79,17 @@ pub const KIND: KindSpec = KindSpec {
         param("view_value", ParamType::Bool),
     ],
     required_unless: &[],
+    together: Some(together),
 };
+
+/// The rule across the parameters: a detection model file needs `look_sectors` ≥ 1. Values
+/// that do not make a [`crate::Params`] were refused one by one already.
+fn together(params: &toml::Table) -> Result<(), (&'static str, String)> {
+    match params.clone().try_into::<crate::Params>() {
+        Ok(p) => p.check_together(),
+        Err(_) => Ok(()),
+    }
+}
 
 #[cfg(test)]
 mod tests {

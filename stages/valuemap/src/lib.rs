@@ -142,6 +142,18 @@ impl Params {
         }
     }
 
+    /// The rule across the parameters (the kind's `together`): a detection model file needs
+    /// `look_sectors` ≥ 1, the looks keeping their ranges per side. `Err((key, message))`.
+    pub fn check_together(&self) -> Result<(), (&'static str, String)> {
+        if self.detector.is_some() && self.look_sectors == 0 {
+            return Err((
+                "look_sectors",
+                "a detection model file (`detector`) needs look_sectors ≥ 1 (the looks keep their ranges per side)".into(),
+            ));
+        }
+        Ok(())
+    }
+
     /// Direction bins per cell of the looks: `look_sectors` sides times two range bands.
     pub fn look_bins(&self) -> usize {
         self.look_sectors as usize * 2
@@ -355,11 +367,9 @@ impl ValueMapper {
         detector
             .validate()
             .map_err(|e| RuntimeError::Stage(format!("detection model: {e}")))?;
-        if params.detector.is_some() && params.look_sectors == 0 {
-            return Err(RuntimeError::Stage(
-                "a detection model file needs look_sectors ≥ 1 (the looks keep their ranges per side)".into(),
-            ));
-        }
+        params
+            .check_together()
+            .map_err(|(key, e)| RuntimeError::Stage(format!("`{key}`: {e}")))?;
         validate_capacity("value maps", params.targets, MAX_TARGETS)?;
         Ok(ValueMapper {
             model,

@@ -185,16 +185,6 @@ pub fn stage_accepts(launch: &StageLaunch) -> Result<(), Refusal> {
     Ok(())
 }
 
-/// A combination `sarex check` accepts and the stage refuses that is known and reported, not
-/// yet fixed (see `a_detector_with_no_look_sectors_passes_check_and_fails_the_stage` below):
-/// a value map with a `detector` file and `look_sectors = 0`.
-fn known_refusal(launch: &StageLaunch) -> bool {
-    let p = &launch.config.params;
-    launch.kind == "valuemap"
-        && p.get("look_sectors").and_then(toml::Value::as_integer) == Some(0)
-        && p.contains_key("detector")
-}
-
 /// The launch of every built-in stage of `pipeline` passes [`stage_accepts`].
 fn stages_accept(pipeline: &Pipeline) -> Result<(), TestCaseError> {
     let run = RunPlace {
@@ -210,7 +200,6 @@ fn stages_accept(pipeline: &Pipeline) -> Result<(), TestCaseError> {
         let launch = stage_launch(pipeline, stage, &run);
         match stage_accepts(&launch) {
             Ok(()) | Err(Refusal::FileContent) => {}
-            Err(Refusal::Limits(_)) if known_refusal(&launch) => {}
             Err(Refusal::Limits(why)) => {
                 return Err(TestCaseError::fail(format!(
                     "`sarex check` accepts stage `{}` ({}), the stage refuses it: {why}\nparams: {:?}",
@@ -415,25 +404,35 @@ proptest! {
     }
 }
 
-/// Known, reported and not fixed here: `check` accepts a value map with a detection model
-/// and `look_sectors = 0`, and the stage refuses it at start (`ValueMapper::new`). This test
-/// pins the behaviour; when `check` refuses the combination (or the stage accepts it),
-/// it fails, and `known_refusal` goes.
+/// Found by the pipeline fuzz target: `check` accepted a value map with a detection model
+/// and `look_sectors = 0`, which the stage refused at start (`ValueMapper::new`). The rule
+/// across the two is now the kind's (`KindSpec::together`): the file and `--set` refuse it,
+/// naming `look_sectors`, and the stage's own check says the same.
 #[test]
-fn a_detector_with_no_look_sectors_passes_check_and_fails_the_stage() {
+fn a_detector_with_no_look_sectors_is_refused_by_check_and_by_set() {
     let set = ParamOverride::parse("valuemap.look_sectors=0").unwrap();
-    let pipeline = DEFAULT.with_overrides(&[set]).expect("check accepts it");
-    let stage = pipeline.stage("valuemap").unwrap();
-    let run = RunPlace {
-        prefix: "sxf_".into(),
-        run_dir: std::env::temp_dir().join("sarex-fuzz-unused"),
-        seed: 1,
-        max_steps: 10,
-    };
-    let launch = stage_launch(&pipeline, stage, &run);
-    assert!(known_refusal(&launch));
-    match stage_accepts(&launch) {
-        Err(Refusal::Limits(why)) => assert!(why.contains("look_sectors"), "{why}"),
-        other => panic!("the stage's answer changed: {other:?}"),
-    }
+    let refused = DEFAULT.with_overrides(&[set]).expect_err("--set refuses it");
+    let shown = refused.render(false);
+    assert!(
+        shown.contains("--set valuemap.look_sectors") && shown.contains("needs look_sectors ≥ 1"),
+        "{shown}"
+    );
+    let (path, text) = FILES.iter().find(|(p, _)| p.ends_with("default.toml")).unwrap();
+    let bad = text.replace("look_sectors = 8", "look_sectors = 0");
+    assert_ne!(&bad, text, "the default file sets look_sectors = 8");
+    let refused = sarex_pipeline::parse(&bad, path).expect_err("check refuses it");
+    let problem = &refused.problems()[0];
+    let line = bad
+        .lines()
+        .position(|l| l.starts_with("look_sectors = 0"))
+        .unwrap()
+        + 1;
+    assert_eq!(problem.location().map(|l| l.line), Some(line), "{problem:?}");
+    let spec = kinds::kind("valuemap").unwrap();
+    let mut params = DEFAULT.stage("valuemap").unwrap().params.clone();
+    params.insert("look_sectors".into(), toml::Value::Integer(0));
+    let said = spec
+        .check_values("valuemap", &params)
+        .expect_err("the stage refuses it");
+    assert!(said.contains("`look_sectors`"), "{said}");
 }
