@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 
 use sarex_pipeline::{RunHooks, RunManifest};
 use sarex_profile::soak::{ProcessSample, SoakSample};
-use sarex_profile::{Profiler, SIGNIFICANT_DIGITS};
 
 use crate::AttachError;
 use crate::profile::{LiveProfile, manifest_config, with_stage_drops};
@@ -59,6 +58,7 @@ impl RunHooks for SoakHook {
             stages: run.stages.clone(),
             end_to_end: config.end_to_end_topics.clone(),
             previous: None,
+            previous_processing: vec![None; run.stages.len()],
         };
         let live = Arc::new(LiveProfile::start(run, config, true).map_err(|e| e.to_string())?);
         let (every, stop, samples, shared) =
@@ -98,6 +98,8 @@ struct Sampler {
     end_to_end: Vec<String>,
     /// The end-to-end histogram at the last sample (the next interval's start).
     previous: Option<hdrhistogram::Histogram<u64>>,
+    /// Each stage's processing histogram at the last sample, by stage index.
+    previous_processing: Vec<Option<hdrhistogram::Histogram<u64>>>,
 }
 
 impl Sampler {
@@ -123,14 +125,23 @@ impl Sampler {
     }
 
     fn sample(&mut self, at: Duration, live: &LiveProfile) -> SoakSample {
-        let processes = self
-            .stages
-            .iter()
-            .filter_map(|stage| process_sample(&self.run_dir, stage))
-            .collect();
-        let (shm_bytes, shm_files) = shm_usage(&self.prefix);
         let (profiler, drops) = live.snapshot();
-        let window = self.window(&profiler);
+        let mut processes = Vec::new();
+        for (index, stage) in self.stages.iter().enumerate() {
+            let now = profiler.processing_histogram(index as u32);
+            let p99 =
+                since(now, &mut self.previous_processing[index]).map_or(0, |h| h.value_at_quantile(0.99));
+            if let Some(mut process) = process_sample(&self.run_dir, stage) {
+                process.processing_p99_ns = p99;
+                processes.push(process);
+            }
+        }
+        let (shm_bytes, shm_files) = shm_usage(&self.prefix);
+        let now = self
+            .end_to_end
+            .iter()
+            .find_map(|topic| profiler.end_to_end_histogram(topic));
+        let window = since(now, &mut self.previous);
         let report = with_stage_drops(profiler, &drops).report();
         let quantile = |q: f64| window.as_ref().map_or(0, |h| h.value_at_quantile(q));
         SoakSample {
@@ -146,22 +157,21 @@ impl Sampler {
             e2e_max_ns: window.as_ref().map_or(0, |h| h.max()),
         }
     }
+}
 
-    /// The end-to-end latencies since the last sample: the histogram now minus then.
-    fn window(&mut self, profiler: &Profiler) -> Option<hdrhistogram::Histogram<u64>> {
-        let now = self
-            .end_to_end
-            .iter()
-            .find_map(|topic| profiler.end_to_end_histogram(topic))?
-            .clone();
-        let mut window = now.clone();
-        if let Some(previous) = self.previous.replace(now) {
-            // (the same bounds, and `previous` a prefix of `now`: this cannot fail)
-            let _ = window.subtract(&previous);
-        }
-        debug_assert_eq!(window.sigfig(), SIGNIFICANT_DIGITS);
-        Some(window)
+/// The values recorded since `previous` (the histogram `now` minus it), keeping `now` as the
+/// next interval's start; `None` before anything was recorded.
+fn since(
+    now: Option<&hdrhistogram::Histogram<u64>>,
+    previous: &mut Option<hdrhistogram::Histogram<u64>>,
+) -> Option<hdrhistogram::Histogram<u64>> {
+    let now = now?.clone();
+    let mut window = now.clone();
+    if let Some(previous) = previous.replace(now) {
+        // (the same bounds, and `previous` a prefix of `now`: this cannot fail)
+        let _ = window.subtract(&previous);
     }
+    Some(window)
 }
 
 /// The stage's process (from its pid file in the run directory) as `/proc` has it now.
@@ -182,6 +192,7 @@ fn process_sample(run_dir: &Path, stage: &str) -> Option<ProcessSample> {
         pid,
         rss_kib,
         fds,
+        processing_p99_ns: 0,
     })
 }
 

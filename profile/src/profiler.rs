@@ -339,6 +339,12 @@ impl Profiler {
         self.end_to_end_series(topic).map(|s| &s.histogram)
     }
 
+    /// Stage `index`'s processing times (ns) so far, if it was seen: for a window of the run,
+    /// as [`Profiler::end_to_end_histogram`].
+    pub fn processing_histogram(&self, index: u32) -> Option<&Histogram<u64>> {
+        self.stages.get(&index).map(|s| &s.processing.histogram)
+    }
+
     /// Everything observed so far, as statistics: O(rows × histogram size).
     pub fn report(&self) -> Report {
         let stages = self

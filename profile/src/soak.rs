@@ -27,6 +27,10 @@ pub struct ProcessSample {
     pub rss_kib: u64,
     /// Open file descriptors.
     pub fds: u64,
+    /// The 99th percentile of its processing time (ns) over the interval, from the samples'
+    /// traces (0: it published nothing in the interval).
+    #[serde(default)]
+    pub processing_p99_ns: u64,
 }
 
 /// Everything sampled at one instant, and the end-to-end latency over the interval before it.
@@ -229,9 +233,11 @@ impl fmt::Display for SoakTable<'_> {
         for stage in &stages {
             let _ = write!(head, " {stage} RSS MiB |");
         }
-        head.push_str(" fds | shm MiB | lost | late | actions | e2e p50 ms | p99 ms | max ms |");
+        head.push_str(
+            " fds | shm MiB | lost | late | actions | e2e p50 ms | p99 ms | max ms | slowest stage, p99 ms |",
+        );
         writeln!(f, "{head}")?;
-        writeln!(f, "|{}", "---|".repeat(stages.len() + 9))?;
+        writeln!(f, "|{}", "---|".repeat(stages.len() + 10))?;
         let ms = |ns: u64| ns as f64 / 1e6;
         for s in self.0 {
             write!(f, "| {:.2} |", s.at_s / 60.0)?;
@@ -241,9 +247,18 @@ impl fmt::Display for SoakTable<'_> {
                     None => write!(f, " - |")?,
                 }
             }
+            let slowest = s
+                .processes
+                .iter()
+                .max_by_key(|p| p.processing_p99_ns)
+                .filter(|p| p.processing_p99_ns > 0)
+                .map_or_else(
+                    || "-".to_owned(),
+                    |p| format!("{} {:.2}", p.stage, ms(p.processing_p99_ns)),
+                );
             writeln!(
                 f,
-                " {} | {:.2} | {} | {} | {} | {:.2} | {:.2} | {:.2} |",
+                " {} | {:.2} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {slowest} |",
                 s.fds(),
                 s.shm_bytes as f64 / (1024.0 * 1024.0),
                 s.dropped,
@@ -284,7 +299,7 @@ impl Figure for SoakFigure<'_> {
     type Error = PlotError;
 
     fn size(&self) -> (u32, u32) {
-        (WIDTH, 40 + 4 * PANEL_HEIGHT)
+        (WIDTH, 40 + 5 * PANEL_HEIGHT)
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), PlotError>
@@ -296,27 +311,31 @@ impl Figure for SoakFigure<'_> {
         title
             .draw_text(&self.title, &(FONT, 20).into_text_style(&title), (12, 10))
             .map_err(draw_error)?;
-        let panels = body.split_evenly((4, 1));
+        let panels = body.split_evenly((5, 1));
         let minutes = |s: &SoakSample| s.at_s / 60.0;
         let stages: Vec<String> = self
             .samples
             .first()
             .map(|s| s.processes.iter().map(|p| p.stage.clone()).collect())
             .unwrap_or_default();
-        let rss: Vec<Line> = stages
-            .iter()
-            .map(|stage| Line {
-                label: stage.clone(),
-                points: self
-                    .samples
-                    .iter()
-                    .filter_map(|s| {
-                        let p = s.processes.iter().find(|p| p.stage == *stage)?;
-                        Some((minutes(s), p.rss_kib as f64 / 1024.0))
-                    })
-                    .collect(),
-            })
-            .collect();
+        // One line per stage of `value` of its process at each sample.
+        let per_stage = |value: fn(&ProcessSample) -> f64| -> Vec<Line> {
+            stages
+                .iter()
+                .map(|stage| Line {
+                    label: stage.clone(),
+                    points: self
+                        .samples
+                        .iter()
+                        .filter_map(|s| {
+                            let p = s.processes.iter().find(|p| p.stage == *stage)?;
+                            Some((minutes(s), value(p)))
+                        })
+                        .collect(),
+                })
+                .collect()
+        };
+        let rss = per_stage(|p| p.rss_kib as f64 / 1024.0);
         panel(&panels[0], "resident memory per stage (MiB)", &rss)?;
         // (the axis is the p99s' with room: a maximum far above it, one stall, is drawn at the
         // top and named in the caption rather than flattening the rest)
@@ -346,21 +365,14 @@ impl Figure for SoakFigure<'_> {
             ),
         };
         panel(&panels[1], &title, &latency)?;
-        let fds: Vec<Line> = stages
-            .iter()
-            .map(|stage| Line {
-                label: stage.clone(),
-                points: self
-                    .samples
-                    .iter()
-                    .filter_map(|s| {
-                        let p = s.processes.iter().find(|p| p.stage == *stage)?;
-                        Some((minutes(s), p.fds as f64))
-                    })
-                    .collect(),
-            })
-            .collect();
-        panel(&panels[2], "open file descriptors per stage", &fds)?;
+        let processing = per_stage(|p| p.processing_p99_ns as f64 / 1e6);
+        panel(
+            &panels[2],
+            "processing p99 per stage over each interval (ms)",
+            &processing,
+        )?;
+        let fds = per_stage(|p| p.fds as f64);
+        panel(&panels[3], "open file descriptors per stage", &fds)?;
         let shared = [
             Line {
                 label: "/dev/shm MiB".into(),
@@ -379,7 +391,7 @@ impl Figure for SoakFigure<'_> {
                     .collect(),
             },
         ];
-        panel(&panels[3], "the run's shared memory, samples lost", &shared)
+        panel(&panels[4], "the run's shared memory, samples lost", &shared)
     }
 }
 
@@ -436,9 +448,10 @@ where
     Ok(())
 }
 
-/// Draws `samples` to `path` (SVG or PNG by its extension), titled `title`: four panels over
+/// Draws `samples` to `path` (SVG or PNG by its extension), titled `title`: five panels over
 /// minutes — each stage's resident memory; the end-to-end p50, p99 and max of each interval;
-/// each stage's open file descriptors; the run's shared memory and the samples lost.
+/// each stage's processing p99 over each interval; each stage's open file descriptors; the
+/// run's shared memory and the samples lost.
 pub fn plot(samples: &[SoakSample], title: &str, path: &Path) -> Result<(), PlotError> {
     render(
         &SoakFigure {
@@ -464,6 +477,7 @@ mod tests {
                     pid,
                     rss_kib,
                     fds: 10,
+                    processing_p99_ns: u64::from(pid) * 1_000_000,
                 })
                 .collect(),
             shm_bytes: 1 << 20,
@@ -540,7 +554,7 @@ mod tests {
         assert_eq!(lines[0].matches('|').count(), lines[1].matches('|').count());
         assert_eq!(
             lines[2],
-            "| 1.00 | 10.00 | 20.00 | 20 | 1.00 | 0 | 0 | 1800 | 2.00 | 5.00 | 9.00 |"
+            "| 1.00 | 10.00 | 20.00 | 20 | 1.00 | 0 | 0 | 1800 | 2.00 | 5.00 | 9.00 | policy 2.00 |"
         );
     }
 }
