@@ -578,6 +578,10 @@ pub struct BenchArgs {
     /// `hop`: only these modes.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub modes: Vec<HopMode>,
+    /// `pipeline`: the 30 Hz run once per map side in cells (e.g. 128,256,512) instead of the
+    /// rate search: end-to-end p50/p99/max per size.
+    #[arg(long, value_delimiter = ',')]
+    pub map: Vec<u32>,
     /// `soak`: how long the pipeline runs, minutes.
     #[arg(long, default_value_t = 30.0)]
     pub minutes: f64,

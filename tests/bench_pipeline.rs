@@ -102,3 +102,39 @@ fn bench_soak_samples_every_stage_and_draws_its_plot() {
     let left = sarex_stage_runtime::prefixed_entries(prefix);
     assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
 }
+
+/// `sarex bench pipeline --map`: one row per map side, each a real 30 Hz run of that size
+/// (its frames answered), in the JSON too; a side the sensor would refuse is refused first.
+#[test]
+fn bench_pipeline_by_map_prints_a_row_per_size() {
+    let out = sarex_ok(["bench", "pipeline", "--quick", "--map", "64,96", "--json"]);
+    for side in [64, 96] {
+        assert!(
+            out.contains(&format!("\n| {side}² | ")),
+            "no {side}² row in:\n{out}"
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a JSON line")).expect("the last line is JSON");
+    let rows = json["pipeline_by_map"].as_array().expect("rows");
+    assert_eq!(
+        rows.iter()
+            .map(|r| r["map"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        [64, 96]
+    );
+    for row in rows {
+        assert!(
+            row["trial"]["end_to_end"]["count"]
+                .as_u64()
+                .is_some_and(|n| n > 0),
+            "{row}"
+        );
+        assert!(row["valuemap_processing_ms"]["p50"].as_f64().is_some(), "{row}");
+        let prefix = row["prefix"].as_str().expect("a prefix");
+        let left = sarex_stage_runtime::prefixed_entries(prefix);
+        assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+    }
+    let err = crate::common::sarex_err(["bench", "pipeline", "--quick", "--map", "8"]);
+    assert!(err.contains("--map 8: a side must be 16 to 512 cells"), "{err}");
+}

@@ -38,7 +38,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         irl(args.repeats)?;
     }
     if all || args.target == BenchTarget::Pipeline {
-        pipeline::run(args.quick, args.json)?;
+        pipeline::run(args.quick, args.json, &args.map)?;
     }
     if all || args.target == BenchTarget::Hop {
         hop::run(args)?;

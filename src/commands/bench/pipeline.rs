@@ -286,10 +286,23 @@ fn trial(
     max_steps: Option<u64>,
     run_dir: &Path,
 ) -> anyhow::Result<Trial> {
+    trial_with(pipeline, file_rate_hz, rate_hz, max_steps, run_dir, Vec::new())
+}
+
+/// [`trial`] with more `overrides` (the map's size).
+fn trial_with(
+    pipeline: &Pipeline,
+    file_rate_hz: f64,
+    rate_hz: Option<f64>,
+    max_steps: Option<u64>,
+    run_dir: &Path,
+    overrides: Vec<ParamOverride>,
+) -> anyhow::Result<Trial> {
     let mut options = LaunchOptions::new(std::env::current_exe()?);
     options.status = StatusMode::Quiet;
     options.run_dir = Some(run_dir.to_owned());
     options.max_steps = max_steps;
+    options.overrides = overrides;
     if let Some(rate) = rate_hz {
         options.overrides.push(ParamOverride {
             stage: "sensor".into(),
@@ -438,10 +451,12 @@ fn print_stages(run: &RunReport) {
     }
 }
 
-/// `sarex bench pipeline [--quick] [--json]`: the 30 Hz run of `pipelines/realtime.toml`
-/// (900 frames; `--quick`: [`QUICK_STEPS`], and only two search trials), then the rate search
-/// ([`TRIAL_STEPS`] per trial), then both side by side. `--json` adds one JSON line.
-pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
+/// `sarex bench pipeline [--quick] [--json] [--map 128,256,512]`: the 30 Hz run of
+/// `pipelines/realtime.toml` (900 frames; `--quick`: [`QUICK_STEPS`], and only two search
+/// trials), then the rate search ([`TRIAL_STEPS`] per trial), then both side by side; with
+/// `--map`, instead, the 30 Hz run once per map side ([`map_sweep`]). `--json` adds one JSON
+/// line.
+pub fn run(quick: bool, json: bool, maps: &[u32]) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let file = root.join("pipelines/realtime.toml");
     let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
@@ -455,9 +470,106 @@ pub fn run(quick: bool, json: bool) -> anyhow::Result<()> {
         .ok_or_else(|| anyhow::anyhow!("{}: the sensor has no rate_hz", file.display()))?;
     let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let result = measure(&pipeline, file_rate_hz, quick, json, &dir);
+    let result = match maps {
+        [] => measure(&pipeline, file_rate_hz, quick, json, &dir),
+        _ => map_sweep(&pipeline, file_rate_hz, maps, quick, json, &dir),
+    };
     let _ = std::fs::remove_dir_all(&dir);
     result
+}
+
+/// The sides `--map` may ask for: what the sensor's `world_width` accepts.
+const MAP_SIDES: std::ops::RangeInclusive<u32> =
+    sarex_stage_runtime::kind::MIN_WORLD_SIDE as u32..=sarex_ipc_types::MAX_MAP_SIDE as u32;
+
+/// The 30 Hz run of the file once per map side (a square world of that many cells at the
+/// file's cell side), the whole run counted, start-up frames included: one row per side of
+/// end-to-end p50/p99/max, late and dropped, and the value map's and the policy's processing
+/// p50/max, so the growth with the map is read down a column.
+fn map_sweep(
+    pipeline: &Pipeline,
+    file_rate_hz: f64,
+    maps: &[u32],
+    quick: bool,
+    json: bool,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    if let Some(bad) = maps.iter().find(|m| !MAP_SIDES.contains(m)) {
+        anyhow::bail!(
+            "--map {bad}: a side must be {} to {} cells",
+            MAP_SIDES.start(),
+            MAP_SIDES.end()
+        );
+    }
+    println!(
+        "\n## Pipeline latency by map size: sensor frame to action, {file_rate_hz} Hz, 320x240, the whole run{}\n",
+        if quick {
+            " (--quick: the figures mean nothing)"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | verdict |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for &side in maps {
+        let set = |key: &str| ParamOverride {
+            stage: "sensor".into(),
+            key: key.into(),
+            value: toml::Value::Integer(i64::from(side)),
+        };
+        let t = trial_with(
+            pipeline,
+            file_rate_hz,
+            None,
+            quick.then_some(QUICK_STEPS),
+            &dir.join(format!("map-{side}")),
+            vec![set("world_width"), set("world_height")],
+        )?;
+        let processing = |stage: &str| -> (f64, f64) {
+            let c = t
+                .run
+                .stages
+                .iter()
+                .find(|s| s.name == stage)
+                .and_then(|s| s.summary.as_ref())
+                .map(|s| s["counters"]["process_ms"].clone())
+                .unwrap_or_default();
+            (
+                c["p50"].as_f64().unwrap_or(f64::NAN),
+                c["max"].as_f64().unwrap_or(f64::NAN),
+            )
+        };
+        let (f, e) = (&t.figures, &t.figures.end_to_end);
+        let (vm, po) = (processing("valuemap"), processing("policy"));
+        println!(
+            "| {side}² | {} | {} | {} | {} | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {} |",
+            f.frames,
+            ms(e.p50_ns),
+            ms(e.p99_ns),
+            ms(e.max_ns),
+            f.late,
+            f.stage_dropped + f.tap_dropped,
+            vm.0,
+            vm.1,
+            po.0,
+            po.1,
+            verdict(&t.failures)
+        );
+        rows.push(serde_json::json!({
+            "map": side,
+            "trial": trial_json(&t),
+            "valuemap_processing_ms": { "p50": vm.0, "max": vm.1 },
+            "policy_processing_ms": { "p50": po.0, "max": po.1 },
+            "prefix": t.run.prefix,
+        }));
+    }
+    if json {
+        println!("{}", serde_json::json!({ "pipeline_by_map": rows }));
+    }
+    Ok(())
 }
 
 fn measure(
