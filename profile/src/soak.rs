@@ -78,7 +78,7 @@ pub struct SoakCriterion {
     /// first sample to the last, as a fraction of the first.
     pub max_rss_growth: f64,
     /// Largest distance of an interval's p99 from the median of the intervals' p99s, as a
-    /// fraction of that median.
+    /// fraction of that median, over the intervals after the first (the start-up's).
     pub max_p99_spread: f64,
 }
 
@@ -120,8 +120,8 @@ impl SoakVerdict {
 
 /// Judges `samples` (in time order) against `criterion`: resident and shared memory from the
 /// first sample (taken after the first interval, so start-up allocation is not growth) to the
-/// last, no sample lost, every interval's p99 within the spread of their median, and file
-/// descriptors not growing. At least two samples are needed.
+/// last, no sample lost, every interval's p99 after the first (the start-up's) within the
+/// spread of their median, and file descriptors not growing. At least two samples are needed.
 pub fn judge(samples: &[SoakSample], criterion: SoakCriterion) -> SoakVerdict {
     let mut failures = Vec::new();
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
@@ -162,7 +162,10 @@ pub fn judge(samples: &[SoakSample], criterion: SoakCriterion) -> SoakVerdict {
             )),
         }
     }
-    let mut p99s: Vec<u64> = samples
+    // (the first interval holds the start-up, cold solves and all: its tail is the pipeline
+    // benchmark's to measure; stability is judged after it, as memory growth is)
+    let steady = &samples[1.min(samples.len())..];
+    let mut p99s: Vec<u64> = steady
         .iter()
         .filter(|s| s.actions > 0)
         .map(|s| s.e2e_p99_ns)
@@ -176,11 +179,11 @@ pub fn judge(samples: &[SoakSample], criterion: SoakCriterion) -> SoakVerdict {
             .map(|&p| (p as f64 - p99_median_ns as f64).abs() / p99_median_ns as f64)
             .fold(0.0, f64::max)
     };
-    if p99s.len() < samples.len() {
+    if p99s.len() < steady.len() {
         failures.push(format!(
-            "{} of {} intervals had no action",
-            samples.len() - p99s.len(),
-            samples.len()
+            "{} of {} intervals after the first had no action",
+            steady.len() - p99s.len(),
+            steady.len()
         ));
     }
     if p99_spread > criterion.max_p99_spread {
@@ -493,10 +496,12 @@ mod tests {
 
     #[test]
     fn a_steady_soak_passes_and_each_bound_fails_on_its_own() {
+        // (the first interval, the start-up's, has a p99 four times the others': not judged)
         let steady = [
-            sample(60.0, [10_000, 20_000], [1, 2], 5.0, 0),
-            sample(120.0, [10_050, 20_000], [1, 2], 5.5, 0),
-            sample(180.0, [10_090, 20_100], [1, 2], 4.6, 0),
+            sample(60.0, [10_000, 20_000], [1, 2], 20.0, 0),
+            sample(120.0, [10_020, 20_000], [1, 2], 5.0, 0),
+            sample(180.0, [10_050, 20_000], [1, 2], 5.5, 0),
+            sample(240.0, [10_090, 20_100], [1, 2], 4.6, 0),
         ];
         let verdict = judge(&steady, SoakCriterion::default());
         assert!(verdict.passed(), "{:?}", verdict.failures);
@@ -508,35 +513,35 @@ mod tests {
         assert!((verdict.p99_spread - 0.1).abs() < 1e-9);
 
         let mut leaking = steady.clone();
-        leaking[2].processes[0].rss_kib = 10_100; // exactly 1 %: not below the bound
+        leaking[3].processes[0].rss_kib = 10_100; // exactly 1 %: not below the bound
         assert_eq!(judge(&leaking, SoakCriterion::default()).failures.len(), 1);
 
         let mut restarted = steady.clone();
-        restarted[2].processes[1].pid = 7;
+        restarted[3].processes[1].pid = 7;
         let failures = judge(&restarted, SoakCriterion::default()).failures;
         assert!(failures[0].contains("`policy` was restarted"), "{failures:?}");
 
         let mut spiky = steady.clone();
-        spiky[1].e2e_p99_ns = 6_100_000; // 22 % above the median 5.0
+        spiky[2].e2e_p99_ns = 6_100_000; // 22 % above the median 5.0
         assert_eq!(judge(&spiky, SoakCriterion::default()).failures.len(), 1);
 
         let mut lossy = steady.clone();
-        lossy[2].dropped = 3;
+        lossy[3].dropped = 3;
         assert_eq!(
             judge(&lossy, SoakCriterion::default()).failures,
             vec!["3 samples lost".to_owned()]
         );
 
         let mut fd_leak = steady.clone();
-        fd_leak[2].processes[0].fds = 11;
+        fd_leak[3].processes[0].fds = 11;
         assert_eq!(judge(&fd_leak, SoakCriterion::default()).fds_growth, 1);
         assert_eq!(judge(&fd_leak, SoakCriterion::default()).failures.len(), 1);
 
         // one page more of 1 MiB (0.4 %) passes; 1 % does not
         let mut paged = steady.clone();
-        paged[2].shm_bytes += 4096;
+        paged[3].shm_bytes += 4096;
         assert!(judge(&paged, SoakCriterion::default()).passed());
-        paged[2].shm_bytes = (1 << 20) + 10_486;
+        paged[3].shm_bytes = (1 << 20) + 10_486;
         assert_eq!(judge(&paged, SoakCriterion::default()).failures.len(), 1);
         assert_eq!(judge(&[], SoakCriterion::default()).failures.len(), 1);
     }
