@@ -117,6 +117,21 @@ pub fn wait_bounded_named(mut child: Child, timeout: Duration, what: &str) -> Ou
     }
 }
 
+/// Waits (at most 300 s) for the `sarex run` `child` with run directory `run_dir`, asserts it
+/// succeeded (both streams in the failure) and left nothing behind ([`assert_clean`]); its
+/// stdout and stderr.
+pub fn run_to_success(child: Child, run_dir: &Path, what: &str) -> (String, String) {
+    let pid = child.id();
+    let out = wait_bounded(child, Duration::from_secs(300));
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(out.status.success(), "{what}: {stdout}\n{stderr}");
+    assert_clean(run_dir, pid);
+    (stdout, stderr)
+}
+
 pub const STAGES: [&str; 5] = ["sensor", "adapter", "semantic", "valuemap", "policy"];
 
 /// No stage process of the run is alive, and no shared-memory file of the launcher's prefix

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::common::{Scratch, assert_clean, p, sarex_ok, wait_bounded};
+use crate::common::{Scratch, assert_clean, p, run_to_success, sarex_ok, wait_bounded};
 use crate::pipeline_run::{pipeline, run_command};
 
 /// Per frame (action, status) of a recording's `policy.action`, via `sarex export --jsonl`.
@@ -121,19 +121,11 @@ fn a_sensor_killed_mid_episode_is_restarted_into_the_same_episode() {
         .arg(&recording)
         .args(["--topics", "policy.action"]);
     let child = command.spawn().unwrap();
-    let pid = child.id();
     // Kill it once it is 20 frames in.
     let victim = stage_at_frame(&run_dir, "sensor", 20);
     rustix::process::kill_process(victim, rustix::process::Signal::KILL).unwrap();
-    let out = wait_bounded(child, Duration::from_secs(300));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (stdout, _) = run_to_success(child, &run_dir, "the sensor killed");
     assert!(stdout.contains("restart"), "the sensor was restarted: {stdout}");
-    assert_clean(&run_dir, pid);
     let sensor = crate::common::summary(&run_dir, "sensor");
     assert_eq!(
         sensor["steps"].as_u64(),
@@ -198,7 +190,6 @@ fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
         let mut command = run_command(&pipeline("default.toml"), &run_dir);
         command.args(["--seed", seed]);
         let child = command.spawn().unwrap();
-        let pid = child.id();
         if let Some(victim) = victim {
             let pid = stage_at_frame(&run_dir, victim, 20);
             if pause {
@@ -210,23 +201,13 @@ fn each_stage_killed_or_paused_mid_episode_and_the_episode_keeps_its_targets() {
                 rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
             }
         }
-        let out = wait_bounded(child, Duration::from_secs(300));
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success(),
-            "{victim:?}: {stdout}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        assert_clean(&run_dir, pid);
+        let (stdout, stderr) = run_to_success(child, &run_dir, &format!("{victim:?}"));
         let sensor = crate::common::summary(&run_dir, "sensor");
         assert_eq!(
             sensor["outcome"], "every target found or declared absent",
             "{victim:?}: {sensor}"
         );
-        (
-            run_dir,
-            format!("{stdout}{}", String::from_utf8_lossy(&out.stderr)),
-        )
+        (run_dir, format!("{stdout}{stderr}"))
     };
     let undisturbed = targets(&run("undisturbed", None, false).0);
     assert_eq!(undisturbed.len(), 2, "{undisturbed:?}");
@@ -272,7 +253,6 @@ fn a_stage_stopped_past_the_watchdog_time_is_named_with_what_it_last_took() {
     let mut command = run_command(&pipeline("default.toml"), &run_dir);
     command.args(["--seed", "3", "--stall-after", "1.5"]);
     let child = command.spawn().unwrap();
-    let pid = child.id();
     let victim = stage_at_frame(&run_dir, "valuemap", 20);
     // (once its stats, every 500 ms with its summary, show samples taken)
     let start = std::time::Instant::now();
@@ -291,14 +271,7 @@ fn a_stage_stopped_past_the_watchdog_time_is_named_with_what_it_last_took() {
     rustix::process::kill_process(victim, rustix::process::Signal::STOP).unwrap();
     std::thread::sleep(Duration::from_secs(4));
     rustix::process::kill_process(victim, rustix::process::Signal::CONT).unwrap();
-    let out = wait_bounded(child, Duration::from_secs(300));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_clean(&run_dir, pid);
+    let (stdout, _) = run_to_success(child, &run_dir, "the value map stopped");
     let stall = stdout
         .lines()
         .find(|l| l.contains("stalled: "))

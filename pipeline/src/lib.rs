@@ -73,6 +73,7 @@ mod outline;
 mod overrides;
 pub mod resolve;
 mod validate;
+pub use validate::file_keys;
 
 use std::path::Path;
 

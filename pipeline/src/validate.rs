@@ -40,6 +40,12 @@ const STAGE_KEYS: &[&str] = &[
     "outputs",
 ];
 const INPUT_KEYS: &[&str] = &["from", "queue"];
+
+/// Every key the file format itself knows, in `[pipeline]`, a stage's table and an input's
+/// (not the kinds' parameters): for tools that write or mutate pipeline files.
+pub fn file_keys() -> impl Iterator<Item = &'static str> {
+    PIPELINE_KEYS.iter().chain(STAGE_KEYS).chain(INPUT_KEYS).copied()
+}
 /// Longest stage or output name.
 const MAX_NAME_LEN: usize = 48;
 

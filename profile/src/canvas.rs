@@ -10,6 +10,17 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+/// Okabe & Ito's colour-blind-safe palette, yellow and black left out: one colour per line
+/// of a figure.
+pub const OKABE_ITO: [RGBColor; 6] = [
+    RGBColor(0, 114, 178),
+    RGBColor(230, 159, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(86, 180, 233),
+    RGBColor(213, 94, 0),
+];
+
 /// The family the embedded font is registered as, and every text style uses.
 pub const FONT: &str = "sans-serif";
 

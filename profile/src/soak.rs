@@ -13,7 +13,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::canvas::{FONT, Figure, draw_error, render};
+use crate::canvas::{FONT, Figure, OKABE_ITO, draw_error, render};
 use crate::plot::PlotError;
 
 /// One stage process at one sample.
@@ -278,14 +278,6 @@ impl fmt::Display for SoakTable<'_> {
 
 const WIDTH: u32 = 1200;
 const PANEL_HEIGHT: u32 = 250;
-const COLORS: [RGBColor; 6] = [
-    RGBColor(0, 114, 178),
-    RGBColor(230, 159, 0),
-    RGBColor(0, 158, 115),
-    RGBColor(204, 121, 167),
-    RGBColor(86, 180, 233),
-    RGBColor(213, 94, 0),
-];
 
 struct SoakFigure<'a> {
     samples: &'a [SoakSample],
@@ -427,7 +419,7 @@ where
         .draw()
         .map_err(draw_error)?;
     for (i, line) in lines.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+        let color = OKABE_ITO[i % OKABE_ITO.len()];
         chart
             .draw_series(std::iter::once(PathElement::new(
                 line.points.clone(),

@@ -36,7 +36,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     sarex_profile::canvas::check_path(&args.plot)?;
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
     let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
-    let dir = tempfile_dir()?;
+    let dir = fresh_run_dir()?;
     let mut options = LaunchOptions::new(std::env::current_exe()?);
     options.status = StatusMode::Quiet;
     options.run_dir = Some(dir.clone());
@@ -144,7 +144,7 @@ fn from_saved(saved: &Path, plot_path: &Path) -> anyhow::Result<()> {
 }
 
 /// A fresh run directory under the temporary directory.
-fn tempfile_dir() -> anyhow::Result<std::path::PathBuf> {
+fn fresh_run_dir() -> anyhow::Result<std::path::PathBuf> {
     let dir = std::env::temp_dir().join(format!("sarex-bench-soak-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     Ok(dir)

@@ -37,22 +37,7 @@ static FILES: LazyLock<Vec<(PathBuf, String)>> = LazyLock::new(|| {
 
 /// Every key of the format and every parameter of a built-in kind (what inserted lines use).
 static KEYS: LazyLock<&'static [&'static str]> = LazyLock::new(|| {
-    let mut keys = vec![
-        "name",
-        "description",
-        "max_steps",
-        "wall_time_s",
-        "seed",
-        "kind",
-        "binary",
-        "restart",
-        "max_restarts",
-        "backoff_ms",
-        "busy_poll",
-        "debug_delay_ms",
-        "from",
-        "queue",
-    ];
+    let mut keys: Vec<&'static str> = sarex_pipeline::file_keys().collect();
     keys.extend(KINDS.iter().flat_map(|k| k.params.iter().map(|p| p.name)));
     Box::leak(keys.into_boxed_slice())
 });
