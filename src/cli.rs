@@ -684,6 +684,14 @@ pub struct RunArgs {
     /// The recording a replay plays, for the plot's title (set by `sarex play`).
     #[arg(skip)]
     pub replaying: Option<String>,
+    /// On a pipeline whose file places its stages on hosts (`[hosts.NAME]`): run this host's
+    /// stages here, linked to the other hosts' runs over Zenoh.
+    #[arg(long, value_name = "NAME")]
+    pub host: Option<String>,
+    /// With --host: how long to wait at the start for every other host, in seconds, before
+    /// failing with the missing host named (default 30).
+    #[arg(long, value_name = "S", requires = "host")]
+    pub wait_for_hosts: Option<f64>,
 }
 
 /// How a pipeline run is bounded, shown and parameterised (`sarex run` and `sarex play`).

@@ -9,7 +9,7 @@ use crate::pipeline_run::{pipeline, run_command};
 /// Per frame (action, status) of a recording's `policy.action`, via `sarex export --jsonl`.
 /// A frame answered twice (a restarted sensor renders its frame again) must be answered the
 /// same both times; it counts once.
-fn recorded_actions(dir: &Scratch, recording: &std::path::Path) -> Vec<(u64, u64)> {
+pub(crate) fn recorded_actions(dir: &Scratch, recording: &std::path::Path) -> Vec<(u64, u64)> {
     let lines = dir.path("actions.jsonl");
     sarex_ok([
         "export",
@@ -52,7 +52,7 @@ fn recorded_actions(dir: &Scratch, recording: &std::path::Path) -> Vec<(u64, u64
 }
 
 /// The (action, status) per frame of the in-process episode of `seed` with the lfd policy.
-fn in_process_actions(dir: &Scratch, seed: u64) -> Vec<(u64, u64)> {
+pub(crate) fn in_process_actions(dir: &Scratch, seed: u64) -> Vec<(u64, u64)> {
     let episodes = dir.path(&format!("episodes-{seed}.jsonl"));
     let s = seed.to_string();
     sarex_ok([

@@ -283,6 +283,8 @@ mod tests {
             stages,
             leftovers: Vec::new(),
             stalls: Vec::new(),
+            host: None,
+            link: None,
         }
     }
 

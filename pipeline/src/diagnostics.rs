@@ -44,6 +44,10 @@ pub enum ProblemKind {
     SelfConnection,
     /// A path (model, weights, binary) that does not exist or cannot be used.
     BadPath,
+    /// A stage placed on a host the file does not declare, or a declared host no stage runs on.
+    UnknownHost,
+    /// A Zenoh endpoint of a host that does not parse.
+    BadEndpoint,
 }
 
 impl ProblemKind {
@@ -51,6 +55,8 @@ impl ProblemKind {
     pub fn code(self) -> &'static str {
         match self {
             ProblemKind::Io => "pipeline::io",
+            ProblemKind::UnknownHost => "pipeline::unknown_host",
+            ProblemKind::BadEndpoint => "pipeline::bad_endpoint",
             ProblemKind::Syntax => "pipeline::syntax",
             ProblemKind::Duplicate => "pipeline::duplicate",
             ProblemKind::UnknownKey => "pipeline::unknown_key",

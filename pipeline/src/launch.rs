@@ -32,6 +32,7 @@
 
 mod children;
 mod ipc;
+mod link;
 mod manifest;
 mod options;
 mod report;
@@ -47,8 +48,9 @@ pub use ipc::{
     PREFIX_HEAD, SHM_DIR, StaleCleanup, clean_stale_resources, iceoryx_config, parse_prefix,
     prefixed_entries, remove_prefixed_entries, unique_prefix,
 };
+pub use link::{BridgedTopic, HostLink, LinkEvent, LinkReport, Outage, PeerClock};
 pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
-pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode};
+pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode, WAIT_FOR_HOSTS};
 pub use report::{Outcome, RunReport, StageReport, StageState, describe_exit, summary_path};
 pub use stats::StatsMonitor;
 pub use watchdog::MIN_STALL_AFTER;
@@ -117,7 +119,20 @@ pub fn launch_with(
     options: &LaunchOptions,
     hooks: &mut dyn RunHooks,
 ) -> Result<RunReport, LaunchError> {
+    launch_linked(pipeline, options, hooks, None)
+}
+
+/// [`launch_with`] on one host of a pipeline placed on several ([`LaunchOptions::host`]):
+/// only that host's stages run here, and `link` carries what crosses hosts. A pipeline placed
+/// on hosts needs both the host and a link; one that is not needs neither.
+pub fn launch_linked(
+    pipeline: &Pipeline,
+    options: &LaunchOptions,
+    hooks: &mut dyn RunHooks,
+    mut link: Option<&mut dyn HostLink>,
+) -> Result<RunReport, LaunchError> {
     let started = Instant::now();
+    let host = this_host(pipeline, options, link.is_some())?;
     // (the one place the overrides are applied: every stage, the manifest and the hooks see
     // the resolved pipeline)
     let resolved = pipeline
@@ -165,7 +180,7 @@ pub fn launch_with(
 
     let mut monitor = stats_monitor(pipeline, &config, &out);
 
-    let manifest = RunManifest::new(pipeline, &prefix, &run_dir, seed);
+    let manifest = RunManifest::for_host(pipeline, &prefix, &run_dir, seed, host.as_deref());
     if let Err(e) = manifest.publish() {
         out.note(&format!(
             "cannot register the run for `sarex record`/`sarex profile`: {e}"
@@ -177,9 +192,31 @@ pub fn launch_with(
         remove_prefixed_entries(&prefix);
         return Err(LaunchError::Hook(e));
     }
+    if let Some(link) = link.as_mut()
+        && let Err(e) = link.open(&manifest, options.wait_for_hosts)
+    {
+        link.close();
+        hooks.after_stages();
+        drop(monitor);
+        remove_prefixed_entries(&prefix);
+        return Err(LaunchError::Host(e));
+    }
     // (iceoryx2 makes one management segment of the prefix world-writable: not ours)
     sarex_stage_runtime::restrict_shm(&prefix);
     let mut children = Children::new(pipeline, options, &configs);
+    let local: Vec<bool> = pipeline
+        .stages
+        .iter()
+        .map(|s| pipeline.runs_on(s, host.as_deref()))
+        .collect();
+    for (slot, _) in children
+        .slots
+        .iter_mut()
+        .zip(&local)
+        .filter(|(_, local)| !**local)
+    {
+        slot.state = StageState::Remote;
+    }
     // (a limit too far away to represent is no limit)
     let deadline = started
         .checked_add(wall_time)
@@ -199,10 +236,14 @@ pub fn launch_with(
         &mut children,
         &mut monitor,
         &mut watchdog,
-        pipeline,
-        options,
-        &out,
-        deadline,
+        &mut link,
+        Run {
+            pipeline,
+            options,
+            local: &local,
+            out: &out,
+            deadline,
+        },
     );
     children.stop(options.grace, &out);
     children.drain_output(&out, OUTPUT_DRAIN);
@@ -217,13 +258,18 @@ pub fn launch_with(
         }
     }
     drop(monitor);
-    remove_prefixed_entries(&prefix);
-    let leftovers = prefixed_entries(&prefix);
-
     for stage in &mut stages {
         read_summary(stage, &run_dir);
     }
     let outcome = outcome_of(ending, &stages, max_steps);
+    let link = link.map(|link| {
+        if !matches!(outcome, Outcome::HostEnded { .. }) {
+            link.end_run(&outcome.to_string(), outcome.is_success());
+        }
+        link.close()
+    });
+    remove_prefixed_entries(&prefix);
+    let leftovers = prefixed_entries(&prefix);
     drop(children);
     Ok(RunReport {
         pipeline: pipeline.name.clone(),
@@ -235,7 +281,40 @@ pub fn launch_with(
         stages,
         leftovers,
         stalls: watchdog.map(|w| w.stalls).unwrap_or_default(),
+        host,
+        link,
     })
+}
+
+/// The host this run is, checked against the pipeline's placement: none for a pipeline that
+/// places no stage, one of its hosts (and a link to the others) for one that does.
+fn this_host(
+    pipeline: &Pipeline,
+    options: &LaunchOptions,
+    linked: bool,
+) -> Result<Option<String>, LaunchError> {
+    let names: Vec<String> = pipeline.hosts.iter().map(|h| format!("`{}`", h.name)).collect();
+    match &options.host {
+        None if names.is_empty() => Ok(None),
+        None => Err(LaunchError::Host(format!(
+            "pipeline `{}` places its stages on hosts {}: run each host's part with --host NAME",
+            pipeline.name,
+            names.join(", ")
+        ))),
+        Some(host) if names.is_empty() => Err(LaunchError::Host(format!(
+            "--host {host}: pipeline `{}` places no stage on hosts (the file has no [hosts] table)",
+            pipeline.name
+        ))),
+        Some(host) if pipeline.host(host).is_none() => Err(LaunchError::Host(format!(
+            "--host {host}: pipeline `{}` has no host `{host}`; its hosts are {}",
+            pipeline.name,
+            names.join(", ")
+        ))),
+        Some(_) if !linked => Err(LaunchError::Host(
+            "this sarex is built without the link between hosts (the cargo feature `zenoh`)".into(),
+        )),
+        Some(host) => Ok(Some(host.clone())),
+    }
 }
 
 /// The run directory, created (a temporary one, emptied first, unless the options name one to
@@ -323,6 +402,15 @@ fn outcome_of(ending: Ending, stages: &[StageReport], max_steps: u64) -> Outcome
         Ending::Failed(index) => Outcome::StageFailed {
             stage: stages[index].name.clone(),
         },
+        Ending::Host {
+            host,
+            outcome,
+            success,
+        } => Outcome::HostEnded {
+            host,
+            outcome,
+            success,
+        },
     }
 }
 
@@ -394,22 +482,49 @@ enum Ending {
     WallTime,
     Interrupted,
     Failed(usize),
+    Host {
+        host: String,
+        outcome: String,
+        success: bool,
+    },
+}
+
+/// What the supervision loop reads and does not change.
+struct Run<'a> {
+    pipeline: &'a Pipeline,
+    options: &'a LaunchOptions,
+    /// Per stage, whether it runs on this host.
+    local: &'a [bool],
+    out: &'a StatusView,
+    deadline: Instant,
 }
 
 fn supervise(
     children: &mut Children,
     monitor: &mut Option<StatsMonitor>,
     watchdog: &mut Option<Watchdog>,
-    pipeline: &Pipeline,
-    options: &LaunchOptions,
-    out: &StatusView,
-    deadline: Instant,
+    link: &mut Option<&mut dyn HostLink>,
+    run: Run<'_>,
 ) -> Ending {
-    let source = pipeline.source().map(|s| s.index);
+    let Run {
+        pipeline,
+        options,
+        local,
+        out,
+        deadline,
+    } = run;
+    // (a source on another host ends this run through the link)
+    let any_source = pipeline.source().map(|s| s.index);
+    let source = any_source.filter(|&i| local[i]);
+    let started = Instant::now();
+    for slot in children.slots.iter_mut().filter(|s| !local[s.index]) {
+        // (a remote stage counts as reported once its stats arrive over the link)
+        slot.started_at = Some(started);
+    }
     // The source starts last, once every other stage has reported running (its ports exist).
     // Started first, its first frame would reach subscribers that join later only as history,
     // on its next connection refresh, so which stage saw which frame first would be timing.
-    for index in (0..children.slots.len()).filter(|&i| Some(i) != source) {
+    for index in (0..children.slots.len()).filter(|&i| Some(i) != source && local[i]) {
         if let Err(e) = children.start(index) {
             out.note(&format!("cannot start `{}`: {e}", children.slots[index].name));
             return Ending::Failed(index);
@@ -458,7 +573,31 @@ fn supervise(
                 return Ending::Failed(index);
             }
         }
-        if source.is_none() && children.slots.iter().all(|s| s.state == StageState::Exited) {
+        for event in link.as_mut().map(|l| l.poll()).unwrap_or_default() {
+            match event {
+                LinkEvent::Note(note) => out.note(&note),
+                LinkEvent::Ended {
+                    host,
+                    outcome,
+                    success,
+                } => {
+                    out.note(&format!(
+                        "host `{host}` ended its run ({outcome}): stopping the stages"
+                    ));
+                    return Ending::Host {
+                        host,
+                        outcome,
+                        success,
+                    };
+                }
+            }
+        }
+        if any_source.is_none()
+            && children
+                .slots
+                .iter()
+                .all(|s| s.state == StageState::Exited || s.state == StageState::Remote)
+        {
             out.note("every stage exited cleanly");
             return Ending::AllExited;
         }
@@ -535,6 +674,7 @@ fn supervise(
                 .enumerate()
                 .map(|(i, slot)| status_line(slot, monitor.as_ref().and_then(|m| m.latest(i)).map(|l| &l.0)))
                 .collect();
+            lines.extend(link.as_ref().map(|l| l.status_lines()).unwrap_or_default());
             let published = options
                 .progress
                 .as_ref()

@@ -74,6 +74,7 @@ mod overrides;
 pub mod resolve;
 mod validate;
 pub use validate::file_keys;
+pub use validate::hosts::{LINK_PROTOCOLS, endpoint_problem};
 
 use std::path::Path;
 
@@ -83,8 +84,8 @@ pub use launch::{
     StageState, StatsMonitor, StatusMode, find_running, launch, launch_with, running_pipelines,
 };
 pub use model::{
-    DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S,
-    MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES, Pipeline, Restart,
+    Crossing, DEFAULT_BACKOFF_MS, DEFAULT_MAX_RESTARTS, DEFAULT_MAX_STEPS, DEFAULT_SEED, DEFAULT_WALL_TIME_S,
+    Host, MAX_BACKOFF, MAX_DEBUG_DELAY_MS, MAX_QUEUE, MAX_RESTARTS_LIMIT, MAX_STAGES, Pipeline, Restart,
     RestartPolicy, Stage, StageInput, StageOutput,
 };
 pub use outline::{StageOutline, outline};

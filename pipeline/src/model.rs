@@ -44,6 +44,9 @@ pub struct Pipeline {
     pub seed: u64,
     /// The stages in file order; `stages[i].index == i`.
     pub stages: Vec<Stage>,
+    /// `[hosts.NAME]`, in file order: the machines the stages are placed on (each stage names
+    /// one with `host`). Empty: every stage runs on the machine that runs the file.
+    pub hosts: Vec<Host>,
     pub(crate) by_name: HashMap<String, usize>,
 }
 
@@ -63,6 +66,80 @@ impl Pipeline {
     pub fn dir(&self) -> &Path {
         self.path.parent().unwrap_or(Path::new("/"))
     }
+
+    /// The host called `name`.
+    pub fn host(&self, name: &str) -> Option<&Host> {
+        self.hosts.iter().find(|h| h.name == name)
+    }
+
+    /// Whether stage `stage` runs on host `host` (every stage does when the file places none).
+    pub fn runs_on(&self, stage: &Stage, host: Option<&str>) -> bool {
+        match (&stage.host, host) {
+            (Some(placed), Some(host)) => placed == host,
+            _ => true,
+        }
+    }
+
+    /// Every data topic that crosses hosts: an output of a stage on one host that a stage on
+    /// another host takes as input, with the hosts that take it, in file order.
+    pub fn crossings(&self) -> Vec<Crossing> {
+        let mut out: Vec<Crossing> = Vec::new();
+        for stage in &self.stages {
+            for input in &stage.inputs {
+                let from = &self.stages[input.stage_index];
+                let (Some(from_host), Some(to_host)) = (&from.host, &stage.host) else {
+                    continue;
+                };
+                if from_host == to_host {
+                    continue;
+                }
+                let topic = input.service_name();
+                match out.iter_mut().find(|c| c.topic == topic) {
+                    Some(c) if !c.to_hosts.contains(to_host) => c.to_hosts.push(to_host.clone()),
+                    Some(_) => {}
+                    None => out.push(Crossing {
+                        topic,
+                        type_name: input.type_name.clone(),
+                        stage: input.stage_index,
+                        from_host: from_host.clone(),
+                        to_hosts: vec![to_host.clone()],
+                    }),
+                }
+            }
+        }
+        out.sort_by_key(|c| (c.stage, c.topic.clone()));
+        out
+    }
+}
+
+/// A machine of a pipeline placed on several (`[hosts.NAME]`): how its Zenoh session is
+/// reached and reaches the others.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Host {
+    /// The host's name (`[hosts.NAME]`).
+    pub name: String,
+    /// `listen`: Zenoh endpoints (`tcp/ADDRESS:PORT`) this host's session listens on.
+    pub listen: Vec<String>,
+    /// `connect`: Zenoh endpoints of other hosts this host's session connects to.
+    pub connect: Vec<String>,
+    /// `[hosts.NAME.zenoh]`: further Zenoh configuration, each key a path in Zenoh's
+    /// configuration (`"transport/link/tx/lease" = 2000`) with its value as JSON.
+    pub zenoh: Vec<(String, serde_json::Value)>,
+}
+
+/// A data topic published on one host and taken on others: what a host link bridges.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Crossing {
+    /// `stage.output`.
+    pub topic: String,
+    /// Its payload type name.
+    pub type_name: String,
+    /// The publishing stage's index.
+    pub stage: usize,
+    /// The publishing stage's host.
+    pub from_host: String,
+    /// The hosts whose stages take it.
+    pub to_hosts: Vec<String>,
 }
 
 /// One stage of a pipeline.
@@ -94,6 +171,9 @@ pub struct Stage {
     /// (before its first publish from it), a synthetic delay for checking where the profiler
     /// attributes latency; 0 (the default): none. At most [`MAX_DEBUG_DELAY_MS`].
     pub debug_delay_ms: u64,
+    /// `host = "NAME"`: the machine it runs on, one of the pipeline's `[hosts]` (None when the
+    /// file places no stage).
+    pub host: Option<String>,
 }
 
 impl Stage {

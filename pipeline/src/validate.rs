@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 use toml::de::{DeString, DeTable, DeValue};
 
+pub(crate) mod hosts;
+
 use crate::diagnostics::{Collector, Diagnostics, ProblemKind, suggestion};
 use crate::kinds::{self, KindSpec, ParamType};
 use crate::model::{
@@ -25,10 +27,11 @@ use crate::model::{
 type Key<'i> = Spanned<DeString<'i>>;
 type Val<'i> = Spanned<DeValue<'i>>;
 
-const TOP_KEYS: &[&str] = &["pipeline", "stages"];
+const TOP_KEYS: &[&str] = &["pipeline", "hosts", "stages"];
 const PIPELINE_KEYS: &[&str] = &["name", "description", "max_steps", "wall_time_s", "seed"];
 const STAGE_KEYS: &[&str] = &[
     "kind",
+    "host",
     "binary",
     "restart",
     "max_restarts",
@@ -44,7 +47,12 @@ const INPUT_KEYS: &[&str] = &["from", "queue"];
 /// Every key the file format itself knows, in `[pipeline]`, a stage's table and an input's
 /// (not the kinds' parameters): for tools that write or mutate pipeline files.
 pub fn file_keys() -> impl Iterator<Item = &'static str> {
-    PIPELINE_KEYS.iter().chain(STAGE_KEYS).chain(INPUT_KEYS).copied()
+    PIPELINE_KEYS
+        .iter()
+        .chain(STAGE_KEYS)
+        .chain(INPUT_KEYS)
+        .chain(hosts::HOST_KEYS)
+        .copied()
 }
 /// Longest stage or output name.
 const MAX_NAME_LEN: usize = 48;
@@ -226,6 +234,8 @@ struct RawStage {
     restart: RestartPolicy,
     busy_poll: bool,
     debug_delay_ms: u64,
+    /// `host`, and where its value is.
+    host: Option<(String, Range<usize>)>,
     params: toml::Table,
     inputs: Vec<RawInput>,
     /// Input names given in the file, whether or not they could be read.
@@ -288,12 +298,18 @@ impl Validator {
     fn document(&mut self, root: &DeTable<'_>) -> Option<Pipeline> {
         let mut header = None;
         let mut stages = None;
+        let mut hosts = Vec::new();
         let mut saw = HashSet::new();
         for (key, value) in entries(root) {
             saw.insert(key.get_ref().as_ref());
             match key.get_ref().as_ref() {
                 "pipeline" => header = self.table(key, value, "the top level").map(|t| (t, value.span())),
                 "stages" => stages = self.table(key, value, "the top level").map(|t| (t, value.span())),
+                "hosts" => {
+                    if let Some(table) = self.table(key, value, "the top level") {
+                        hosts = self.hosts(table);
+                    }
+                }
                 _ => self.unknown_key(key, "the top level", TOP_KEYS),
             }
         }
@@ -316,11 +332,12 @@ impl Validator {
             );
         }
         let header = header.and_then(|(table, span)| self.header(table, span));
-        let stages = stages.map(|(table, span)| self.stages(table, span));
+        let stages = stages.map(|(table, span)| self.stages(table, span, &hosts));
         let (header, stages) = (header?, stages?);
         let by_name = stages.iter().map(|s| (s.name.clone(), s.index)).collect();
         Some(Pipeline {
             stages,
+            hosts: hosts.into_iter().map(|(host, _)| host).collect(),
             by_name,
             ..header
         })
@@ -396,6 +413,7 @@ impl Validator {
             wall_time_s,
             seed,
             stages: Vec::new(),
+            hosts: Vec::new(),
             by_name: HashMap::new(),
         })
         .filter(|_| ok)
@@ -403,7 +421,12 @@ impl Validator {
 
     // ----- the [stages.*] tables -----
 
-    fn stages(&mut self, table: &DeTable<'_>, span: Range<usize>) -> Vec<Stage> {
+    fn stages(
+        &mut self,
+        table: &DeTable<'_>,
+        span: Range<usize>,
+        hosts: &[(crate::model::Host, Range<usize>)],
+    ) -> Vec<Stage> {
         let mut raw = Vec::new();
         let all = entries(table);
         if all.len() > MAX_STAGES {
@@ -449,6 +472,7 @@ impl Validator {
         }
         if self.complete {
             self.connections(&mut raw);
+            self.placement(&raw, hosts);
         }
         raw.into_iter()
             .enumerate()
@@ -467,6 +491,7 @@ impl Validator {
             restart: RestartPolicy::default(),
             busy_poll: false,
             debug_delay_ms: 0,
+            host: None,
             params: toml::Table::new(),
             inputs: Vec::new(),
             mentioned_inputs: HashSet::new(),
@@ -534,6 +559,11 @@ impl Validator {
             let k = key.get_ref().as_ref();
             match k {
                 "kind" => {}
+                "host" => {
+                    if let Some(host) = self.string(k, place, value) {
+                        s.host = Some((host.to_owned(), value.span()));
+                    }
+                }
                 "binary" => s.binary = self.binary(place, value),
                 "restart" => {
                     if let Some(text) = self.string(k, place, value) {
@@ -1350,5 +1380,6 @@ fn finish_stage(index: usize, s: RawStage) -> Stage {
         restart: s.restart,
         busy_poll: s.busy_poll,
         debug_delay_ms: s.debug_delay_ms,
+        host: s.host.map(|(host, _)| host),
     }
 }

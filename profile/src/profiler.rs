@@ -33,6 +33,9 @@ pub struct ProfilerConfig {
     /// counting it once; `None`: forever (memory grows with the hops seen). See the crate
     /// docs.
     pub dedup_window_ns: Option<u64>,
+    /// The hops (publishing stage, taking stage) that cross hosts over a link, with the
+    /// link's name: their rows say it (`sensor → adapter (zenoh)`).
+    pub linked_hops: Vec<(u32, u32, String)>,
 }
 
 impl Default for ProfilerConfig {
@@ -42,6 +45,7 @@ impl Default for ProfilerConfig {
             end_to_end_topics: Vec::new(),
             deadline_ns: None,
             dedup_window_ns: Some(DEFAULT_DEDUP_WINDOW_NS),
+            linked_hops: Vec::new(),
         }
     }
 }
@@ -365,6 +369,12 @@ impl Profiler {
                 from_name: self.stage_name(from),
                 to,
                 to_name: self.stage_name(to),
+                link: self
+                    .config
+                    .linked_hops
+                    .iter()
+                    .find(|(f, t, _)| (*f, *t) == (from, to))
+                    .map(|(_, _, link)| link.clone()),
                 transport: series.stats(),
             })
             .collect();

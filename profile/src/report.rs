@@ -54,6 +54,9 @@ pub struct HopRow {
     pub to: u32,
     /// Downstream stage name.
     pub to_name: String,
+    /// The link the hop crosses hosts over (`"zenoh"`), if it does.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
     /// The latency from publish to receive.
     pub transport: Stats,
 }
@@ -170,7 +173,10 @@ impl fmt::Display for Report {
             .hops
             .iter()
             .map(|row| Line {
-                label: format!("{} → {}", row.from_name, row.to_name),
+                label: match &row.link {
+                    Some(link) => format!("{} → {} ({link})", row.from_name, row.to_name),
+                    None => format!("{} → {}", row.from_name, row.to_name),
+                },
                 metric: "transport",
                 stats: row.transport,
             })

@@ -21,7 +21,7 @@ use sarex_ipc_types::{
     SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, TruthFurniture,
     TruthObject, Validate, ValueGrid, WorldTruth, type_names,
 };
-use sarex_stage_runtime::{Loaned, Output, RuntimeError};
+use sarex_stage_runtime::{Loaned, Output, Relay, RuntimeError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -103,6 +103,13 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
     {
         output.loan()
     }
+    /// [`loan_to_fill`](Recordable::loan_to_fill) from a [`Relay`].
+    fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self>, RuntimeError>
+    where
+        Self: Sized,
+    {
+        relay.loan()
+    }
 }
 
 /// [`Recordable::loan_to_fill`] for a [`sarex_ipc_types::Recyclable`] payload.
@@ -110,6 +117,9 @@ macro_rules! recycled_loan_to_fill {
     () => {
         fn loan_to_fill(output: &Output<Self>) -> Result<Loaned<Self>, RuntimeError> {
             output.loan_recycled()
+        }
+        fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self>, RuntimeError> {
+            relay.loan_recycled()
         }
     };
 }

@@ -163,6 +163,8 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         },
         profiling: args.profiling.clone(),
         plot: args.plot.clone(),
+        host: None,
+        wait_for_hosts: None,
         replaying: file.file_name().map(|n| n.to_string_lossy().into_owned()),
     };
     let progress = (!args.looped).then(|| Progress {

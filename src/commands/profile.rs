@@ -194,6 +194,8 @@ fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyho
     }
     let mut profiler = Profiler::new(ProfilerConfig {
         stage_names,
+        // (a recording does not say which hops crossed hosts)
+        linked_hops: Vec::new(),
         end_to_end_topics: survey.action_topics.into_iter().collect(),
         deadline_ns: choose_deadline(
             deadline_ns,

@@ -67,6 +67,12 @@ pub fn run_loaded(
         StatusMode::Live
     };
     options.handle_signals = true;
+    options.host = args.host.clone();
+    if let Some(seconds) = args.wait_for_hosts {
+        options.wait_for_hosts = Duration::try_from_secs_f64(seconds)
+            .ok()
+            .context("--wait-for-hosts must be a number of seconds ≥ 0")?;
+    }
     options.overrides = overrides;
     options.progress = progress;
     for set in &args.control.set {
@@ -102,7 +108,15 @@ pub fn run_loaded(
     if let Some(profile) = profile.as_mut() {
         hooks.0.push(&mut profile.hook);
     }
-    let report = sarex_pipeline::launch_with(pipeline, &options, &mut hooks)?;
+    let mut link = host_link(pipeline, args.host.as_deref())?;
+    let report = sarex_pipeline::launch::launch_linked(
+        pipeline,
+        &options,
+        &mut hooks,
+        link.as_mut()
+            .map(|l| l as &mut dyn sarex_pipeline::launch::HostLink),
+    )?;
+    drop(link);
     drop(hooks);
     if args.control.json {
         println!("{}", serde_json::to_string_pretty(&report.to_json())?);
@@ -126,4 +140,48 @@ pub fn run_loaded(
     plotted?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
+}
+
+/// The link to the other hosts when the run is one host's part of a pipeline (`--host`).
+#[cfg(feature = "zenoh")]
+fn host_link(
+    pipeline: &sarex_pipeline::Pipeline,
+    host: Option<&str>,
+) -> anyhow::Result<Option<sarex_link::ZenohLink>> {
+    match host {
+        // (an unknown host is the launcher's to say, with the file's hosts)
+        Some(host) if pipeline.host(host).is_some() => Ok(Some(
+            sarex_link::ZenohLink::new(pipeline, host).map_err(anyhow::Error::msg)?,
+        )),
+        _ => Ok(None),
+    }
+}
+
+/// Without the `zenoh` feature there is no link: a placed pipeline's run says so.
+#[cfg(not(feature = "zenoh"))]
+fn host_link(_: &sarex_pipeline::Pipeline, _: Option<&str>) -> anyhow::Result<Option<NoLink>> {
+    Ok(None)
+}
+
+/// The type of the link that a build without the `zenoh` feature never makes.
+#[cfg(not(feature = "zenoh"))]
+enum NoLink {}
+
+#[cfg(not(feature = "zenoh"))]
+impl sarex_pipeline::launch::HostLink for NoLink {
+    fn open(&mut self, _: &sarex_pipeline::RunManifest, _: Duration) -> Result<(), String> {
+        match *self {}
+    }
+    fn poll(&mut self) -> Vec<sarex_pipeline::launch::LinkEvent> {
+        match *self {}
+    }
+    fn status_lines(&self) -> Vec<String> {
+        match *self {}
+    }
+    fn end_run(&mut self, _: &str, _: bool) {
+        match *self {}
+    }
+    fn close(&mut self) -> sarex_pipeline::launch::LinkReport {
+        match *self {}
+    }
 }

@@ -38,14 +38,60 @@ pub struct RunManifest {
     pub seed: u64,
     /// Stage names, by index (the `stage` of trace hops).
     pub stages: Vec<String>,
-    /// Every stage's data outputs (not `stats`), in file order.
+    /// The data topics (not `stats`) present in this run's shared memory, in file order:
+    /// every stage's outputs, or on one host of a pipeline placed on several, the outputs of
+    /// its own stages and the topics its stages take from other hosts.
     pub topics: Vec<ManifestTopic>,
+    /// The host this run is (`sarex run --host NAME`); None when the file places no stage.
+    #[serde(default)]
+    pub host: Option<String>,
+    /// The topics of `topics` that arrive from another host over the link.
+    #[serde(default)]
+    pub bridged: Vec<String>,
+    /// The hops (publishing stage, taking stage, by index) that cross from another host to
+    /// this one: the profiler's rows `sensor → adapter (zenoh)`.
+    #[serde(default)]
+    pub linked_hops: Vec<(u32, u32)>,
 }
 
 impl RunManifest {
     /// The manifest of a run of `pipeline` under `prefix`.
     pub fn new(pipeline: &Pipeline, prefix: &str, run_dir: &Path, seed: u64) -> RunManifest {
+        Self::for_host(pipeline, prefix, run_dir, seed, None)
+    }
+
+    /// The manifest of host `host`'s run of `pipeline` (every host's when `None`).
+    pub fn for_host(
+        pipeline: &Pipeline,
+        prefix: &str,
+        run_dir: &Path,
+        seed: u64,
+        host: Option<&str>,
+    ) -> RunManifest {
+        let bridged: Vec<String> = match host {
+            Some(host) => pipeline
+                .crossings()
+                .into_iter()
+                .filter(|c| c.to_hosts.iter().any(|h| h == host))
+                .map(|c| c.topic)
+                .collect(),
+            None => Vec::new(),
+        };
+        let linked_hops = pipeline
+            .stages
+            .iter()
+            .filter(|s| host.is_some() && pipeline.runs_on(s, host))
+            .flat_map(|s| {
+                let bridged = &bridged;
+                s.inputs
+                    .iter()
+                    .filter(move |i| bridged.contains(&i.service_name()))
+                    .map(move |i| (i.stage_index as u32, s.index as u32))
+            })
+            .collect();
         RunManifest {
+            linked_hops,
+            host: host.map(str::to_owned),
             id: prefix.to_owned(),
             prefix: prefix.to_owned(),
             pid: std::process::id(),
@@ -60,12 +106,18 @@ impl RunManifest {
                 .flat_map(|s| {
                     // (the stats topic is the launcher's, with its own QoS: not a data topic)
                     let data = s.outputs.iter().filter(|o| o.name != crate::kinds::STATS_OUTPUT);
-                    data.map(move |o| ManifestTopic {
-                        topic: format!("{}.{}", s.name, o.name),
-                        type_name: o.type_name.clone(),
+                    let local = pipeline.runs_on(s, host);
+                    let bridged = &bridged;
+                    data.filter_map(move |o| {
+                        let topic = format!("{}.{}", s.name, o.name);
+                        (local || bridged.contains(&topic)).then(|| ManifestTopic {
+                            topic,
+                            type_name: o.type_name.clone(),
+                        })
                     })
                 })
                 .collect(),
+            bridged,
         }
     }
 
@@ -176,7 +228,14 @@ pub fn find_running(id: Option<&str>) -> Result<RunManifest, String> {
     let runs = running_pipelines();
     let list = || {
         runs.iter()
-            .map(|r| format!("  {}  {} ({})", r.id, r.pipeline, r.pipeline_path.display()))
+            .map(|r| {
+                let host = r
+                    .host
+                    .as_ref()
+                    .map(|h| format!(" on host `{h}`"))
+                    .unwrap_or_default();
+                format!("  {}  {}{host} ({})", r.id, r.pipeline, r.pipeline_path.display())
+            })
             .collect::<Vec<_>>()
             .join("\n")
     };

@@ -52,7 +52,15 @@ pub struct LaunchOptions {
     /// Say so when a stage has published nothing for this long after the source started
     /// ([`STALL_AFTER`] by default; `None`: never). The run goes on.
     pub stall_after: Option<Duration>,
+    /// On a pipeline placed on several hosts, the host this run is (`sarex run --host NAME`):
+    /// only its stages run here.
+    pub host: Option<String>,
+    /// How long a host waits at the start for the other hosts ([`WAIT_FOR_HOSTS`]).
+    pub wait_for_hosts: Duration,
 }
+
+/// How long a host waits for the other hosts of its pipeline at the start, by default.
+pub const WAIT_FOR_HOSTS: Duration = Duration::from_secs(30);
 
 /// How long a stage may publish nothing before the run says the pipeline stalled.
 pub const STALL_AFTER: Duration = Duration::from_secs(5);
@@ -87,6 +95,8 @@ impl LaunchOptions {
             overrides: Vec::new(),
             progress: None,
             stall_after: Some(STALL_AFTER),
+            host: None,
+            wait_for_hosts: WAIT_FOR_HOSTS,
         }
     }
 }
@@ -119,4 +129,7 @@ pub enum LaunchError {
     /// A [`RunHooks::before_stages`] hook refused to start the run.
     #[error("{0}")]
     Hook(String),
+    /// The host is not one of the pipeline's, or the other hosts did not come up.
+    #[error("{0}")]
+    Host(String),
 }

@@ -28,12 +28,25 @@ pub enum Outcome {
         /// The stage.
         stage: String,
     },
+    /// Another host of the pipeline ended its run, which ends this host's: the one with the
+    /// source, or one whose stage failed.
+    HostEnded {
+        /// The host.
+        host: String,
+        /// How its run ended.
+        outcome: String,
+        /// Whether that was a normal end.
+        success: bool,
+    },
 }
 
 impl Outcome {
     /// Whether the episode ended normally (episode end or step budget): exit code 0.
     pub fn is_success(&self) -> bool {
-        matches!(self, Outcome::EpisodeEnd | Outcome::StepBudget)
+        match self {
+            Outcome::HostEnded { success, .. } => *success,
+            other => matches!(other, Outcome::EpisodeEnd | Outcome::StepBudget),
+        }
     }
 }
 
@@ -45,6 +58,7 @@ impl fmt::Display for Outcome {
             Outcome::WallTime => f.write_str("wall time"),
             Outcome::Interrupted => f.write_str("interrupted"),
             Outcome::StageFailed { stage } => write!(f, "stage `{stage}` failed"),
+            Outcome::HostEnded { host, outcome, .. } => write!(f, "host `{host}` ended: {outcome}"),
         }
     }
 }
@@ -66,6 +80,8 @@ pub enum StageState {
     Failed,
     /// Stopped by the launcher at the end of the run.
     Stopped,
+    /// Placed on another host: run and supervised there (its status comes over the link).
+    Remote,
 }
 
 impl fmt::Display for StageState {
@@ -78,6 +94,7 @@ impl fmt::Display for StageState {
             StageState::Exited => "exited",
             StageState::Failed => "failed",
             StageState::Stopped => "stopped",
+            StageState::Remote => "remote",
         })
     }
 }
@@ -130,6 +147,10 @@ pub struct RunReport {
     pub leftovers: Vec<PathBuf>,
     /// What the stall watchdog said during the run (empty: no stall).
     pub stalls: Vec<String>,
+    /// The host this run was, on a pipeline placed on several.
+    pub host: Option<String>,
+    /// What the link to the other hosts carried (a run with `--host` only).
+    pub link: Option<super::LinkReport>,
 }
 
 impl RunReport {
@@ -221,6 +242,8 @@ impl RunReport {
                 "summary": s.summary,
             })).collect::<Vec<_>>(),
             "leftovers": self.leftovers,
+            "host": self.host,
+            "link": self.link,
         })
     }
 }
@@ -274,10 +297,14 @@ impl fmt::Display for RunReport {
                 writeln!(f, "{pad}error: {error}")?;
             }
             match (&stage.summary, &stage.summary_error) {
+                _ if stage.state == StageState::Remote => {}
                 (Some(_), _) => {}
                 (None, Some(error)) => writeln!(f, "{pad}summary: {error}")?,
                 (None, None) => writeln!(f, "{pad}summary: none")?,
             }
+        }
+        if let Some(link) = &self.link {
+            write!(f, "{link}")?;
         }
         if self.run_dir_kept {
             writeln!(

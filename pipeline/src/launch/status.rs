@@ -33,7 +33,9 @@ pub(super) fn status_line(slot: &Slot, stats: Option<&StageStats>) -> String {
 /// Where the launcher's messages, the children's lines and the status go.
 pub(super) struct StatusView {
     pub(super) mode: StatusMode,
-    pub(super) multi: Option<(MultiProgress, Vec<ProgressBar>)>,
+    /// The live area, its bars (one per stage, then one per line the link adds, made as
+    /// they first come) and their style.
+    pub(super) multi: Option<(MultiProgress, std::cell::RefCell<Vec<ProgressBar>>, ProgressStyle)>,
     pub(super) progress: Option<(Progress, Option<ProgressBar>)>,
 }
 
@@ -53,10 +55,10 @@ impl StatusView {
                     bar
                 })
                 .collect();
-            (multi, bars)
+            (multi, std::cell::RefCell::new(bars), style)
         });
         let progress = progress.map(|p| {
-            let bar = multi.as_ref().map(|(multi, _)| {
+            let bar = multi.as_ref().map(|(multi, _, _)| {
                 let bar = multi.add(ProgressBar::new(p.total));
                 let template = format!(
                     "{} [{{bar:40}}] {{pos}}/{{len}} ({{percent}}%, eta {{eta}})",
@@ -92,7 +94,7 @@ impl StatusView {
     pub(super) fn note(&self, message: &str) {
         let line = format!("[sarex] {message}");
         match &self.multi {
-            Some((multi, _)) => multi.suspend(|| eprintln!("{line}")),
+            Some((multi, _, _)) => multi.suspend(|| eprintln!("{line}")),
             None => eprintln!("{line}"),
         }
     }
@@ -115,7 +117,7 @@ impl StatusView {
             let _ = stdout.flush();
         };
         match &self.multi {
-            Some((multi, _)) => multi.suspend(print),
+            Some((multi, _, _)) => multi.suspend(print),
             None => print(),
         }
     }
@@ -123,7 +125,13 @@ impl StatusView {
     /// Shows the status lines; returns when to show them next.
     pub(super) fn status(&self, lines: &[String]) -> Duration {
         match (&self.multi, self.mode) {
-            (Some((_, bars)), _) => {
+            (Some((multi, bars, style)), _) => {
+                let mut bars = bars.borrow_mut();
+                while bars.len() < lines.len() {
+                    let bar = multi.add(ProgressBar::new(0));
+                    bar.set_style(style.clone());
+                    bars.push(bar);
+                }
                 for (bar, line) in bars.iter().zip(lines) {
                     bar.set_message(line.clone());
                 }
@@ -142,8 +150,9 @@ impl StatusView {
 
     /// Removes the status area.
     pub(super) fn finish(&self) {
-        if let Some((multi, bars)) = &self.multi {
+        if let Some((multi, bars, _)) = &self.multi {
             for bar in bars
+                .borrow()
                 .iter()
                 .chain(self.progress.iter().filter_map(|(_, b)| b.as_ref()))
             {

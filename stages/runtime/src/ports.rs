@@ -463,3 +463,79 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         self.send(rt, stamp, loaned)
     }
 }
+
+/// A publisher of samples whose header is already written: what carries a topic published
+/// elsewhere (on another host) into this run, so its subscribers see the sample exactly as
+/// its stage sent it — sequence, frame, origin and trace.
+pub struct Relay<T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<ipc::Service, T, SampleHeader>,
+    /// None for a topic without an event service (a stage's stats).
+    notifier: Option<Notifier<ipc::Service>>,
+}
+
+impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Relay<T> {
+    /// A relay into data topic `service` (`stage.output`), with the settings every side uses.
+    pub fn open(node: &Node<ipc::Service>, service: &str) -> Result<Relay<T>, RuntimeError> {
+        let publisher = pubsub_service::<T>(node, service)?
+            .publisher_builder()
+            .create()
+            .map_err(ipc(service))?;
+        let notifier = event(node, service)?
+            .notifier_builder()
+            .create()
+            .map_err(ipc(service))?;
+        Ok(Relay {
+            publisher,
+            notifier: Some(notifier),
+        })
+    }
+
+    /// A sample zeroed in place, to fill.
+    pub fn loan(&self) -> Result<Loaned<T>, RuntimeError> {
+        Ok(Loaned {
+            sample: loan_default(&self.publisher).map_err(ipc("loan"))?,
+        })
+    }
+
+    /// A sample whose bulk arrays are left as they are ([`Output::loan_recycled`]).
+    pub fn loan_recycled(&self) -> Result<Loaned<T>, RuntimeError>
+    where
+        T: Recyclable,
+    {
+        Ok(Loaned {
+            sample: loan_recycled(&self.publisher).map_err(ipc("loan"))?,
+        })
+    }
+
+    /// Sends `loaned` with `header` as it is, and wakes the subscribers.
+    pub fn send(&self, header: &SampleHeader, loaned: Loaned<T>) -> Result<(), RuntimeError> {
+        let mut sample = loaned.sample;
+        *sample.user_header_mut() = *header;
+        sample.send().map_err(ipc("send"))?;
+        if let Some(notifier) = &self.notifier {
+            let _ = notifier.notify();
+        }
+        Ok(())
+    }
+}
+
+impl Relay<sarex_ipc_types::StageStats> {
+    /// A relay into stage `stage`'s stats topic (default settings, no event service: as the
+    /// stage's runtime and the launcher open it).
+    pub fn open_stats(node: &Node<ipc::Service>, stage: &str) -> Result<Self, RuntimeError> {
+        let name = format!("{stage}.stats");
+        let publisher = node
+            .service_builder(&service_name(&name)?)
+            .publish_subscribe::<sarex_ipc_types::StageStats>()
+            .user_header::<SampleHeader>()
+            .open_or_create()
+            .map_err(ipc(&name))?
+            .publisher_builder()
+            .create()
+            .map_err(ipc(&name))?;
+        Ok(Relay {
+            publisher,
+            notifier: None,
+        })
+    }
+}

@@ -1,0 +1,269 @@
+//! One pipeline on two hosts (`[hosts]`, `sarex run FILE --host NAME`), both on this machine
+//! over Zenoh on loopback: the placement's diagnostics, the episode of one host, a host lost
+//! and back, a host that never comes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{Scratch, assert_clean, p, run_to_success, sarex, wait_bounded};
+use crate::explore::{in_process_actions, recorded_actions};
+use crate::pipeline_run::pipeline;
+
+/// Two free loopback ports (bound, read, released).
+fn free_ports() -> (u16, u16) {
+    let a = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let b = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    (a.local_addr().unwrap().port(), b.local_addr().unwrap().port())
+}
+
+/// `pipelines/two-hosts.toml` written into `dir` with ports of its own (tests run side by
+/// side) and the bundled models found from there.
+fn two_hosts_file(dir: &Scratch) -> PathBuf {
+    let (robot, workstation) = free_ports();
+    let models = pipeline("models");
+    let text = std::fs::read_to_string(pipeline("two-hosts.toml"))
+        .unwrap()
+        .replace("127.0.0.1:7447", &format!("127.0.0.1:{robot}"))
+        .replace("127.0.0.1:7448", &format!("127.0.0.1:{workstation}"))
+        .replace("\"models/", &format!("\"{}/", models.display()));
+    dir.write("two-hosts.toml", &text)
+}
+
+/// `sarex run FILE --host HOST --headless --run-dir DIR ARGS`, its output piped.
+fn host_run(file: &Path, host: &str, run_dir: &Path, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .arg("run")
+        .arg(file)
+        .args(["--host", host, "--headless", "--run-dir", p(run_dir)])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn the_placement_is_checked_with_located_diagnostics() {
+    let dir = Scratch::new();
+    let good = std::fs::read_to_string(pipeline("two-hosts.toml")).unwrap();
+    let models = pipeline("models");
+    let good = good.replace("\"models/", &format!("\"{}/", models.display()));
+    let cases = [
+        // a stage on a host the file does not declare
+        (
+            good.replacen("host = \"workstation\"", "host = \"workstaton\"", 1),
+            "stage `adapter` is placed on host `workstaton`, which [hosts] does not declare",
+            "did you mean `workstation`",
+        ),
+        // a host no stage runs on
+        (
+            good.replace("host = \"workstation\"", "host = \"robot\""),
+            "host `workstation` runs no stage",
+            "[hosts.workstation]",
+        ),
+        // endpoints that do not parse
+        (
+            good.replace("tcp/127.0.0.1:7448", "tcp/127.0.0.1:74480"),
+            "endpoint `tcp/127.0.0.1:74480` in `listen` of [hosts.workstation] does not parse",
+            "port `74480` is not a number from 0 to 65535",
+        ),
+        (
+            good.replace(
+                "tcp/127.0.0.1:7447\"]\n\n[hosts.w",
+                "quic/127.0.0.1:7447\"]\n\n[hosts.w",
+            ),
+            "endpoint `quic/127.0.0.1:7447` in `listen` of [hosts.robot] does not parse",
+            "protocol `quic`",
+        ),
+        // a stage with no host among placed ones
+        (
+            good.replacen("host = \"robot\"\n", "", 1),
+            "missing `host` in [stages.sensor]",
+            "`robot`, `workstation`",
+        ),
+    ];
+    for (i, (text, message, hint)) in cases.iter().enumerate() {
+        assert_ne!(text, &good, "case {i} changed the file");
+        let file = dir.write(&format!("case{i}.toml"), text);
+        let out = sarex(["check", p(&file)]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "case {i} accepted");
+        assert!(stderr.contains(message), "case {i}: {stderr}");
+        assert!(stderr.contains(hint), "case {i}: {stderr}");
+        // located: file:line:column
+        assert!(
+            stderr.contains(&format!("case{i}.toml:")),
+            "case {i} is located: {stderr}"
+        );
+    }
+    let file = dir.write("good.toml", &good);
+    let out = sarex(["check", p(&file)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// The default episode on two hosts — sensor and policy on `robot`, perception and value maps
+/// on `workstation` — takes the actions of the same seed's episode on one, frame by frame;
+/// the workstation's profile shows the bridged hops as their own rows.
+#[test]
+fn two_hosts_take_the_actions_of_one_host_frame_by_frame() {
+    let dir = Scratch::new();
+    let seed = 3u64;
+    let one_host = in_process_actions(&dir, seed);
+    let _cores = crate::common::recording();
+    let file = two_hosts_file(&dir);
+    let recording = dir.path("robot.mcap");
+    let (robot_dir, workstation_dir) = (dir.path("robot"), dir.path("workstation"));
+    let s = seed.to_string();
+    let robot = host_run(
+        &file,
+        "robot",
+        &robot_dir,
+        &[
+            "--seed",
+            &s,
+            "--record",
+            p(&recording),
+            "--topics",
+            "policy.action",
+        ],
+    );
+    let workstation = host_run(
+        &file,
+        "workstation",
+        &workstation_dir,
+        &["--seed", &s, "--profile"],
+    );
+    let (robot_out, _) = run_to_success(robot, &robot_dir, "the robot's run");
+    let (workstation_out, workstation_err) =
+        run_to_success(workstation, &workstation_dir, "the workstation's run");
+    assert_eq!(recorded_actions(&dir, &recording), one_host);
+    // The link's rows: every crossing topic carried, none lost.
+    for (out, topic, arrow) in [
+        (&robot_out, "sensor.depth", "→ workstation"),
+        (&robot_out, "valuemap.basis", "← workstation"),
+        (&workstation_out, "sensor.segmentation", "← robot"),
+        (&workstation_out, "valuemap.basis", "→ robot"),
+    ] {
+        let row = out
+            .lines()
+            .find(|l| l.contains(topic) && l.contains(arrow) && !l.contains("[link]"))
+            .unwrap_or_else(|| panic!("no link row for {topic} {arrow}:\n{out}"));
+        let columns: Vec<&str> = row.split_whitespace().collect();
+        let at = columns.iter().position(|c| *c == "→" || *c == "←").unwrap();
+        let samples: u64 = columns[at + 2].parse().unwrap();
+        let lost: u64 = columns[at + 4].parse().unwrap();
+        assert!(samples as usize >= one_host.len() - 1, "{row}");
+        assert_eq!(lost, 0, "{row}");
+    }
+    assert!(
+        robot_out.contains("host `workstation` shares this machine"),
+        "{robot_out}"
+    );
+    assert!(
+        workstation_out.contains("host `robot` ended: "),
+        "the workstation ends with the robot's episode: {workstation_out}"
+    );
+    assert!(
+        workstation_out.contains("sensor → adapter (zenoh)"),
+        "the bridged hop has its own row: {workstation_out}"
+    );
+    assert!(
+        !workstation_err.contains("is gone"),
+        "an ended run is not an outage: {workstation_err}"
+    );
+}
+
+/// The workstation's run killed mid-episode (its launcher, SIGKILL: its stages follow) and
+/// started again: the realtime episode goes on and completes, the outage said and reported,
+/// nothing of either workstation run left.
+#[test]
+fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let (robot_dir, first_dir, second_dir) = (dir.path("robot"), dir.path("first"), dir.path("second"));
+    let realtime = ["--set", "sensor.clock=\"realtime\"", "--max-steps", "300"];
+    let robot = host_run(&file, "robot", &robot_dir, &realtime);
+    let first = host_run(&file, "workstation", &first_dir, &realtime);
+    let first_pid = first.id();
+    // Once the robot's policy has acted on the workstation's value maps for a while.
+    wait_for_frame(&robot_dir, 60);
+    let pid = rustix::process::Pid::from_raw(first_pid as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    let killed = wait_bounded(first, Duration::from_secs(10));
+    assert!(!killed.status.success());
+    std::thread::sleep(Duration::from_secs(2));
+    let second = host_run(&file, "workstation", &second_dir, &realtime);
+    let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
+    let (second_out, _) = run_to_success(second, &second_dir, "the second workstation run");
+    let carried = second_out
+        .lines()
+        .find(|l| l.contains("sensor.depth") && l.contains("← robot") && !l.contains("[link]"))
+        .and_then(|row| {
+            row.split_whitespace()
+                .skip_while(|c| *c != "←")
+                .nth(2)?
+                .parse::<u64>()
+                .ok()
+        });
+    assert!(
+        carried.is_some_and(|n| n > 0),
+        "the second workstation run took frames from the robot: {second_out}"
+    );
+    assert!(robot_err.contains("host `workstation` is gone"), "{robot_err}");
+    assert!(
+        robot_err.contains("host `workstation` is back after"),
+        "{robot_err}"
+    );
+    assert!(
+        robot_out.contains("host `workstation` was gone"),
+        "the outage is in the summary: {robot_out}"
+    );
+    // The killed run's stages died with it, and the second run removed its shared memory.
+    assert_clean(&first_dir, first_pid);
+}
+
+/// The sensor's frame in a run directory reaches `frame` (its restart state says it).
+fn wait_for_frame(run_dir: &Path, frame: u64) {
+    let resume = run_dir.join("sensor.resume.json");
+    let start = Instant::now();
+    loop {
+        let now: Option<u64> = std::fs::read(&resume)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .and_then(|v| v["frame"].as_u64());
+        if now.is_some_and(|f| f >= frame) {
+            return;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the sensor never reached frame {frame}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_host_that_never_comes_up_fails_after_the_wait_naming_it() {
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let run_dir = dir.path("robot");
+    let started = Instant::now();
+    let robot = host_run(&file, "robot", &run_dir, &["--wait-for-hosts", "1.5"]);
+    let pid = robot.id();
+    let out = wait_bounded(robot, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("host `workstation` did not come up within 1.5 s"),
+        "{stderr}"
+    );
+    assert!(started.elapsed() >= Duration::from_millis(1500));
+    assert_clean(&run_dir, pid);
+    // Without --host, a placed pipeline names its hosts.
+    let out = sarex(["run", p(&file), "--headless"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("--host NAME"), "{stderr}");
+    assert!(stderr.contains("`robot`, `workstation`"), "{stderr}");
+}
