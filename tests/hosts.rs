@@ -128,16 +128,35 @@ fn two_hosts_take_the_actions_of_one_host_frame_by_frame() {
             "policy.action",
         ],
     );
+    let bridged = dir.path("workstation.mcap");
     let workstation = host_run(
         &file,
         "workstation",
         &workstation_dir,
-        &["--seed", &s, "--profile"],
+        &["--seed", &s, "--profile", "--record", p(&bridged)],
     );
     let (robot_out, _) = run_to_success(robot, &robot_dir, "the robot's run");
     let (workstation_out, workstation_err) =
         run_to_success(workstation, &workstation_dir, "the workstation's run");
     assert_eq!(recorded_actions(&dir, &recording), one_host);
+    // The workstation's recording holds the topics bridged into it, as the robot sent them.
+    let info = crate::common::sarex_ok(["info", p(&bridged)]);
+    for topic in [
+        "sensor.depth",
+        "sensor.segmentation",
+        "sensor.map",
+        "valuemap.basis",
+        "semantic.state",
+    ] {
+        assert!(
+            info.contains(topic),
+            "{topic} recorded on the workstation: {info}"
+        );
+    }
+    assert!(
+        !info.contains("policy.action"),
+        "the robot's own topic is not bridged: {info}"
+    );
     // The link's rows: every crossing topic carried, none lost.
     for (out, topic, arrow) in [
         (&robot_out, "sensor.depth", "→ workstation"),
@@ -266,4 +285,40 @@ fn a_host_that_never_comes_up_fails_after_the_wait_naming_it() {
     assert!(!out.status.success());
     assert!(stderr.contains("--host NAME"), "{stderr}");
     assert!(stderr.contains("`robot`, `workstation`"), "{stderr}");
+}
+
+/// Hosts started with different settings would run two episodes: both refuse, saying why.
+#[test]
+fn hosts_with_different_seeds_refuse_to_run_one_episode() {
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let (robot_dir, workstation_dir) = (dir.path("robot"), dir.path("workstation"));
+    let robot = host_run(
+        &file,
+        "robot",
+        &robot_dir,
+        &["--seed", "3", "--wait-for-hosts", "10"],
+    );
+    let workstation = host_run(
+        &file,
+        "workstation",
+        &workstation_dir,
+        &["--seed", "4", "--wait-for-hosts", "10"],
+    );
+    for (child, run_dir, other) in [
+        (robot, &robot_dir, "workstation"),
+        (workstation, &workstation_dir, "robot"),
+    ] {
+        let pid = child.id();
+        let out = wait_bounded(child, Duration::from_secs(60));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{stderr}");
+        assert!(
+            stderr.contains(&format!(
+                "host `{other}` runs pipeline `two-hosts` with other settings"
+            )),
+            "{stderr}"
+        );
+        assert_clean(run_dir, pid);
+    }
 }

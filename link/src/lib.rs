@@ -89,6 +89,51 @@ pub(crate) struct Peer {
     pub(crate) clock: Option<sarex_pipeline::launch::PeerClock>,
     /// It said its run ended: its going is not an outage.
     pub(crate) ended: bool,
+    /// It runs the pipeline with other settings than this host ([`fingerprint`]).
+    pub(crate) differs: bool,
+}
+
+/// What every host of one episode must agree on, hashed (FNV-1a, 64 bits, hex): the seed and
+/// each stage's name, kind, host, inputs and parameters after the overrides (a path by its
+/// file name: checkouts differ between machines). Hosts started with another `--seed` or
+/// `--set`, or another version of the file, would run two different episodes.
+pub fn fingerprint(pipeline: &Pipeline, seed: u64) -> String {
+    fn strip(value: &toml::Value) -> toml::Value {
+        match value {
+            toml::Value::String(s) if s.starts_with('/') => {
+                let name = std::path::Path::new(s)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned());
+                toml::Value::String(name.unwrap_or_default())
+            }
+            toml::Value::Array(items) => toml::Value::Array(items.iter().map(strip).collect()),
+            toml::Value::Table(t) => {
+                toml::Value::Table(t.iter().map(|(k, v)| (k.clone(), strip(v))).collect())
+            }
+            other => other.clone(),
+        }
+    }
+    let mut text = format!("seed {seed}\n");
+    for stage in &pipeline.stages {
+        let params: toml::Table = stage.params.iter().map(|(k, v)| (k.clone(), strip(v))).collect();
+        let inputs: Vec<String> = stage
+            .inputs
+            .iter()
+            .map(|i| format!("{}={}", i.name, i.service_name()))
+            .collect();
+        text.push_str(&format!(
+            "{} {} {:?} {:?} {}\n",
+            stage.name,
+            stage.kind,
+            stage.host,
+            inputs,
+            toml::Value::Table(params)
+        ));
+    }
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    format!("{hash:016x}")
 }
 
 /// The launcher's link to the other hosts, over a Zenoh peer session: see the crate docs.
@@ -195,6 +240,7 @@ impl ZenohLink {
                 outages: Vec::new(),
                 clock: None,
                 ended: false,
+                differs: false,
             })
             .collect();
         let topics = outbound.len() + inbound.len();
@@ -259,7 +305,7 @@ impl ZenohLink {
         peers.iter().filter(|p| !p.up).map(|p| p.name.clone()).collect()
     }
 
-    fn declare(&mut self, session: &zenoh::Session, run: &RunManifest) -> Result<(), String> {
+    fn declare(&mut self, session: &zenoh::Session, run: &RunManifest, settings: &str) -> Result<(), String> {
         let zerr = |what: &str| {
             let what = what.to_owned();
             move |e: zenoh::Error| format!("Zenoh: {what}: {e}")
@@ -269,6 +315,7 @@ impl ZenohLink {
         let shared = self.shared.clone();
         let own = self.host.name.clone();
         let ns = self.namespace.clone();
+        let ours = settings.to_owned();
         let liveliness = session
             .liveliness()
             .declare_subscriber(format!("{}/host/**", self.namespace))
@@ -278,11 +325,17 @@ impl ZenohLink {
                 let Some(rest) = key.strip_prefix(&format!("{ns}/host/")) else {
                     return;
                 };
-                let (name, peer_boot) = rest.split_once('/').unwrap_or((rest, ""));
+                let mut parts = rest.split('/');
+                let (name, peer_boot, theirs) = (
+                    parts.next().unwrap_or(""),
+                    parts.next().unwrap_or(""),
+                    parts.next().unwrap_or(""),
+                );
                 if name == own {
                     return;
                 }
-                peer_changed(&shared, name, sample.kind() == SampleKind::Put, peer_boot == boot);
+                let put = sample.kind() == SampleKind::Put;
+                peer_changed(&shared, name, put, peer_boot == boot, theirs == ours);
             })
             .wait()
             .map_err(zerr("liveliness subscriber"))?;
@@ -290,7 +343,10 @@ impl ZenohLink {
         let boot = clock::boot_id();
         let token = session
             .liveliness()
-            .declare_token(format!("{}/host/{}/{boot}", self.namespace, self.host.name))
+            .declare_token(format!(
+                "{}/host/{}/{boot}/{settings}",
+                self.namespace, self.host.name
+            ))
             .wait()
             .map_err(zerr("liveliness token"))?;
         self.held.push(Box::new(token));
@@ -395,12 +451,18 @@ impl ZenohLink {
 }
 
 /// A liveliness change of host `name`: up (`put`) or gone; says so once per change.
-fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool) {
+fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool, same_settings: bool) {
     let mut peers = shared.peers.lock().unwrap_or_else(|e| e.into_inner());
     let Some(peer) = peers.iter_mut().find(|p| p.name == name) else {
         return;
     };
     let now = Instant::now();
+    if put && !same_settings && !peer.differs {
+        peer.differs = true;
+        let _ = shared.events.send(LinkEvent::Note(format!(
+            "host `{name}` runs this pipeline with other settings (its --seed, --set or file differ): the hosts would not run one episode"
+        )));
+    }
     let note = match (put, peer.up) {
         (true, false) => {
             peer.up = true;
@@ -458,7 +520,7 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool)
 }
 
 impl HostLink for ZenohLink {
-    fn open(&mut self, run: &RunManifest, wait: Duration) -> Result<(), String> {
+    fn open(&mut self, run: &RunManifest, pipeline: &Pipeline, wait: Duration) -> Result<(), String> {
         let config = self.config()?;
         let session = zenoh::open(config).wait().map_err(|e| {
             format!(
@@ -467,10 +529,26 @@ impl HostLink for ZenohLink {
             )
         })?;
         let _ = self.shared.session.set(session.clone());
-        self.declare(&session, run)?;
+        self.declare(&session, run, &fingerprint(pipeline, run.seed))?;
         self.session = Some(session);
         let until = Instant::now() + wait;
         loop {
+            let differing: Vec<String> = {
+                let peers = self.shared.peers.lock().unwrap_or_else(|e| e.into_inner());
+                peers
+                    .iter()
+                    .filter(|p| p.differs)
+                    .map(|p| format!("`{}`", p.name))
+                    .collect()
+            };
+            if !differing.is_empty() {
+                return Err(format!(
+                    "host {} runs pipeline `{}` with other settings than host `{}` (a different --seed, --set or file): give every host the same",
+                    differing.join(", "),
+                    pipeline.name,
+                    self.host.name
+                ));
+            }
             let missing = self.peers_missing();
             if missing.is_empty() {
                 return Ok(());

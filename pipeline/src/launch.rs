@@ -193,7 +193,7 @@ pub fn launch_linked(
         return Err(LaunchError::Hook(e));
     }
     if let Some(link) = link.as_mut()
-        && let Err(e) = link.open(&manifest, options.wait_for_hosts)
+        && let Err(e) = link.open(&manifest, pipeline, options.wait_for_hosts)
     {
         link.close();
         hooks.after_stages();

@@ -116,7 +116,6 @@ pub fn run_loaded(
         link.as_mut()
             .map(|l| l as &mut dyn sarex_pipeline::launch::HostLink),
     )?;
-    drop(link);
     drop(hooks);
     if args.control.json {
         println!("{}", serde_json::to_string_pretty(&report.to_json())?);
@@ -169,7 +168,12 @@ enum NoLink {}
 
 #[cfg(not(feature = "zenoh"))]
 impl sarex_pipeline::launch::HostLink for NoLink {
-    fn open(&mut self, _: &sarex_pipeline::RunManifest, _: Duration) -> Result<(), String> {
+    fn open(
+        &mut self,
+        _: &sarex_pipeline::RunManifest,
+        _: &sarex_pipeline::Pipeline,
+        _: Duration,
+    ) -> Result<(), String> {
         match *self {}
     }
     fn poll(&mut self) -> Vec<sarex_pipeline::launch::LinkEvent> {

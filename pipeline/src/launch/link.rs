@@ -11,10 +11,11 @@ use super::manifest::RunManifest;
 /// The link between this host's run and the other hosts' runs of the same pipeline: every
 /// topic that crosses hosts, and every stage's stats, carried both ways.
 pub trait HostLink {
-    /// Opens the link for `run` (after its topics' services exist, before any stage starts)
-    /// and waits up to `wait` for every other host of the pipeline; the error names the hosts
-    /// that did not come up.
-    fn open(&mut self, run: &RunManifest, wait: Duration) -> Result<(), String>;
+    /// Opens the link for `run` of `pipeline` (its overrides applied; after the run's topics'
+    /// services exist, before any stage starts) and waits up to `wait` for every other host
+    /// of the pipeline; the error names the hosts that did not come up, or that run the
+    /// pipeline with other settings.
+    fn open(&mut self, run: &RunManifest, pipeline: &crate::Pipeline, wait: Duration) -> Result<(), String>;
     /// What happened on the link since the last call (a host gone or back, the episode ended
     /// on the source's host).
     fn poll(&mut self) -> Vec<LinkEvent>;
