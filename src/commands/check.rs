@@ -22,7 +22,8 @@ fn report(diagnostics: &Diagnostics) -> anyhow::Error {
     )
 }
 
-/// Prints "FILE: ok, N stages", or every problem (exit code 1).
+/// Prints "FILE: ok, N stages" (and, for a pipeline placed on hosts, each host's stages and
+/// the topics that cross hosts), or every problem (exit code 1).
 pub fn check(args: &CheckArgs) -> anyhow::Result<()> {
     let pipeline = load_or_report(&args.file)?;
     let n = pipeline.stages.len();
@@ -31,5 +32,28 @@ pub fn check(args: &CheckArgs) -> anyhow::Result<()> {
         args.file.display(),
         if n == 1 { "" } else { "s" }
     );
+    for host in &pipeline.hosts {
+        let stages: Vec<&str> = pipeline
+            .stages
+            .iter()
+            .filter(|s| s.host.as_deref() == Some(host.name.as_str()))
+            .map(|s| s.name.as_str())
+            .collect();
+        println!(
+            "  host {}: {} (listen {:?}, connect {:?})",
+            host.name,
+            stages.join(", "),
+            host.listen,
+            host.connect
+        );
+    }
+    for crossing in pipeline.crossings() {
+        println!(
+            "  crosses hosts: {} ({} → {})",
+            crossing.topic,
+            crossing.from_host,
+            crossing.to_hosts.join(", ")
+        );
+    }
     Ok(())
 }
