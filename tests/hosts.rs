@@ -32,15 +32,19 @@ fn two_hosts_file(dir: &Scratch) -> PathBuf {
 
 /// `sarex run FILE --host HOST --headless --run-dir DIR ARGS`, its output piped.
 fn host_run(file: &Path, host: &str, run_dir: &Path, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_sarex"))
+    host_command(file, host, run_dir, args).spawn().unwrap()
+}
+
+fn host_command(file: &Path, host: &str, run_dir: &Path, args: &[&str]) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_sarex"));
+    command
         .arg("run")
         .arg(file)
         .args(["--host", host, "--headless", "--run-dir", p(run_dir)])
         .args(args)
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+        .stderr(Stdio::piped());
+    command
 }
 
 #[test]
@@ -195,14 +199,19 @@ fn two_hosts_take_the_actions_of_one_host_frame_by_frame() {
 
 /// The workstation's run killed mid-episode (its launcher, SIGKILL: its stages follow) and
 /// started again: the realtime episode goes on and completes, the outage said and reported,
-/// nothing of either workstation run left.
+/// nothing of either workstation run left. The robot poses as another machine (a boot id of
+/// its own), so the two estimate each other's clock: the offset of one clock from itself,
+/// within the estimate's own bound.
 #[test]
 fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
     let dir = Scratch::new();
     let file = two_hosts_file(&dir);
     let (robot_dir, first_dir, second_dir) = (dir.path("robot"), dir.path("first"), dir.path("second"));
     let realtime = ["--set", "sensor.clock=\"realtime\"", "--max-steps", "300"];
-    let robot = host_run(&file, "robot", &robot_dir, &realtime);
+    let robot = host_command(&file, "robot", &robot_dir, &realtime)
+        .env("SAREX_LINK_BOOT_ID", "another-machine")
+        .spawn()
+        .unwrap();
     let first = host_run(&file, "workstation", &first_dir, &realtime);
     let first_pid = first.id();
     // Once the robot's policy has acted on the workstation's value maps for a while.
@@ -238,6 +247,22 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
         robot_out.contains("host `workstation` was gone"),
         "the outage is in the summary: {robot_out}"
     );
+    let said = "host `workstation` is another machine: its clock is ";
+    let estimate = robot_out
+        .lines()
+        .find_map(|l| l.split_once(said).map(|(_, rest)| rest.to_owned()))
+        .unwrap_or_else(|| panic!("no clock estimate in the summary: {robot_out}"));
+    let number = |text: &str| -> f64 {
+        let digits: String = text
+            .trim_start()
+            .chars()
+            .take_while(|c| c.is_ascii_digit() || *c == '.' || *c == '-' || *c == '+')
+            .collect();
+        digits.parse().unwrap_or_else(|_| panic!("a number in {text:?}"))
+    };
+    let offset_ms = number(&estimate);
+    let bound_ms = number(estimate.split_once('±').unwrap().1);
+    assert!(offset_ms.abs() <= bound_ms + 0.001, "{estimate}");
     // The killed run's stages died with it, and the second run removed its shared memory.
     assert_clean(&first_dir, first_pid);
 }
