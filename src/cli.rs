@@ -578,6 +578,11 @@ pub struct BenchArgs {
     /// `hop`: only these modes.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub modes: Vec<HopMode>,
+    /// `hop`: instead, one hop bridged between two hosts over the Zenoh link against the local
+    /// iceoryx2 hop (`pipelines/two-hosts.toml` on loopback); `pipeline`: also the 30 Hz run
+    /// split over two hosts (`pipelines/realtime-two-hosts.toml`) against one host.
+    #[arg(long)]
+    pub zenoh: bool,
     /// `pipeline`: the 30 Hz run once per map side in cells (e.g. 128,256,512) instead of the
     /// rate search: end-to-end p50/p99/max per size.
     #[arg(long, value_delimiter = ',')]
@@ -605,6 +610,8 @@ pub enum HopTransport {
     Sarex,
     /// A Unix domain socket, length-prefixed bincode frames.
     Uds,
+    /// The Zenoh link between two hosts' runs (`--zenoh`).
+    Zenoh,
 }
 
 /// How a `sarex bench hop` receiver waits.
@@ -634,6 +641,15 @@ pub struct BenchPeerArgs {
     /// The socket to connect to (`uds`), or the run directory (`sarex`: pid and summary files).
     #[arg(long)]
     pub path: PathBuf,
+    /// `zenoh`: the publishing host's iceoryx2 prefix (the local hop is taken from there).
+    #[arg(long)]
+    pub local_prefix: Option<String>,
+    /// `zenoh`: the TCP ports of the two hosts (robot, workstation).
+    #[arg(long, value_delimiter = ',')]
+    pub ports: Vec<u16>,
+    /// `zenoh`: the first frame timed (those before are the warm-up).
+    #[arg(long, default_value_t = 0)]
+    pub timed_from: u64,
 }
 
 /// `sarex demo`

@@ -59,3 +59,42 @@ fn bench_hop_selects_rows_and_refuses_an_unknown_size() {
     let stderr = String::from_utf8_lossy(&refused.stderr);
     assert!(stderr.contains("no payload of 100 bytes"), "{stderr}");
 }
+
+/// `--zenoh`: each size's bridged and local hop are measured on the same samples, none lost
+/// on the link, the encoded sample growing with the size; neither host's prefix keeps
+/// anything.
+#[cfg(feature = "zenoh")]
+#[test]
+fn bench_hop_zenoh_measures_the_bridged_hop_beside_the_local_one() {
+    let out = sarex_ok([
+        "bench",
+        "hop",
+        "--zenoh",
+        "--quick",
+        "--json",
+        "--sizes",
+        "64,1048576",
+    ]);
+    for size in ["| 64 B |", "| 1 MiB |"] {
+        assert!(out.contains(size), "no row `{size}` in:\n{out}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a JSON line")).expect("the last line is JSON");
+    let rows = json["hop_zenoh"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2, "{json}");
+    for row in rows {
+        let sent = row["sent"].as_u64().expect("sent");
+        for hop in ["local", "bridged"] {
+            assert_eq!(row[hop]["samples"].as_u64(), Some(sent), "{row}");
+            assert!(row[hop]["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{row}");
+        }
+        assert_eq!(row["lost_on_link"], 0, "{row}");
+    }
+    let bytes = |i: usize| rows[i]["encoded_bytes"].as_u64().expect("encoded bytes");
+    assert!(bytes(0) < 1024 && bytes(1) >= 1 << 20, "{json}");
+    for prefix in json["prefixes"].as_array().expect("prefixes") {
+        let prefix = prefix.as_str().expect("a prefix");
+        let left = sarex_stage_runtime::prefixed_entries(prefix);
+        assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+    }
+}

@@ -138,3 +138,39 @@ fn bench_pipeline_by_map_prints_a_row_per_size() {
     let err = crate::common::sarex_err(["bench", "pipeline", "--quick", "--map", "8"]);
     assert!(err.contains("--map 8: a side must be 16 to 512 cells"), "{err}");
 }
+
+/// `sarex bench pipeline --zenoh --quick`: the one-host run and the run split over two hosts
+/// each give a row; the split run's link carried the crossing topics with none lost, and
+/// neither run left shared memory behind.
+#[cfg(feature = "zenoh")]
+#[test]
+fn bench_pipeline_zenoh_compares_one_host_with_two() {
+    let out = sarex_ok(["bench", "pipeline", "--zenoh", "--quick", "--json"]);
+    for row in ["| 1 | one | ", "| 1 | two (robot + workstation) | "] {
+        assert!(out.contains(row), "no `{row}` in:\n{out}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a JSON line")).expect("the last line is JSON");
+    let rows = json["pipeline_two_hosts"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2, "{json}");
+    for row in rows {
+        let trial = &row["trial"];
+        assert!(
+            trial["end_to_end"]["count"].as_u64().is_some_and(|n| n > 0),
+            "{trial}"
+        );
+        let prefix = trial["prefix"].as_str().expect("the run's prefix");
+        let left = sarex_stage_runtime::prefixed_entries(prefix);
+        assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+    }
+    let link = &rows[1]["link"];
+    let topics = link["topics"].as_array().expect("the split run's link topics");
+    for topic in ["sensor.depth", "valuemap.basis"] {
+        let t = topics
+            .iter()
+            .find(|t| t["topic"] == topic)
+            .unwrap_or_else(|| panic!("no `{topic}` on the link: {link}"));
+        assert!(t["samples"].as_u64().is_some_and(|n| n > 0), "{t}");
+        assert_eq!(t["lost_on_link"], 0, "{t}");
+    }
+}

@@ -347,3 +347,47 @@ fn hosts_with_different_seeds_refuse_to_run_one_episode() {
         assert_clean(run_dir, pid);
     }
 }
+
+/// `realtime-two-hosts.toml` is `realtime.toml` placed as `two-hosts.toml` places the default
+/// loop: the same run settings, stages, parameters and inputs, so `sarex bench pipeline
+/// --zenoh` compares the placement alone.
+#[test]
+fn the_split_realtime_pipeline_is_the_realtime_pipeline_placed() {
+    let load =
+        |name: &str| sarex_pipeline::load(pipeline(name)).unwrap_or_else(|d| panic!("{}", d.render(false)));
+    let (one, two, placed) = (
+        load("realtime.toml"),
+        load("realtime-two-hosts.toml"),
+        load("two-hosts.toml"),
+    );
+    assert_eq!(
+        (one.max_steps, one.wall_time_s, one.seed),
+        (two.max_steps, two.wall_time_s, two.seed)
+    );
+    assert_eq!(one.stages.len(), two.stages.len());
+    for (a, b) in one.stages.iter().zip(&two.stages) {
+        assert_eq!(
+            (&a.name, &a.kind, &a.params),
+            (&b.name, &b.kind, &b.params),
+            "stage `{}`",
+            a.name
+        );
+        let inputs = |s: &sarex_pipeline::Stage| -> Vec<(String, String)> {
+            s.inputs
+                .iter()
+                .map(|i| (i.name.clone(), i.service_name()))
+                .collect()
+        };
+        assert_eq!(inputs(a), inputs(b), "stage `{}`", a.name);
+        assert_eq!(a.host, None);
+        let like = placed.stage(&a.name).expect("the same stages as two-hosts.toml");
+        assert_eq!(b.host, like.host, "stage `{}`", a.name);
+    }
+    let ports = |p: &sarex_pipeline::Pipeline| -> Vec<String> {
+        p.hosts.iter().flat_map(|h| h.listen.clone()).collect()
+    };
+    assert!(
+        ports(&two).iter().all(|e| !ports(&placed).contains(e)),
+        "both placed files can run at once"
+    );
+}

@@ -13,6 +13,8 @@ use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 pub mod hop;
 pub mod pipeline;
 pub mod soak;
+#[cfg(feature = "zenoh")]
+pub mod two_hosts;
 
 /// Runs the chosen benchmarks and prints markdown tables.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
@@ -38,7 +40,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         irl(args.repeats)?;
     }
     if all || args.target == BenchTarget::Pipeline {
-        pipeline::run(args.quick, args.json, &args.map)?;
+        pipeline::run(args.quick, args.json, &args.map, args.zenoh)?;
     }
     if all || args.target == BenchTarget::Hop {
         hop::run(args)?;

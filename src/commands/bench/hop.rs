@@ -23,6 +23,8 @@
 //! error); each child is killed on every exit path.
 
 mod ipc;
+#[cfg(feature = "zenoh")]
+mod link;
 mod local;
 mod uds;
 
@@ -168,6 +170,8 @@ impl Rounds {
             (HopTransport::Bare | HopTransport::Sarex, HopMode::Busy) => 1_000_000,
             (HopTransport::Bare | HopTransport::Sarex, HopMode::Event) => 50_000,
             (HopTransport::Uds, _) => (200_000_000 / size as u64).clamp(40, 50_000),
+            // (paced, not a ping-pong: `link::pacing` decides)
+            (HopTransport::Zenoh, _) => 0,
         };
         Rounds {
             warmup: (timed / 10).max(10),
@@ -191,10 +195,23 @@ impl Peer {
         prefix: &str,
         path: &std::path::Path,
     ) -> anyhow::Result<Peer> {
+        Self::spawn_with(transport, mode, size, prefix, path, &[])
+    }
+
+    /// [`Peer::spawn`] with more arguments.
+    fn spawn_with(
+        transport: HopTransport,
+        mode: HopMode,
+        size: usize,
+        prefix: &str,
+        path: &std::path::Path,
+        more: &[String],
+    ) -> anyhow::Result<Peer> {
         let transport = match transport {
             HopTransport::Bare => "bare",
             HopTransport::Sarex => "sarex",
             HopTransport::Uds => "uds",
+            HopTransport::Zenoh => "zenoh",
         };
         let mut child = Command::new(std::env::current_exe()?)
             .arg("bench-peer")
@@ -202,6 +219,7 @@ impl Peer {
             .args(["--size", &size.to_string(), "--prefix", prefix])
             .arg("--path")
             .arg(path)
+            .args(more)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -221,7 +239,13 @@ impl Peer {
 
     /// Waits for the peer's `ready` line (its ports exist).
     fn ready(&mut self) -> anyhow::Result<()> {
-        match self.lines.recv_timeout(PEER_TIMEOUT) {
+        self.ready_within(PEER_TIMEOUT)
+    }
+
+    /// [`Peer::ready`], waiting up to `timeout`.
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    fn ready_within(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        match self.lines.recv_timeout(timeout) {
             Ok(line) if line == "ready" => Ok(()),
             Ok(line) => anyhow::bail!("bench peer said `{line}` instead of `ready`"),
             Err(_) => {
@@ -229,6 +253,12 @@ impl Peer {
                 anyhow::bail!("bench peer did not get ready (exit status: {status:?})")
             }
         }
+    }
+
+    /// The peer's next line of output, if it says one within `timeout`.
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    fn line_within(&mut self, timeout: Duration) -> Option<String> {
+        self.lines.recv_timeout(timeout).ok()
     }
 
     /// Whether the peer has exited.
@@ -405,6 +435,7 @@ fn measure(transport: HopTransport, size: usize, setup: &Setup) -> anyhow::Resul
         HopTransport::Bare => with_blob!(size, bare_initiator(size, setup)),
         HopTransport::Sarex => with_blob!(size, sarex_initiator(size, setup)),
         HopTransport::Uds => uds::initiator(size, setup),
+        HopTransport::Zenoh => anyhow::bail!("the Zenoh hop is measured by `sarex bench hop --zenoh`"),
     }
 }
 
@@ -422,6 +453,10 @@ pub fn peer(args: &BenchPeerArgs) -> anyhow::Result<()> {
         HopTransport::Bare => with_blob!(args.size, bare_peer(args)),
         HopTransport::Sarex => with_blob!(args.size, sarex_peer(args)),
         HopTransport::Uds => uds::peer(args),
+        #[cfg(feature = "zenoh")]
+        HopTransport::Zenoh => link::peer(args),
+        #[cfg(not(feature = "zenoh"))]
+        HopTransport::Zenoh => anyhow::bail!("this sarex was built without the `zenoh` feature"),
     }
 }
 
@@ -460,6 +495,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         .into_iter()
         .filter(|m| args.modes.is_empty() || args.modes.contains(m))
         .collect();
+    if args.zenoh {
+        #[cfg(feature = "zenoh")]
+        return link::run(args, &sizes);
+        #[cfg(not(feature = "zenoh"))]
+        anyhow::bail!("--zenoh: this sarex was built without the `zenoh` feature");
+    }
     let prefix = sarex_pipeline::launch::unique_prefix();
     let dir = std::env::temp_dir().join(format!("sarex-bench-hop-{prefix}"));
     std::fs::create_dir_all(&dir)?;

@@ -270,16 +270,16 @@ impl RateSearch {
 }
 
 /// One run: its figures, verdict and profile.
-struct Trial {
-    figures: TrialFigures,
-    failures: Vec<Failure>,
-    profile: Report,
-    run: RunReport,
+pub(crate) struct Trial {
+    pub(crate) figures: TrialFigures,
+    pub(crate) failures: Vec<Failure>,
+    pub(crate) profile: Report,
+    pub(crate) run: RunReport,
 }
 
 /// Runs `pipeline` once with the sensor at `rate_hz` (`None`: the file's rate) for
 /// `max_steps` (`None`: the file's), profiled.
-fn trial(
+pub(crate) fn trial(
     pipeline: &Pipeline,
     file_rate_hz: f64,
     rate_hz: Option<f64>,
@@ -298,10 +298,7 @@ fn trial_with(
     run_dir: &Path,
     overrides: Vec<ParamOverride>,
 ) -> anyhow::Result<Trial> {
-    let mut options = LaunchOptions::new(std::env::current_exe()?);
-    options.status = StatusMode::Quiet;
-    options.run_dir = Some(run_dir.to_owned());
-    options.max_steps = max_steps;
+    let mut options = bench_options(run_dir, max_steps)?;
     options.overrides = overrides;
     if let Some(rate) = rate_hz {
         options.overrides.push(ParamOverride {
@@ -312,6 +309,22 @@ fn trial_with(
     }
     let mut hook = ProfileHook::default();
     let run = sarex_pipeline::launch_with(pipeline, &options, &mut hook)?;
+    evaluate(run, hook, rate_hz.unwrap_or(file_rate_hz))
+}
+
+/// The options of a profiled, quiet bench run in `run_dir`.
+pub(crate) fn bench_options(run_dir: &Path, max_steps: Option<u64>) -> anyhow::Result<LaunchOptions> {
+    let mut options = LaunchOptions::new(std::env::current_exe()?);
+    options.status = StatusMode::Quiet;
+    options.run_dir = Some(run_dir.to_owned());
+    options.max_steps = max_steps;
+    Ok(options)
+}
+
+/// A finished run, profiled by `hook`, as a [`Trial`] at `rate_hz`: its figures from the
+/// profile and the stages' summaries (a stage on another host, from its last stats) and the
+/// verdict.
+pub(crate) fn evaluate(run: RunReport, hook: ProfileHook, rate_hz: f64) -> anyhow::Result<Trial> {
     anyhow::ensure!(run.outcome.is_success(), "the run ended: {}", run.outcome);
     anyhow::ensure!(
         run.leftovers.is_empty(),
@@ -333,6 +346,7 @@ fn trial_with(
             .summary
             .as_ref()
             .and_then(|s| s["counters"]["dropped"].as_u64())
+            .or(stage.last_stats.map(|s| s.dropped))
             .unwrap_or(0);
     }
     let end_to_end = profile
@@ -348,7 +362,7 @@ fn trial_with(
         .map(|t| t.dropped)
         .sum();
     let figures = TrialFigures {
-        rate_hz: rate_hz.unwrap_or(file_rate_hz),
+        rate_hz,
         frames: sensor.get("frames").and_then(|v| v.as_u64()).unwrap_or(0),
         span_s: sensor.get("frame_span_s").and_then(|v| v.as_f64()).unwrap_or(0.0),
         max_lag_ms: sensor
@@ -370,11 +384,11 @@ fn trial_with(
     })
 }
 
-fn ms(ns: u64) -> String {
+pub(crate) fn ms(ns: u64) -> String {
     format!("{:.3}", ns as f64 / 1e6)
 }
 
-fn verdict(failures: &[Failure]) -> String {
+pub(crate) fn verdict(failures: &[Failure]) -> String {
     if failures.is_empty() {
         return "sustained".into();
     }
@@ -403,7 +417,7 @@ fn row(label: &str, t: &Trial) -> String {
     )
 }
 
-fn trial_json(t: &Trial) -> serde_json::Value {
+pub(crate) fn trial_json(t: &Trial) -> serde_json::Value {
     let f = &t.figures;
     serde_json::json!({
         "rate_hz": f.rate_hz,
@@ -456,7 +470,7 @@ fn print_stages(run: &RunReport) {
 /// trials), then the rate search ([`TRIAL_STEPS`] per trial), then both side by side; with
 /// `--map`, instead, the 30 Hz run once per map side ([`map_sweep`]). `--json` adds one JSON
 /// line.
-pub fn run(quick: bool, json: bool, maps: &[u32]) -> anyhow::Result<()> {
+pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let file = root.join("pipelines/realtime.toml");
     let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
@@ -471,11 +485,23 @@ pub fn run(quick: bool, json: bool, maps: &[u32]) -> anyhow::Result<()> {
     let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = match maps {
+        _ if zenoh => split(&pipeline, file_rate_hz, quick, json, &dir),
         [] => measure(&pipeline, file_rate_hz, quick, json, &dir),
         _ => map_sweep(&pipeline, file_rate_hz, maps, quick, json, &dir),
     };
     let _ = std::fs::remove_dir_all(&dir);
     result
+}
+
+/// `--zenoh`: the 30 Hz run on one host against the same split over two.
+fn split(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
+    #[cfg(feature = "zenoh")]
+    return super::two_hosts::compare(pipeline, rate_hz, quick, json, dir);
+    #[cfg(not(feature = "zenoh"))]
+    {
+        let _ = (pipeline, rate_hz, quick, json, dir);
+        anyhow::bail!("--zenoh: this sarex was built without the `zenoh` feature")
+    }
 }
 
 /// The sides `--map` may ask for: what the sensor's `world_width` accepts.
