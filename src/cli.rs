@@ -814,6 +814,10 @@ pub struct PlayArgs {
     /// Skip this many seconds at the start of the recording.
     #[arg(long, default_value_t = 0.0, value_name = "S")]
     pub start_offset: f64,
+    /// A ROS 2 bag's segmentation classes: a JSON file of class names by id (an array, or an
+    /// object of id → name); without it the bag's ids are taken as SAREx's own.
+    #[arg(long, value_name = "FILE.json")]
+    pub labels: Option<PathBuf>,
     /// Wait for Enter before the first frame (Enter again pauses and resumes).
     #[arg(long)]
     pub start_paused: bool,
@@ -916,6 +920,11 @@ pub struct ExportArgs {
     /// seed export the same lines).
     #[arg(long, requires = "jsonl")]
     pub times: bool,
+    /// Write a ROS 2 bag (rosbag2 MCAP: `ros2msg` schemas, CDR): the sensor topics as
+    /// `sensor_msgs` images and camera info, the pose as `/tf` and `/robot_pose`, the map as
+    /// `nav_msgs/OccupancyGrid`, the actions as `geometry_msgs/TwistStamped` on `/cmd_vel`.
+    #[arg(long, requires = "output", conflicts_with_all = ["jsonl", "topics"])]
+    pub ros2: bool,
     /// Write uncompressed chunks (default: zstd).
     #[arg(long, conflicts_with = "jsonl")]
     pub no_compression: bool,

@@ -12,7 +12,7 @@ use crate::common::{Scratch, assert_clean, wait_bounded};
 /// The topics whose messages the expected files hold.
 const OUTPUT_TOPICS: [&str; 2] = ["semantic.state", "policy.action"];
 
-fn repo(path: &str) -> PathBuf {
+pub(crate) fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
@@ -34,7 +34,7 @@ fn bundled() -> Vec<(PathBuf, PathBuf)> {
 
 /// The output topics' messages of a recording as the expected files hold them: one JSON value
 /// per message, `{"topic", "frame", "sequence", "payload"}`, in file order per topic.
-fn outputs(recording: &Path) -> Vec<serde_json::Value> {
+pub(crate) fn outputs(recording: &Path) -> Vec<serde_json::Value> {
     let bytes = std::fs::read(recording).expect("read recording");
     let mut lines = Vec::new();
     let outcome = sarex_record::read::read_messages(&bytes, |m| {
@@ -63,7 +63,7 @@ fn outputs(recording: &Path) -> Vec<serde_json::Value> {
     lines
 }
 
-fn expected(path: &Path) -> Vec<serde_json::Value> {
+pub(crate) fn expected(path: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines: Vec<serde_json::Value> = text
         .lines()
@@ -78,7 +78,7 @@ fn expected(path: &Path) -> Vec<serde_json::Value> {
 
 /// `sarex play RECORDING --as-fast-as-possible --record OUT` with `extra` arguments; returns
 /// OUT.
-fn replay(recording: &Path, dir: &Scratch, name: &str, extra: &[&str]) -> PathBuf {
+pub(crate) fn replay(recording: &Path, dir: &Scratch, name: &str, extra: &[&str]) -> PathBuf {
     let _cores = crate::common::recording();
     let out = dir.path(&format!("{name}.mcap"));
     let run_dir = dir.path(&format!("{name}-run"));

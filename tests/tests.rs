@@ -15,6 +15,7 @@ mod profile_cli;
 mod record_cli;
 mod replay;
 mod reward_cli;
+mod ros2;
 mod semantics_cli;
 mod solve_cli;
 mod stage_process;

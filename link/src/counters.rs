@@ -29,11 +29,13 @@ pub(crate) struct TopicCounters {
     pub(crate) from_host: Option<String>,
     /// Received: the added latency (ns).
     pub(crate) latency: Option<Histogram<u64>>,
+    /// Received: of that, the part until Zenoh delivered the sample here (ns).
+    pub(crate) delivered: Option<Histogram<u64>>,
 }
 
 impl TopicCounters {
     pub(crate) fn new(direction: Direction, from_host: Option<String>) -> TopicCounters {
-        let latency = match direction {
+        let histogram = || match direction {
             // (1 µs to 100 s, 3 significant digits)
             Direction::In => Histogram::new_with_bounds(1_000, 100_000_000_000, 3).ok(),
             Direction::Out => None,
@@ -47,7 +49,8 @@ impl TopicCounters {
             malformed: 0,
             next_sequence: None,
             from_host,
-            latency,
+            latency: histogram(),
+            delivered: histogram(),
         }
     }
 
@@ -62,16 +65,18 @@ impl TopicCounters {
         self.next_sequence = Some(sequence + 1);
     }
 
-    /// The latency this sample's trip added (ns), into the histogram.
-    pub(crate) fn take_latency(&mut self, ns: u64) {
-        if let Some(h) = self.latency.as_mut() {
-            h.saturating_record(ns.max(1_000));
+    /// The latency this sample's trip added (ns) and the part of it until Zenoh delivered
+    /// it, into the histograms.
+    pub(crate) fn take_latency(&mut self, added_ns: u64, delivered_ns: u64) {
+        for (h, ns) in [(&mut self.latency, added_ns), (&mut self.delivered, delivered_ns)] {
+            if let Some(h) = h.as_mut() {
+                h.saturating_record(ns.max(1_000));
+            }
         }
     }
 
     fn quantiles(&self) -> Option<[u64; 3]> {
-        let h = self.latency.as_ref().filter(|h| !h.is_empty())?;
-        Some([h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.max()])
+        quantiles(self.latency.as_ref())
     }
 
     /// The live status line (`rate`: samples per second since the last line).
@@ -110,8 +115,15 @@ impl TopicCounters {
             lost_before_link: self.lost_before_link,
             malformed: self.malformed,
             added_latency_ns: self.quantiles(),
+            delivered_latency_ns: quantiles(self.delivered.as_ref()),
         }
     }
+}
+
+/// p50, p99 and max of a histogram that holds any values.
+fn quantiles(h: Option<&Histogram<u64>>) -> Option<[u64; 3]> {
+    let h = h.filter(|h| !h.is_empty())?;
+    Some([h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.max()])
 }
 
 /// Host `host` is up (again): the topics it publishes start their link sequence over.

@@ -260,8 +260,10 @@ fn republish(
             if !topic.stats
                 && let Some(hop) = header.trace().last()
             {
-                let _ = item.received_ns;
-                c.take_latency(republished_ns.saturating_sub(hop.publish_ns));
+                c.take_latency(
+                    republished_ns.saturating_sub(hop.publish_ns),
+                    item.received_ns.saturating_sub(hop.publish_ns),
+                );
             }
         }
         Err(e) => {

@@ -795,6 +795,9 @@ impl Validator {
                     .collect::<Option<Vec<_>>>()
                     .map(toml::Value::Array)
             }
+            ParamType::String => self
+                .string(key, place, value)
+                .map(|s| toml::Value::String(s.to_owned())),
             ParamType::Path { must_exist } => {
                 let raw = self.string(key, place, value)?;
                 let resolved = normalize(&self.dir.join(raw));

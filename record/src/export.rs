@@ -73,6 +73,9 @@ pub enum ExportError {
     /// Writing the JSON-lines output failed.
     #[error("writing the JSON lines: {0}")]
     Io(#[from] std::io::Error),
+    /// A message could not be encoded (a ROS 2 export).
+    #[error("encoding a message: {0}")]
+    Encode(String),
 }
 
 /// The sarex payload type of a channel, if it is a sarex channel.

@@ -89,6 +89,9 @@ pub enum Decoding {
     Sarex,
     /// JSON messages.
     Json,
+    /// A ROS 2 type the replay takes from a bag (`cdr` messages of a `ros2msg` schema:
+    /// images, camera info, poses, `/tf`, occupancy grids).
+    Ros2,
     /// Anything else (protobuf, cdr, ros1, flatbuffer, bincode of a foreign type, ...).
     Unsupported,
 }
@@ -165,6 +168,14 @@ pub fn decoding(channel: &Channel) -> Decoding {
     match channel.message_encoding.as_str() {
         "json" => Decoding::Json,
         "bincode" if channel.schema.as_ref().is_some_and(|s| is_sarex_schema(&s.name)) => Decoding::Sarex,
+        "cdr"
+            if channel.schema.as_ref().is_some_and(|s| {
+                s.encoding == sarex_ros2::SCHEMA_ENCODING
+                    && sarex_ros2::msgs::MessageType::named(&s.name).is_some()
+            }) =>
+        {
+            Decoding::Ros2
+        }
         _ => Decoding::Unsupported,
     }
 }
@@ -323,6 +334,10 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> FileInfo {
             let why = match (channel.message_encoding.as_str(), &channel.schema_name) {
                 ("bincode", Some(schema)) => format!("bincode of `{schema}`, which is not a sarex type"),
                 ("bincode", None) => "schemaless bincode".to_string(),
+                ("cdr", Some(schema)) => format!(
+                    "the ROS 2 type `{schema}` (it uses {})",
+                    sarex_ros2::msgs::USED_FROM_BAGS
+                ),
                 (encoding, _) => encoding.to_string(),
             };
             notes.push(format!("`{}`: sarex cannot decode {why}", channel.topic));
@@ -523,6 +538,7 @@ impl fmt::Display for FileInfo {
                     match c.decoding {
                         Decoding::Sarex => "sarex",
                         Decoding::Json => "json",
+                        Decoding::Ros2 => "ros2",
                         Decoding::Unsupported => "no",
                     }
                     .into(),

@@ -15,8 +15,10 @@
 //! - [`export`]: `sarex export`: a recording with its Foxglove channels added, or as JSON lines;
 //! - [`inspect`]: what `sarex info` reports about a file.
 
+pub mod bag;
 pub mod codec;
 pub mod export;
+pub mod export_ros2;
 pub mod foxglove;
 pub mod inspect;
 pub mod player;

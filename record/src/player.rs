@@ -266,6 +266,38 @@ impl Player {
     }
 }
 
+/// What the replay source plays: a SAREx recording ([`Player`]) or a ROS 2 bag
+/// ([`crate::bag::BagPlayer`]), one frame at a time.
+pub trait ReplaySource {
+    /// Log time of the next frame (blocks until it is read); `None` at the end.
+    fn peek_log_time(&mut self) -> Option<u64>;
+    /// Publishes the next frame as frame `frame` of this run.
+    fn publish_frame(&mut self, rt: &mut Runtime, frame: u64) -> Result<Frame, RuntimeError>;
+    /// Completed passes over the file.
+    fn passes(&self) -> u64;
+    /// What went wrong reading the file (damage, skipped channels), one sentence each.
+    fn notes(&self) -> &[String];
+    /// A key and value for the stage's summary, if the source has one.
+    fn summary(&self) -> Option<(&'static str, serde_json::Value)> {
+        None
+    }
+}
+
+impl ReplaySource for Player {
+    fn peek_log_time(&mut self) -> Option<u64> {
+        Player::peek_log_time(self)
+    }
+    fn publish_frame(&mut self, rt: &mut Runtime, frame: u64) -> Result<Frame, RuntimeError> {
+        Player::publish_frame(self, rt, frame)
+    }
+    fn passes(&self) -> u64 {
+        Player::passes(self)
+    }
+    fn notes(&self) -> &[String] {
+        &self.notes
+    }
+}
+
 /// The reader thread: passes over the file, queueing the wanted topics' messages.
 fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbeam_channel::Sender<Item>) {
     let bytes = match std::fs::read(&options.path) {

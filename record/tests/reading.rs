@@ -262,7 +262,13 @@ fn zstd_file_without_summary_is_counted_by_scanning() {
         ("/status", 6, None)
     );
     assert_rate(status.rate_hz, 2.0);
-    assert_eq!(info.notes, ["`/scan`: sarex cannot decode cdr"]);
+    // (a ROS 2 type the replay does not take is named, with what it takes)
+    assert_eq!(info.notes.len(), 1);
+    assert!(
+        info.notes[0].starts_with("`/scan`: sarex cannot decode the ROS 2 type `sensor_msgs/msg/LaserScan` (it uses sensor_msgs/Image"),
+        "{:?}",
+        info.notes
+    );
 
     let (messages, outcome) = all_messages(&testdata("zstd-nosummary.mcap"));
     assert!(outcome.is_intact());

@@ -50,7 +50,10 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
     };
     let tmp = crate::files::temporary_path(output);
     let result = (|| -> anyhow::Result<ExportReport> {
-        if args.jsonl {
+        if args.ros2 {
+            let compression = options.compression.unwrap_or(Compression::Zstd);
+            Ok(sarex_record::export_ros2::export_ros2(bytes, &tmp, compression)?)
+        } else if args.jsonl {
             let file =
                 std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
             let mut out = BufWriter::new(file);
@@ -92,6 +95,13 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
         .with_context(|| format!("cannot move the export into place at {}", output.display()))?;
     if args.jsonl {
         println!("exported {} messages to {}", report.messages, output.display());
+    } else if args.ros2 {
+        println!(
+            "exported {} recorded messages as {} ROS 2 messages to {} (rosbag2 MCAP)",
+            report.messages,
+            report.messages + report.derived,
+            output.display()
+        );
     } else {
         println!(
             "exported {} messages and {} derived Foxglove messages to {}",
@@ -106,6 +116,8 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
             report.undecoded,
             if args.jsonl {
                 "left out of the JSON lines"
+            } else if args.ros2 {
+                "no ROS 2 type: left out of the bag"
             } else {
                 "copied, without Foxglove messages"
             }

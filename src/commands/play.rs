@@ -36,21 +36,55 @@ fn set(stage: &str, key: &str, value: toml::Value) -> ParamOverride {
 }
 
 /// The replay's parameters on the pipeline's source stage.
-fn overrides(source: &str, file: &Path, args: &PlayArgs, topics: &[String]) -> Vec<ParamOverride> {
+fn overrides(
+    source: &str,
+    file: &Path,
+    args: &PlayArgs,
+    topics: &[String],
+    labels: Option<&Path>,
+) -> Vec<ParamOverride> {
     let rate = if args.as_fast_as_possible { 0.0 } else { args.rate };
-    vec![
-        set(source, "source", "replay".into()),
-        set(source, "recording", file.display().to_string().into()),
-        set(source, "replay_rate", rate.into()),
-        set(source, "replay_loop", args.looped.into()),
-        set(
-            source,
-            "replay_topics",
-            toml::Value::Array(topics.iter().map(|t| t.clone().into()).collect()),
-        ),
-        set(source, "start_offset_s", args.start_offset.into()),
-        set(source, "start_paused", args.start_paused.into()),
-    ]
+    let labels = labels.map(|l| set(source, "labels", l.display().to_string().into()));
+    labels
+        .into_iter()
+        .chain([
+            set(source, "source", "replay".into()),
+            set(source, "recording", file.display().to_string().into()),
+            set(source, "replay_rate", rate.into()),
+            set(source, "replay_loop", args.looped.into()),
+            set(
+                source,
+                "replay_topics",
+                toml::Value::Array(topics.iter().map(|t| t.clone().into()).collect()),
+            ),
+            set(source, "start_offset_s", args.start_offset.into()),
+            set(source, "start_paused", args.start_paused.into()),
+        ])
+        .collect()
+}
+
+/// A ROS 2 bag's frames to come, for the progress bar: its depth images (the source
+/// parameter's topic, or its default), each published as three samples, and its maps.
+fn bag_messages(bytes: &[u8], pipeline: &Pipeline, source: &str) -> u64 {
+    let param = |key: &str, default: &str| {
+        pipeline
+            .stage(source)
+            .and_then(|s| s.params.get(key))
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_else(|| default.to_owned())
+    };
+    let depth = param("ros2_depth_topic", "/camera/depth/image_rect_raw");
+    let map = param("ros2_map_topic", "/map");
+    let (mut images, mut maps) = (0, 0);
+    sarex_record::read::read_messages(bytes, |m| {
+        if m.channel.topic == depth {
+            images += 1;
+        } else if m.channel.topic == map {
+            maps += 1;
+        }
+        ControlFlow::Continue(())
+    });
+    images * 3 + maps
 }
 
 /// The source's topics to replay: its outputs, narrowed by `--topics`.
@@ -125,17 +159,36 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         )
     })?;
     let topics = replayed_topics(&pipeline, &source, &args.topics)?;
-    let (total, present, problems) = count_messages(&file, &topics)?;
-    for p in &problems {
-        eprintln!("warning: {}: {p}; playing what is readable", file.display());
-    }
+    let bytes = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
+    let bag = sarex_record::bag::FileChannels::of(&bytes).is_ros2();
+    let labels = match &args.labels {
+        Some(l) => {
+            Some(std::fs::canonicalize(l).with_context(|| format!("--labels: cannot read {}", l.display()))?)
+        }
+        None => None,
+    };
     anyhow::ensure!(
-        total > 0,
-        "{} has no messages on {}; its topics: {}",
-        file.display(),
-        topics.join(", "),
-        present.join(", ")
+        bag || labels.is_none(),
+        "--labels is for a ROS 2 bag; {} is a SAREx recording",
+        file.display()
     );
+    let total = if bag {
+        bag_messages(&bytes, &pipeline, &source)
+    } else {
+        let (total, present, problems) = count_messages(&file, &topics)?;
+        for p in &problems {
+            eprintln!("warning: {}: {p}; playing what is readable", file.display());
+        }
+        anyhow::ensure!(
+            total > 0,
+            "{} has no messages on {}; its topics: {}",
+            file.display(),
+            topics.join(", "),
+            present.join(", ")
+        );
+        total
+    };
+    drop(bytes);
     // Start paused needs a run directory known in advance, for the pause file.
     let own_run_dir = (args.start_paused && args.control.run_dir.is_none())
         .then(|| std::env::temp_dir().join(format!("sarex-play-{}", std::process::id())));
@@ -178,7 +231,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
     let result = super::run::run_loaded(
         &pipeline,
         &run,
-        overrides(&source, &file, args, &topics),
+        overrides(&source, &file, args, &topics, labels.as_deref()),
         progress,
     );
     if let Some(dir) = own_run_dir {

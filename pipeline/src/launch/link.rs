@@ -83,6 +83,10 @@ pub struct BridgedTopic {
     /// Received only: from the publisher's send (the sample's last trace hop) to its
     /// republication here, in this host's clock: p50, p99 and max (ns).
     pub added_latency_ns: Option<[u64; 3]>,
+    /// Received only: of that, the part up to Zenoh's delivery here (the publishing host's
+    /// tap, the encoding and the transport), the rest being the republication: p50, p99 and
+    /// max (ns).
+    pub delivered_latency_ns: Option<[u64; 3]>,
 }
 
 /// Another host gone for a while.

@@ -113,6 +113,8 @@ pub enum ParamType {
     Bool,
     /// An array of strings (e.g. topic names).
     StringArray,
+    /// A string (a topic or a frame name).
+    String,
     /// A file path relative to the pipeline file (stored resolved to an absolute path);
     /// with `must_exist`, the file must exist and be readable when the pipeline is checked.
     Path {
@@ -292,6 +294,8 @@ impl ParamType {
                 Ok(())
             }
             (ParamType::StringArray, _) => Err(format!("expected an array of strings, found {value}")),
+            (ParamType::String, toml::Value::String(_)) => Ok(()),
+            (ParamType::String, _) => Err(format!("expected a string, found {value}")),
             (ParamType::Path { .. }, toml::Value::String(_)) => Ok(()),
             (ParamType::Path { .. }, _) => Err(format!("expected a path, found {value}")),
         }

@@ -100,6 +100,31 @@ pub struct Params {
     pub start_offset_s: f64,
     /// Wait for `sarex play`'s Enter (the pause file) before the first frame.
     pub start_paused: bool,
+    /// A ROS 2 bag: the depth image topic (`sensor_msgs/Image`, `16UC1` mm or `32FC1` m).
+    pub ros2_depth_topic: String,
+    /// A ROS 2 bag: the depth camera's `sensor_msgs/CameraInfo` topic.
+    pub ros2_camera_info_topic: String,
+    /// A ROS 2 bag: the segmentation image topic (`mono8`/`mono16` class ids).
+    pub ros2_segmentation_topic: String,
+    /// A ROS 2 bag: the segmentation's `mono8` confidence topic (used when the bag has it).
+    pub ros2_confidence_topic: String,
+    /// A ROS 2 bag: a `geometry_msgs/PoseStamped` topic for the robot pose; empty: `/tf`.
+    pub ros2_pose_topic: String,
+    /// A ROS 2 bag: the TF topic of the robot pose.
+    pub ros2_tf_topic: String,
+    /// A ROS 2 bag: the fixed frame the robot pose is taken in.
+    pub ros2_map_frame: String,
+    /// A ROS 2 bag: the robot's frame.
+    pub ros2_robot_frame: String,
+    /// A ROS 2 bag: the `nav_msgs/OccupancyGrid` topic.
+    pub ros2_map_topic: String,
+    /// A ROS 2 bag: how far apart the stamps of one frame's images may be (ms).
+    pub ros2_stamp_tolerance_ms: f64,
+    /// A ROS 2 bag: the segmentation's class id → class name table (JSON: an array of names
+    /// by id, or an object of id → name); without it the ids are SAREx's own.
+    pub labels: Option<String>,
+    /// A ROS 2 bag: the camera's height above the floor (m) when `/tf` does not give it.
+    pub camera_height_m: f64,
 }
 
 impl Default for Params {
@@ -125,6 +150,18 @@ impl Default for Params {
             replay_topics: Vec::new(),
             start_offset_s: 0.0,
             start_paused: false,
+            ros2_depth_topic: "/camera/depth/image_rect_raw".into(),
+            ros2_camera_info_topic: "/camera/depth/camera_info".into(),
+            ros2_segmentation_topic: "/segmentation/image".into(),
+            ros2_confidence_topic: "/segmentation/confidence".into(),
+            ros2_pose_topic: String::new(),
+            ros2_tf_topic: "/tf".into(),
+            ros2_map_frame: "map".into(),
+            ros2_robot_frame: "base_link".into(),
+            ros2_map_topic: "/map".into(),
+            ros2_stamp_tolerance_ms: 20.0,
+            labels: None,
+            camera_height_m: CAMERA_HEIGHT_M,
         }
     }
 }

@@ -42,6 +42,22 @@ const FOV_DEG: FloatRange = FloatRange {
     max_open: true,
 };
 
+/// How far apart one frame's image stamps may be: [0, 1000] ms.
+const STAMP_TOLERANCE_MS: FloatRange = FloatRange {
+    min: 0.0,
+    min_open: false,
+    max: 1000.0,
+    max_open: false,
+};
+
+/// The camera's height above the floor: (0, 10] m.
+const CAMERA_HEIGHT_M: FloatRange = FloatRange {
+    min: 0.0,
+    min_open: true,
+    max: 10.0,
+    max_open: false,
+};
+
 /// The kind.
 pub const KIND: KindSpec = KindSpec {
     name: NAME,
@@ -75,6 +91,18 @@ pub const KIND: KindSpec = KindSpec {
         param("replay_topics", ParamType::StringArray),
         param("start_offset_s", float(NON_NEGATIVE)),
         param("start_paused", ParamType::Bool),
+        param("ros2_depth_topic", ParamType::String),
+        param("ros2_camera_info_topic", ParamType::String),
+        param("ros2_segmentation_topic", ParamType::String),
+        param("ros2_confidence_topic", ParamType::String),
+        param("ros2_pose_topic", ParamType::String),
+        param("ros2_tf_topic", ParamType::String),
+        param("ros2_map_frame", ParamType::String),
+        param("ros2_robot_frame", ParamType::String),
+        param("ros2_map_topic", ParamType::String),
+        param("ros2_stamp_tolerance_ms", float(STAMP_TOLERANCE_MS)),
+        param("labels", ParamType::Path { must_exist: true }),
+        param("camera_height_m", float(CAMERA_HEIGHT_M)),
     ],
     required_unless: &[],
     together: None,

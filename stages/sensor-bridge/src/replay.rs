@@ -15,6 +15,11 @@
 //!   back to back.
 //! - `replay_rate = R > 0`: at the recorded log times, R times as fast (1 = real time).
 //!
+//! A ROS 2 bag (a rosbag2 MCAP file: profile `ros2`, CDR messages) is played the same way,
+//! its messages paired into frames by header stamp ([`sarex_record::bag`]; the `ros2_*`
+//! parameters name its topics and frames, `labels` its class names): each message that cannot
+//! be used is skipped, said on stderr and listed in the summary (`bag_faults`).
+//!
 //! `start_offset_s` skips the first seconds of the recording; `replay_loop` starts over at
 //! the end; `start_paused` waits while `<run-dir>/<stage>.paused` exists (the stage creates it;
 //! `sarex play` removes and re-creates it on Enter). The episode ends when an action says
@@ -25,8 +30,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use sarex_ipc_types::{DepthFrame, OccupancyMap, RobotPose, STATUS_DONE, SegmentationFrame, WorldTruth};
+use sarex_record::bag::{BagOptions, BagPlayer, FileChannels};
 use sarex_record::codec::Recordable;
-use sarex_record::player::{Frame, PlayOptions, Player};
+use sarex_record::player::{Frame, PlayOptions, Player, ReplaySource};
+use sarex_ros2::convert::Labels;
+use sarex_ros2::frames::{PoseSource, Topics};
 use sarex_stage_runtime::{Flow, Runtime, RuntimeError, StageConfig};
 
 use crate::bridge::Params;
@@ -65,20 +73,30 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
     let rate = params.replay_rate;
     let mut rt = Runtime::new(config)?;
     let mut action_in = crate::kind::ACTION.open_optional(&mut rt)?;
-    let outputs = [
-        ("depth", DepthFrame::TYPE_NAME),
-        ("segmentation", SegmentationFrame::TYPE_NAME),
-        ("pose", RobotPose::TYPE_NAME),
-        ("map", OccupancyMap::TYPE_NAME),
-        ("truth", WorldTruth::TYPE_NAME),
-    ];
-    let options = PlayOptions {
-        path: path.clone(),
-        start_offset_ns: (params.start_offset_s * 1e9) as u64,
-        looped: params.replay_loop,
+    let bag = std::fs::read(&path)
+        .map(|bytes| FileChannels::of(&bytes).is_ros2())
+        .map_err(|e| RuntimeError::Stage(format!("{}: {e}", path.display())))?;
+    let mut player: Box<dyn ReplaySource> = if bag {
+        let options = bag_options(&rt.config, params, path.clone())?;
+        Box::new(BagPlayer::open(&mut rt, &options)?)
+    } else {
+        let outputs = [
+            ("depth", DepthFrame::TYPE_NAME),
+            ("segmentation", SegmentationFrame::TYPE_NAME),
+            ("pose", RobotPose::TYPE_NAME),
+            ("map", OccupancyMap::TYPE_NAME),
+            ("truth", WorldTruth::TYPE_NAME),
+        ];
+        let options = PlayOptions {
+            path: path.clone(),
+            start_offset_ns: (params.start_offset_s * 1e9) as u64,
+            looped: params.replay_loop,
+        };
+        Box::new(
+            Player::open(&mut rt, &outputs, &params.replay_topics, &options)
+                .map_err(|e| RuntimeError::Stage(e.to_string()))?,
+        )
     };
-    let mut player = Player::open(&mut rt, &outputs, &params.replay_topics, &options)
-        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
     rt.set_summary("outcome", "interrupted".into());
     rt.set_summary("recording", path.display().to_string().into());
 
@@ -99,7 +117,12 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
                 if published > 0 && a.header().frame == published - 1 {
                     acked = true;
                     if a.payload().status == STATUS_DONE {
-                        finish(rt, &player, published, "every target found or declared absent");
+                        finish(
+                            rt,
+                            player.as_ref(),
+                            published,
+                            "every target found or declared absent",
+                        );
                         return Ok(Flow::Stop);
                     }
                 }
@@ -107,7 +130,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
         }
         if let Some(at) = ended {
             if acked || action_in.is_none() || at.elapsed() >= LAST_ACTION_WAIT {
-                finish(rt, &player, published, "end of recording");
+                finish(rt, player.as_ref(), published, "end of recording");
                 return Ok(Flow::Stop);
             }
             return Ok(Flow::Continue);
@@ -127,7 +150,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
             return Ok(Flow::Continue);
         }
         if published >= max_steps {
-            finish(rt, &player, published, "step budget");
+            finish(rt, player.as_ref(), published, "step budget");
             return Ok(Flow::Stop);
         }
         if rate > 0.0 {
@@ -151,7 +174,7 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
                 published += 1;
                 sent_at = Instant::now();
                 acked = action_in.is_none();
-                finish(rt, &player, published, "interrupted");
+                finish(rt, player.as_ref(), published, "interrupted");
             }
             Frame::End => ended = Some(Instant::now()),
         }
@@ -162,12 +185,93 @@ pub fn run(config: StageConfig, params: &Params) -> Result<(), RuntimeError> {
     Ok(())
 }
 
-fn finish(rt: &mut Runtime, player: &Player, frames: u64, outcome: &str) {
+fn finish(rt: &mut Runtime, player: &dyn ReplaySource, frames: u64, outcome: &str) {
     rt.set_summary("outcome", outcome.into());
     rt.set_summary("frames", frames.into());
     rt.set_summary("steps", frames.into());
     rt.set_summary("passes", player.passes().into());
-    if !player.notes.is_empty() {
-        rt.set_summary("recording_notes", serde_json::json!(player.notes));
+    if !player.notes().is_empty() {
+        rt.set_summary("recording_notes", serde_json::json!(player.notes()));
+    }
+    if let Some((key, value)) = player.summary() {
+        rt.set_summary(key, value);
+    }
+}
+
+/// How to play the ROS 2 bag at `path`, from the `ros2_*` parameters and the labels file.
+fn bag_options(config: &StageConfig, params: &Params, path: PathBuf) -> Result<BagOptions, RuntimeError> {
+    let classes = sarex_core::generate::vocabulary::Vocabulary::household().class_names();
+    let labels = match &params.labels {
+        None => Labels::identity(classes.len() as u32),
+        Some(file) => {
+            let file = config.resolve(file);
+            let table = read_labels(&file)?;
+            let (labels, unknown) = Labels::new(&table, &classes)
+                .map_err(|e| RuntimeError::Stage(format!("{}: {e}", file.display())))?;
+            if !unknown.is_empty() {
+                eprintln!(
+                    "replay: {}: classes SAREx does not know, read as background: {}",
+                    file.display(),
+                    unknown.join(", ")
+                );
+            }
+            labels
+        }
+    };
+    let pose = match params.ros2_pose_topic.as_str() {
+        "" => PoseSource::Tf {
+            topic: params.ros2_tf_topic.clone(),
+            parent: params.ros2_map_frame.clone(),
+            child: params.ros2_robot_frame.clone(),
+        },
+        topic => PoseSource::Topic(topic.to_owned()),
+    };
+    Ok(BagOptions {
+        path,
+        topics: Topics {
+            depth: params.ros2_depth_topic.clone(),
+            camera_info: params.ros2_camera_info_topic.clone(),
+            segmentation: params.ros2_segmentation_topic.clone(),
+            confidence: params.ros2_confidence_topic.clone(),
+            pose,
+            map: params.ros2_map_topic.clone(),
+            tolerance_ns: (params.ros2_stamp_tolerance_ms * 1e6) as u64,
+        },
+        labels,
+        camera_height_m: params.camera_height_m,
+        start_offset_ns: (params.start_offset_s * 1e9) as u64,
+        looped: params.replay_loop,
+    })
+}
+
+/// A labels file: a JSON array of class names by id, or an object of id → name.
+pub fn read_labels(file: &std::path::Path) -> Result<Vec<(u32, String)>, RuntimeError> {
+    let fail = |what: String| RuntimeError::Stage(format!("labels {}: {what}", file.display()));
+    let text = std::fs::read_to_string(file).map_err(|e| fail(e.to_string()))?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+    match value {
+        serde_json::Value::Array(names) => names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                n.as_str()
+                    .map(|n| (i as u32, n.to_owned()))
+                    .ok_or_else(|| fail(format!("entry {i} is not a class name")))
+            })
+            .collect(),
+        serde_json::Value::Object(table) => table
+            .iter()
+            .map(|(id, n)| {
+                let id: u32 = id
+                    .parse()
+                    .map_err(|_| fail(format!("`{id}` is not a class id")))?;
+                n.as_str()
+                    .map(|n| (id, n.to_owned()))
+                    .ok_or_else(|| fail(format!("id {id}: not a class name")))
+            })
+            .collect(),
+        _ => Err(fail(
+            "expected an array of names or an object of id → name".into(),
+        )),
     }
 }

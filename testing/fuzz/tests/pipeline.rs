@@ -274,6 +274,7 @@ fn typed_value(ty: kinds::ParamType, pick: usize, r: f64) -> String {
         }
         ParamType::Bool => ["true", "false", "1"][pick % 3].to_owned(),
         ParamType::StringArray => ["[]", "[\"sensor.depth\"]", "[1]"][pick % 3].to_owned(),
+        ParamType::String => ["\"/camera/depth\"", "\"\"", "2"][pick % 3].to_owned(),
         ParamType::Path { .. } => format!("{:?}", PATHS[pick % PATHS.len()]),
     }
 }

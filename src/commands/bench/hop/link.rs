@@ -141,6 +141,10 @@ impl HopFigures {
 struct PeerSaid {
     local: HopFigures,
     bridged: HopFigures,
+    /// The receiving link's own figures (every sample, the warm-up's too), p50 µs: from the
+    /// publisher's send to Zenoh's delivery here, and to the republication here.
+    link_delivered_p50_us: Option<f64>,
+    link_republished_p50_us: Option<f64>,
 }
 
 /// One row of the table.
@@ -153,6 +157,8 @@ struct Row {
     gap_ms: f64,
     local: HopFigures,
     bridged: HopFigures,
+    link_delivered_p50_us: Option<f64>,
+    link_republished_p50_us: Option<f64>,
     lost_on_link: u64,
 }
 
@@ -181,30 +187,33 @@ pub fn run(args: &BenchArgs, sizes: &[usize]) -> anyhow::Result<()> {
         }
     );
     println!(
-        "| size | encoded sample | samples (gap) | local hop p50 / p99 / max | bridged hop p50 / p99 / max | bridged − local p50 | bridged/local p50 / p99 | lost on the link |"
+        "| size | encoded sample | samples (gap) | local hop p50 / p99 / max | bridged hop p50 / p99 / max | bridged/local p50 / p99 | bridged p50: Zenoh delivered / republished / taken | lost on the link |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for &size in sizes {
         let row = measure(size, args.quick, &prefix, &peer_prefix, &dir)?;
         let f = |h: HopFigures| format!("{:.1} / {:.1} / {:.0}", h.p50_us, h.p99_us, h.max_us);
+        let us = |v: Option<f64>| v.map_or_else(|| "?".to_owned(), |v| format!("{v:.1}"));
         println!(
-            "| {} | {} B | {} ({:.1} ms) | {} | {} | {:.1} | {:.2}× / {:.2}× | {} |",
+            "| {} | {} B | {} ({:.1} ms) | {} | {} | {:.2}× / {:.2}× | {} / {} / {:.1} | {} |",
             super::size_name(size),
             row.encoded_bytes,
             row.sent,
             row.gap_ms,
             f(row.local),
             f(row.bridged),
-            row.bridged.p50_us - row.local.p50_us,
             row.bridged.p50_us / row.local.p50_us,
             row.bridged.p99_us / row.local.p99_us,
+            us(row.link_delivered_p50_us),
+            us(row.link_republished_p50_us),
+            row.bridged.p50_us,
             row.lost_on_link
         );
         rows.push(row);
     }
     println!(
-        "\nboth hops of a row are the same samples: the taker reads each from this host's prefix (local) and from its own, where the link republished it (bridged)"
+        "\nboth hops of a row are the same samples: the taker reads each from this host's prefix (local) and from its own, where the link republished it (bridged); the bridged p50 split: from the send to Zenoh's delivery on the taking host (the tap, the encoding, Zenoh), to the link's republication there (its thread's wake-up, the decoding, the validation), to the taker's receive (the receiving link's own histograms, every sample)"
     );
     if args.json {
         println!(
@@ -310,6 +319,8 @@ fn measure(
         gap_ms: gap.as_secs_f64() * 1e3,
         local: said.local,
         bridged: said.bridged,
+        link_delivered_p50_us: said.link_delivered_p50_us,
+        link_republished_p50_us: said.link_republished_p50_us,
         lost_on_link,
     })
 }
@@ -376,14 +387,21 @@ pub fn peer(args: &BenchPeerArgs) -> anyhow::Result<()> {
         h.join().map_err(|_| anyhow::anyhow!("a taker panicked"))?
     };
     let (local, bridged) = (join(local)?, join(bridged)?);
+    let report = link.close();
+    let topic = report
+        .topics
+        .iter()
+        .find(|t| t.topic == format!("{STAGE}.{OUTPUT}"));
+    let p50 = |q: Option<[u64; 3]>| q.map(|[p50, _, _]| p50 as f64 / 1e3);
     println!(
         "{}",
         serde_json::to_string(&PeerSaid {
             local: HopFigures::of(&local),
             bridged: HopFigures::of(&bridged),
+            link_delivered_p50_us: p50(topic.and_then(|t| t.delivered_latency_ns)),
+            link_republished_p50_us: p50(topic.and_then(|t| t.added_latency_ns)),
         })?
     );
-    let _ = link.close();
     Ok(())
 }
 
