@@ -66,6 +66,8 @@ fn bench_hop_selects_rows_and_refuses_an_unknown_size() {
 #[cfg(feature = "zenoh")]
 #[test]
 fn bench_hop_zenoh_measures_the_bridged_hop_beside_the_local_one() {
+    // (alone: a sample not taken within the run fails it, and two hosts' links load both cores)
+    let _cores = spinning();
     let out = sarex_ok([
         "bench",
         "hop",

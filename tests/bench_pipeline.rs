@@ -145,6 +145,8 @@ fn bench_pipeline_by_map_prints_a_row_per_size() {
 #[cfg(feature = "zenoh")]
 #[test]
 fn bench_pipeline_zenoh_compares_one_host_with_two() {
+    // (alone: ten stage processes and two links starve a recorder running beside them)
+    let _cores = crate::common::spinning();
     let out = sarex_ok(["bench", "pipeline", "--zenoh", "--quick", "--json"]);
     for row in ["| 1 | one | ", "| 1 | two (robot + workstation) | "] {
         assert!(out.contains(row), "no `{row}` in:\n{out}");

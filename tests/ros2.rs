@@ -68,6 +68,7 @@ fn a_bag_sarex_did_not_write_replays_to_the_recordings_episode() {
 fn a_bag_with_faults_replays_to_the_end_naming_each_fault() {
     let dir = Scratch::new();
     let bag = repo("recordings/ros2/faults-ros2.mcap");
+    let _cores = crate::common::recording();
     let sidecar: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(repo("recordings/ros2/faults-ros2.json")).unwrap())
             .unwrap();

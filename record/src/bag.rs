@@ -97,6 +97,9 @@ pub struct BagOptions {
     pub looped: bool,
 }
 
+/// How many faults the summary names one by one.
+pub const MAX_LISTED: usize = 1000;
+
 /// What the reader thread hands the stage.
 enum Item {
     Frame(Box<BagFrame>),
@@ -192,7 +195,9 @@ impl BagPlayer {
         for f in &self.faults {
             *by_topic.entry(&f.topic).or_default() += 1;
         }
-        serde_json::json!({ "count": self.faults.len(), "by_topic": by_topic, "faults": self.faults })
+        // (the first MAX_LISTED faults by name; the counts are of all of them)
+        let listed = &self.faults[..self.faults.len().min(MAX_LISTED)];
+        serde_json::json!({ "count": self.faults.len(), "by_topic": by_topic, "faults": listed })
     }
 
     /// Publishes one frame as frame `k`; `Err(fault)` when a part does not convert (nothing of
