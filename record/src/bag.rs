@@ -328,6 +328,16 @@ impl ReplaySource for BagPlayer {
     }
 }
 
+/// What the assembler has for the stage since `reported` of its faults were sent: the new
+/// faults, then the frames `done`.
+fn news(assembler: &Assembler, reported: &mut usize, done: Vec<BagFrame>) -> Vec<Item> {
+    let faults = assembler.faults[*reported..].iter().cloned().map(Item::Fault);
+    *reported = assembler.faults.len();
+    faults
+        .chain(done.into_iter().map(|f| Item::Frame(Box::new(f))))
+        .collect()
+}
+
 /// The reader thread: passes over the bag, pairing its messages into frames.
 fn read_passes(options: &BagOptions, tx: &Sender<Item>) {
     let bytes = match std::fs::read(&options.path) {
@@ -338,8 +348,8 @@ fn read_passes(options: &BagOptions, tx: &Sender<Item>) {
             return;
         }
     };
+    let has_confidence = FileChannels::of(&bytes).has(&options.topics.confidence);
     for _pass in 0.. {
-        let has_confidence = FileChannels::of(&bytes).has(&options.topics.confidence);
         let mut assembler = Assembler::new(options.topics.clone(), has_confidence);
         let mut first_log = None;
         let mut frames = 0u64;
@@ -365,14 +375,7 @@ fn read_passes(options: &BagOptions, tx: &Sender<Item>) {
                 return std::ops::ControlFlow::Continue(());
             }
             let done = assembler.push(&m.channel.topic, m.log_time, m.data);
-            let mut items: Vec<Item> = assembler.faults[reported..]
-                .iter()
-                .cloned()
-                .map(Item::Fault)
-                .collect();
-            reported = assembler.faults.len();
-            items.extend(done.into_iter().map(|f| Item::Frame(Box::new(f))));
-            if !send(items, &mut frames) {
+            if !send(news(&assembler, &mut reported, done), &mut frames) {
                 gone = true;
                 return std::ops::ControlFlow::Break(());
             }
@@ -382,29 +385,10 @@ fn read_passes(options: &BagOptions, tx: &Sender<Item>) {
             return;
         }
         let done = assembler.finish();
-        let mut items: Vec<Item> = assembler.faults[reported..]
-            .iter()
-            .cloned()
-            .map(Item::Fault)
-            .collect();
-        items.extend(done.into_iter().map(|f| Item::Frame(Box::new(f))));
-        if !send(items, &mut frames) {
+        if !send(news(&assembler, &mut reported, done), &mut frames) {
             return;
         }
-        let mut notes = Vec::new();
-        if let Some(damage) = &outcome.damage {
-            notes.push(format!(
-                "{} is damaged at {damage}; replayed the {} messages before it",
-                options.path.display(),
-                outcome.messages
-            ));
-        }
-        notes.extend(
-            outcome
-                .bad_records
-                .iter()
-                .map(|d| format!("{}: {d}", options.path.display())),
-        );
+        let mut notes = crate::player::damage_notes(&options.path, &outcome);
         if frames == 0 {
             notes.push(format!(
                 "{}: no frame (depth `{}` with segmentation `{}`) in this bag",
@@ -422,10 +406,6 @@ fn read_passes(options: &BagOptions, tx: &Sender<Item>) {
 
 impl Drop for BagPlayer {
     fn drop(&mut self) {
-        let (_, rx) = bounded(0);
-        drop(std::mem::replace(&mut self.rx, rx));
-        if let Some(reader) = self.reader.take() {
-            let _ = reader.join();
-        }
+        crate::player::stop_reader(&mut self.rx, &mut self.reader);
     }
 }

@@ -350,19 +350,7 @@ fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbea
             return;
         }
         let mut notes: Vec<String> = mismatched.into_iter().collect();
-        if let Some(damage) = &outcome.damage {
-            notes.push(format!(
-                "{} is damaged at {damage}; replayed the {} messages before it",
-                options.path.display(),
-                outcome.messages
-            ));
-        }
-        notes.extend(
-            outcome
-                .bad_records
-                .iter()
-                .map(|d| format!("{}: {d}", options.path.display())),
-        );
+        notes.extend(damage_notes(&options.path, &outcome));
         notes.extend(outcome.skipped.iter().cloned());
         let again = options.looped && queued > 0;
         if tx.send(Item::End { notes, again }).is_err() || !again {
@@ -371,13 +359,37 @@ fn read_passes(options: &PlayOptions, wanted: &[(String, String)], tx: &crossbea
     }
 }
 
+/// What a pass over `path` lost to damage, one sentence each, for the replay's notes.
+pub(crate) fn damage_notes(path: &std::path::Path, outcome: &crate::read::ReadOutcome) -> Vec<String> {
+    let mut notes = Vec::new();
+    if let Some(damage) = &outcome.damage {
+        notes.push(format!(
+            "{} is damaged at {damage}; replayed the {} messages before it",
+            path.display(),
+            outcome.messages
+        ));
+    }
+    notes.extend(
+        outcome
+            .bad_records
+            .iter()
+            .map(|d| format!("{}: {d}", path.display())),
+    );
+    notes
+}
+
+/// Stops a reader thread: unblocks it (it stops when its queue's receiver is gone), then
+/// joins it.
+pub(crate) fn stop_reader<T>(rx: &mut Receiver<T>, reader: &mut Option<JoinHandle<()>>) {
+    let (_, closed) = bounded(0);
+    drop(std::mem::replace(rx, closed));
+    if let Some(reader) = reader.take() {
+        let _ = reader.join();
+    }
+}
+
 impl Drop for Player {
     fn drop(&mut self) {
-        // Unblock the reader (it stops when its queue's receiver is gone), then join it.
-        let (_, rx) = bounded(0);
-        drop(std::mem::replace(&mut self.rx, rx));
-        if let Some(reader) = self.reader.take() {
-            let _ = reader.join();
-        }
+        stop_reader(&mut self.rx, &mut self.reader);
     }
 }

@@ -70,6 +70,25 @@ pub enum ConvertError {
     Invalid(String),
 }
 
+/// Whether `what` of `width` × `height` is non-empty and within `(max width, max height)`.
+fn fits(
+    what: &'static str,
+    width: u32,
+    height: u32,
+    (max_width, max_height): (usize, usize),
+) -> Result<(), ConvertError> {
+    if width == 0 || height == 0 || width as usize > max_width || height as usize > max_height {
+        return Err(ConvertError::TooLarge {
+            what,
+            width,
+            height,
+            max_width,
+            max_height,
+        });
+    }
+    Ok(())
+}
+
 /// Bytes per pixel of `image`'s encoding if it is one of `accepted` (`(encoding, bytes)`).
 fn checked_layout(image: &Image, accepted: &[(&str, u32)], names: &'static str) -> Result<u32, ConvertError> {
     let Some(&(_, bytes_per_pixel)) = accepted.iter().find(|(e, _)| *e == image.encoding) else {
@@ -78,19 +97,12 @@ fn checked_layout(image: &Image, accepted: &[(&str, u32)], names: &'static str) 
             accepted: names,
         });
     };
-    if image.width as usize > MAX_IMAGE_WIDTH
-        || image.height as usize > MAX_IMAGE_HEIGHT
-        || image.width == 0
-        || image.height == 0
-    {
-        return Err(ConvertError::TooLarge {
-            what: "an image",
-            width: image.width,
-            height: image.height,
-            max_width: MAX_IMAGE_WIDTH,
-            max_height: MAX_IMAGE_HEIGHT,
-        });
-    }
+    fits(
+        "an image",
+        image.width,
+        image.height,
+        (MAX_IMAGE_WIDTH, MAX_IMAGE_HEIGHT),
+    )?;
     let need = u64::from(image.step) * u64::from(image.height);
     if u64::from(image.step) < u64::from(image.width) * u64::from(bytes_per_pixel)
         || (image.data.len() as u64) < need
@@ -294,19 +306,7 @@ pub fn segmentation(
 /// An occupancy grid into `out` (its origin must not be rotated: SAREx maps are axis-aligned).
 pub fn map(grid: &OccupancyGrid, out: &mut OccupancyMap) -> Result<(), ConvertError> {
     let info = &grid.info;
-    if info.width as usize > MAX_MAP_SIDE
-        || info.height as usize > MAX_MAP_SIDE
-        || info.width == 0
-        || info.height == 0
-    {
-        return Err(ConvertError::TooLarge {
-            what: "a map",
-            width: info.width,
-            height: info.height,
-            max_width: MAX_MAP_SIDE,
-            max_height: MAX_MAP_SIDE,
-        });
-    }
+    fits("a map", info.width, info.height, (MAX_MAP_SIDE, MAX_MAP_SIDE))?;
     let cells = info.width as usize * info.height as usize;
     if grid.data.len() != cells {
         return Err(ConvertError::Size {

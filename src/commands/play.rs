@@ -11,11 +11,10 @@ use crate::cli::{PlayArgs, RecordingArgs, RunArgs, RunControl};
 use crate::commands::check::load_or_report;
 
 /// Messages of `topics` (of those on `channel_topics`) in the recording, and its problems.
-fn count_messages(path: &Path, topics: &[String]) -> anyhow::Result<(u64, Vec<String>, Vec<String>)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+fn count_messages(bytes: &[u8], topics: &[String]) -> anyhow::Result<(u64, Vec<String>, Vec<String>)> {
     let mut count = 0;
     let mut seen = std::collections::BTreeSet::new();
-    let outcome = sarex_record::read::read_messages(&bytes, |m| {
+    let outcome = sarex_record::read::read_messages(bytes, |m| {
         seen.insert(m.channel.topic.clone());
         if topics.contains(&m.channel.topic) {
             count += 1;
@@ -175,7 +174,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
     let total = if bag {
         bag_messages(&bytes, &pipeline, &source)
     } else {
-        let (total, present, problems) = count_messages(&file, &topics)?;
+        let (total, present, problems) = count_messages(&bytes, &topics)?;
         for p in &problems {
             eprintln!("warning: {}: {p}; playing what is readable", file.display());
         }
