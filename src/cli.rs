@@ -688,6 +688,13 @@ pub struct RunArgs {
     /// What to record (with --record).
     #[command(flatten)]
     pub recording: RecordingArgs,
+    /// With --record: also write Foxglove-viewable JSON channels (`<topic>/foxglove`, ...)
+    /// into the file next to the bincode ones, as `sarex export` would add them.
+    #[arg(long, requires = "record")]
+    pub record_foxglove: bool,
+    /// The live Foxglove view.
+    #[command(flatten)]
+    pub live: LiveViewArgs,
     /// Profile the run's latency from its start; print the table after the run report.
     #[command(flatten)]
     pub profiling: RunProfileArgs,
@@ -773,21 +780,27 @@ pub struct RecordingArgs {
     /// Write uncompressed chunks (default: zstd).
     #[arg(long)]
     pub no_compression: bool,
-    /// Also write Foxglove-viewable JSON channels (`<topic>/foxglove`, ...) next to the
-    /// bincode ones, as `sarex export` would add them.
-    #[arg(long)]
-    pub foxglove: bool,
 }
 
 impl RecordingArgs {
-    /// What the recorder is asked to record.
-    pub fn choice(&self) -> sarex_attach::RecordingChoice {
+    /// What the recorder is asked to record; `foxglove`: also the derived JSON channels.
+    pub fn choice(&self, foxglove: bool) -> sarex_attach::RecordingChoice {
         sarex_attach::RecordingChoice {
             topics: self.topics.clone(),
             no_compression: self.no_compression,
-            foxglove: self.foxglove,
+            foxglove,
         }
     }
+}
+
+/// `--foxglove [HOST:PORT]` of `sarex run` and `sarex play`: the live Foxglove view.
+#[derive(Debug, Clone, Args)]
+pub struct LiveViewArgs {
+    /// Serve a live Foxglove view of the run on HOST:PORT (default 127.0.0.1:8765; port 0: any
+    /// free one): the Foxglove WebSocket protocol, with the channels `sarex export` derives and
+    /// each stage's stats. In Foxglove: Open connection → Foxglove WebSocket → ws://HOST:PORT.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub foxglove: Option<String>,
 }
 
 /// `sarex play`
@@ -837,6 +850,9 @@ pub struct PlayArgs {
     /// --plot`; the objects come from the recording's world truth, when it has one).
     #[arg(long, value_name = "FILE")]
     pub plot: Option<PathBuf>,
+    /// The live Foxglove view.
+    #[command(flatten)]
+    pub live: LiveViewArgs,
 }
 
 /// `sarex record`
@@ -851,6 +867,10 @@ pub struct RecordArgs {
     /// What to record.
     #[command(flatten)]
     pub recording: RecordingArgs,
+    /// Also write Foxglove-viewable JSON channels (`<topic>/foxglove`, ...) next to the
+    /// bincode ones, as `sarex export` would add them.
+    #[arg(long)]
+    pub foxglove: bool,
 }
 
 /// `sarex stage KIND --config FILE`: what the launcher runs for every built-in stage.

@@ -28,18 +28,18 @@ fn record(dir: &Scratch, name: &str, extra: &[&str]) -> PathBuf {
 
 /// A message as the file has it.
 #[derive(Debug, PartialEq)]
-struct Msg {
-    sequence: u32,
-    log_time: u64,
-    publish_time: u64,
-    data: Vec<u8>,
+pub struct Msg {
+    pub sequence: u32,
+    pub log_time: u64,
+    pub publish_time: u64,
+    pub data: Vec<u8>,
 }
 
 /// Per topic: (schema name, schema encoding, message encoding).
-type Encodings = BTreeMap<String, (String, String, String)>;
+pub type Encodings = BTreeMap<String, (String, String, String)>;
 
 /// Every message per topic, and per topic its encodings.
-fn messages(path: &Path) -> (BTreeMap<String, Vec<Msg>>, Encodings) {
+pub fn messages(path: &Path) -> (BTreeMap<String, Vec<Msg>>, Encodings) {
     let bytes = std::fs::read(path).unwrap();
     let mut by_topic: BTreeMap<String, Vec<Msg>> = BTreeMap::new();
     let mut channels = BTreeMap::new();
@@ -251,7 +251,7 @@ fn jsonl_export_has_a_line_per_message_and_no_times_unless_asked() {
 #[test]
 fn a_foxglove_recording_has_the_derived_channels_and_a_truncated_one_exports_its_readable_part() {
     let dir = Scratch::new();
-    let input = record(&dir, "fox", &["--foxglove", "--no-compression"]);
+    let input = record(&dir, "fox", &["--record-foxglove", "--no-compression"]);
     let (recorded, channels) = messages(&input);
     assert_eq!(channels["valuemap.basis/foxglove"].0, "foxglove.Grid");
     assert_eq!(channels["sensor.depth/foxglove"].1, "jsonschema");

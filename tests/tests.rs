@@ -7,6 +7,7 @@ mod common;
 mod episode_plot;
 mod explore;
 mod export_cli;
+mod foxglove_live;
 mod hosts;
 mod info_cli;
 mod input_errors;

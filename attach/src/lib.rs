@@ -16,8 +16,12 @@
 //!   stages' own drop counts), [`ProfileHook`], and the profiler's configuration for a run;
 //! - [`soak`]: [`SoakHook`], a long run's memory, descriptors, shared memory, losses and
 //!   latency sampled at intervals;
+//! - [`foxglove`] (the `foxglove` feature): [`LiveFoxglove`], a live Foxglove WebSocket view of
+//!   the run's derived channels and the stages' stats, and [`FoxgloveHook`];
 //! - [`Hooks`]: several hooks in order.
 
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
 pub mod profile;
 pub mod record;
 mod services;
@@ -27,6 +31,8 @@ use std::time::Duration;
 
 use sarex_pipeline::{RunHooks, RunManifest};
 
+#[cfg(feature = "foxglove")]
+pub use foxglove::{FoxgloveHook, FoxgloveOptions, FoxgloveReport, LiveFoxglove};
 pub use profile::{LiveProfile, ProfileHook, StageDrops, with_stage_drops};
 pub use record::{RecordHook, RecordingChoice};
 pub use services::ServiceHold;
@@ -59,6 +65,9 @@ pub enum AttachError {
     /// The profiler failed (its taps, or its thread).
     #[error("profiler: {0}")]
     Profiler(String),
+    /// The live Foxglove view failed (its address, its taps, or its threads).
+    #[error("foxglove: {0}")]
+    Foxglove(String),
 }
 
 /// Calls `tick` every 100 ms until SIGINT/SIGTERM (iceoryx2's handler records them) or the end

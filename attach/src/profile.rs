@@ -20,7 +20,7 @@ pub const ACTION_TYPE: &str = sarex_ipc_types::type_names::ACTION_COMMAND;
 /// The sensor-bridge kind, whose realtime clock gives the default deadline.
 const SENSOR_KIND: &str = sarex_sensor_bridge::kind::NAME;
 /// How often a live profile reads the stages' stats topics, at most.
-const STATS_READ: Duration = Duration::from_millis(100);
+pub(crate) const STATS_READ: Duration = Duration::from_millis(100);
 
 /// The frame period (ns) of the first sensor-bridge stage with the realtime clock, with its
 /// rate in Hz; `None` for a lockstep sensor (frames wait for actions: no period to meet).
@@ -146,7 +146,7 @@ impl LiveProfile {
                     };
                     let names: Vec<String> = taps.topics().iter().map(|t| t.name.clone()).collect();
                     let monitor = (!stages.is_empty())
-                        .then(|| stats_monitor(&prefix, &stages))
+                        .then(|| stats_monitor(&prefix, &stages, "profiler"))
                         .flatten()
                         .map(std::cell::RefCell::new);
                     // Stats come twice a second: read them at most every 100 ms, not on every
@@ -236,24 +236,28 @@ impl LiveProfile {
     }
 }
 
-/// A node subscribed to the stages' `stats` topics, or `None` (with a warning) if it cannot
-/// be made: the profile then lacks only the stages' own drop counts.
-fn stats_monitor(prefix: &str, stages: &[String]) -> Option<sarex_pipeline::StatsMonitor> {
+/// A node of the tool `tool` subscribed to the stages' `stats` topics, or `None` (with a
+/// warning) if it cannot be made: the tool then goes without the stages' own figures.
+pub(crate) fn stats_monitor(
+    prefix: &str,
+    stages: &[String],
+    tool: &str,
+) -> Option<sarex_pipeline::StatsMonitor> {
     let made = sarex_pipeline::launch::iceoryx_config(prefix)
         .map_err(|e| e.to_string())
         .and_then(|config| {
-            let node = format!("profiler{}-stats", std::process::id());
+            let node = format!("{tool}{}-stats", std::process::id());
             sarex_pipeline::StatsMonitor::new(&config, &node, stages)
         });
     match made {
         Ok((monitor, warnings)) => {
             for w in warnings {
-                eprintln!("profiler: {w}");
+                eprintln!("{tool}: {w}");
             }
             Some(monitor)
         }
         Err(e) => {
-            eprintln!("profiler: the stages' drop counts are left out: {e}");
+            eprintln!("{tool}: the stages' own stats are left out: {e}");
             None
         }
     }

@@ -13,11 +13,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use sarex_stage_runtime::{RuntimeError, monotonic_ns};
+use sarex_stage_runtime::RuntimeError;
 
 use crate::foxglove::{FoxgloveChannels, FoxgloveError};
 use crate::tap::{TapError, Taps};
-use crate::write::{Compression, Provenance, RecordingWriter, Topic, WriteError, realtime_ns};
+use crate::write::{Compression, Provenance, RecordingWriter, Topic, WriteError, clock_offset_ns};
 
 /// What to record, and where.
 #[derive(Debug, Clone)]
@@ -276,7 +276,7 @@ impl Recorder {
                             return Ok((Vec::new(), Vec::new(), 0));
                         }
                     };
-                    let clock_offset = realtime_ns().saturating_sub(monotonic_ns());
+                    let clock_offset = clock_offset_ns();
                     let mut encode_errors = vec![0u64; topics.len()];
                     let mut max_backlog = 0;
                     let mut writer_gone = false;

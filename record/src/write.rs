@@ -347,3 +347,12 @@ pub fn realtime_ns() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
 }
+
+/// CLOCK_REALTIME − CLOCK_MONOTONIC, taken once per process: what turns a sample's monotonic
+/// stamps into the wall-clock times a recording holds. One offset for every recorder and live
+/// view of a process, so the same sample gets the same time in each (fixed for the process's
+/// life: a clock step by NTP later is not followed).
+pub fn clock_offset_ns() -> u64 {
+    static OFFSET: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *OFFSET.get_or_init(|| realtime_ns().saturating_sub(sarex_stage_runtime::monotonic_ns()))
+}

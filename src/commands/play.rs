@@ -211,8 +211,9 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         recording: RecordingArgs {
             topics: args.record_topics.clone(),
             no_compression: false,
-            foxglove: false,
         },
+        record_foxglove: false,
+        live: args.live.clone(),
         profiling: args.profiling.clone(),
         plot: args.plot.clone(),
         host: None,

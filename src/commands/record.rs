@@ -10,7 +10,12 @@ use crate::cli::RecordArgs;
 /// `sarex record`: until Ctrl-C, or until the run ends.
 pub fn record(args: &RecordArgs) -> anyhow::Result<()> {
     let manifest = sarex_pipeline::find_running(args.pipeline_run.as_deref()).map_err(anyhow::Error::msg)?;
-    let options = chosen_options(&manifest, &args.recording.choice(), &args.output, false)?;
+    let options = chosen_options(
+        &manifest,
+        &args.recording.choice(args.foxglove),
+        &args.output,
+        false,
+    )?;
     let topics = options.topics.len();
     let recorder = Recorder::start(options).context("recorder")?;
     eprintln!(

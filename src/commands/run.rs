@@ -81,7 +81,7 @@ pub fn run_loaded(
             .overrides
             .push(sarex_pipeline::ParamOverride::parse(set).map_err(anyhow::Error::msg)?);
     }
-    let choice = args.recording.choice();
+    let choice = args.recording.choice(args.record_foxglove);
     let mut record = args.record.as_ref().map(|path| RecordHook::new(&choice, path));
     let mut profile = match args.profiling.enabled() {
         true => Some(RunProfile::new(&args.profiling)?),
@@ -95,6 +95,7 @@ pub fn run_loaded(
         let source = args.replaying.as_ref().map(|file| format!("replay of {file}"));
         PlotHook::new(out, shared, source)
     });
+    let mut live = live_view(&args.live)?;
     let mut services = ServiceHold::default();
     // (first: the services exist before the recorder and the profiler subscribe; the plot
     // before the recorder, so that it draws after the recorder has finished its file)
@@ -107,6 +108,10 @@ pub fn run_loaded(
     }
     if let Some(profile) = profile.as_mut() {
         hooks.0.push(&mut profile.hook);
+    }
+    // (last: it taps the topics once their services are held, and stops first)
+    if let Some(hook) = live.as_mut() {
+        hooks.0.push(hook);
     }
     let mut link = host_link(pipeline, args.host.as_deref())?;
     let report = sarex_pipeline::launch::launch_linked(
@@ -126,6 +131,7 @@ pub fn run_loaded(
     if let Ok(Some(recording)) = &recording {
         print!("{recording}");
     }
+    let viewed = live_report(live);
     let profiled = profile.map(|profile| profile.finish(&report)).transpose();
     let plotted = plot.and_then(|hook| hook.result).transpose();
     if let (Ok(Some(())), Some(out)) = (&plotted, &args.plot) {
@@ -137,8 +143,62 @@ pub fn run_loaded(
     }
     profiled?;
     plotted?;
+    viewed?;
     anyhow::ensure!(report.outcome.is_success(), "run ended: {}", report.outcome);
     Ok(())
+}
+
+/// The live Foxglove view's hook, when `--foxglove` asks for one.
+#[cfg(feature = "foxglove")]
+fn live_view(args: &crate::cli::LiveViewArgs) -> anyhow::Result<Option<sarex_attach::FoxgloveHook>> {
+    let Some(address) = &args.foxglove else {
+        return Ok(None);
+    };
+    let options =
+        sarex_attach::FoxgloveOptions::parse(address).map_err(|e| anyhow::anyhow!("--foxglove: {e}"))?;
+    Ok(Some(sarex_attach::FoxgloveHook::new(options)))
+}
+
+/// Prints what the live view sent; its failure, if it failed.
+#[cfg(feature = "foxglove")]
+fn live_report(hook: Option<sarex_attach::FoxgloveHook>) -> anyhow::Result<()> {
+    match hook.and_then(|hook| hook.report) {
+        Some(Ok(report)) => {
+            print!("{report}");
+            Ok(())
+        }
+        Some(Err(e)) => Err(e.into()),
+        None => Ok(()),
+    }
+}
+
+/// Without the `foxglove` feature there is no live view: `--foxglove` says so.
+#[cfg(not(feature = "foxglove"))]
+fn live_view(args: &crate::cli::LiveViewArgs) -> anyhow::Result<Option<NoView>> {
+    anyhow::ensure!(
+        args.foxglove.is_none(),
+        "--foxglove: this sarex is built without the live Foxglove view (the cargo feature `foxglove`)"
+    );
+    Ok(None)
+}
+
+#[cfg(not(feature = "foxglove"))]
+fn live_report(_: Option<NoView>) -> anyhow::Result<()> {
+    Ok(())
+}
+
+/// The hook that a build without the `foxglove` feature never makes.
+#[cfg(not(feature = "foxglove"))]
+enum NoView {}
+
+#[cfg(not(feature = "foxglove"))]
+impl sarex_pipeline::RunHooks for NoView {
+    fn before_stages(&mut self, _: &sarex_pipeline::RunManifest) -> Result<(), String> {
+        match *self {}
+    }
+    fn after_stages(&mut self) {
+        match *self {}
+    }
 }
 
 /// The link to the other hosts when the run is one host's part of a pipeline (`--host`).

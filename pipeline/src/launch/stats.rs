@@ -19,6 +19,7 @@ pub struct StatsMonitor {
     // Field order is drop order: ports before the node.
     ports: Vec<Option<Port>>,
     latest: Vec<Option<(StageStats, Instant)>>,
+    headers: Vec<Option<SampleHeader>>,
     _node: Node<ipc::Service>,
 }
 
@@ -49,6 +50,7 @@ impl StatsMonitor {
             StatsMonitor {
                 ports,
                 latest: vec![None; stages.len()],
+                headers: vec![None; stages.len()],
                 _node: node,
             },
             warnings,
@@ -77,10 +79,12 @@ impl StatsMonitor {
     /// Takes every waiting sample; keeps the newest per stage.
     pub fn poll(&mut self) {
         let now = Instant::now();
-        for (port, latest) in self.ports.iter().zip(self.latest.iter_mut()) {
+        let newest = self.latest.iter_mut().zip(self.headers.iter_mut());
+        for (port, (latest, header)) in self.ports.iter().zip(newest) {
             let Some(port) = port else { continue };
             while let Ok(Some(sample)) = port.subscriber.receive() {
                 *latest = Some((*sample.payload(), now));
+                *header = Some(*sample.user_header());
             }
         }
     }
@@ -88,5 +92,10 @@ impl StatsMonitor {
     /// The newest stats of stage `index` and when they arrived.
     pub fn latest(&self, index: usize) -> Option<&(StageStats, Instant)> {
         self.latest.get(index).and_then(Option::as_ref)
+    }
+
+    /// The header of stage `index`'s newest stats sample (its sequence number, its times).
+    pub fn latest_header(&self, index: usize) -> Option<&SampleHeader> {
+        self.headers.get(index).and_then(Option::as_ref)
     }
 }

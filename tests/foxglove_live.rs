@@ -1,0 +1,228 @@
+//! The live Foxglove view (`--foxglove`), watched by a viewer that is not ours: the Python
+//! `websockets` client of `tests/foxglove/client.py`, speaking the Foxglove WebSocket protocol
+//! to the Foxglove SDK's server. What it receives is checked against `sarex export` of the
+//! same run's recording.
+#![cfg(feature = "foxglove")]
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use crate::common::{Scratch, assert_clean, p, sarex_err, sarex_ok, wait_bounded, wait_bounded_named};
+use crate::export_cli::messages;
+
+/// The topics the viewer subscribes to.
+const WATCHED: [&str; 2] = ["sensor.map/foxglove", "policy.action/foxglove"];
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// The Python that has the client's packages: `SAREX_TEST_PYTHON` (what `.ci/run` sets up),
+/// else `python3`; without `websockets` the test fails saying how to install it.
+fn python() -> String {
+    let python = std::env::var("SAREX_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has = Command::new(&python)
+        .args(["-c", "import websockets"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        has,
+        "{python} lacks the test client's `websockets`: run .ci/run, or `python3 -m venv V && V/bin/pip install -r tests/foxglove/requirements.txt` and set SAREX_TEST_PYTHON=V/bin/python"
+    );
+    python
+}
+
+/// Lines of `stream`, sent one by one from a thread of their own.
+fn lines(stream: impl std::io::Read + Send + 'static) -> Receiver<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stream).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                return;
+            }
+        }
+    });
+    rx
+}
+
+/// The first line of `rx` that `wanted` accepts, within `timeout`; every line read goes to `seen`.
+fn wait_for<T>(
+    rx: &Receiver<String>,
+    seen: &mut Vec<String>,
+    timeout: Duration,
+    wanted: impl Fn(&str) -> Option<T>,
+) -> T {
+    let end = Instant::now() + timeout;
+    loop {
+        let left = end.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) => {
+                let found = wanted(&line);
+                seen.push(line);
+                if let Some(found) = found {
+                    return found;
+                }
+            }
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                panic!("not seen within {timeout:?}; the lines:\n{}", seen.join("\n"))
+            }
+        }
+    }
+}
+
+#[test]
+fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
+    let python = python();
+    let _cores = crate::common::recording();
+    let dir = Scratch::new();
+    let (run_dir, live) = (dir.path("run"), dir.path("live.mcap"));
+    let mut sarex = Command::new(env!("CARGO_BIN_EXE_sarex"))
+        .arg("play")
+        .arg(repo("recordings/default.mcap"))
+        .arg("--pipeline")
+        .arg(repo("pipelines/replay.toml"))
+        .args(["--start-paused", "--headless", "--run-dir", p(&run_dir)])
+        .args(["--record", p(&live), "--foxglove=127.0.0.1:0"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = sarex.id();
+    let stderr = lines(sarex.stderr.take().unwrap());
+    let mut said = Vec::new();
+    let url = wait_for(&stderr, &mut said, Duration::from_secs(60), |line| {
+        let rest = line.strip_prefix("[sarex] foxglove: ")?;
+        rest.starts_with("ws://")
+            .then(|| rest.split_whitespace().next().unwrap().to_owned())
+    });
+
+    let mut viewer = Command::new(python)
+        .arg(repo("tests/foxglove/client.py"))
+        .arg(&url)
+        .args(WATCHED.iter().flat_map(|t| ["--topic", t]))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let received = lines(viewer.stdout.take().unwrap());
+    for topic in WATCHED {
+        let subscribed = format!("subscribed to {topic}");
+        wait_for(&stderr, &mut said, Duration::from_secs(30), |line| {
+            line.ends_with(&subscribed).then_some(())
+        });
+    }
+    // Both subscriptions hold: play (what Enter does at a paused start).
+    std::fs::remove_file(run_dir.join("sensor.paused")).unwrap();
+    let stdin = sarex.stdin.take();
+    let out = wait_bounded(sarex, Duration::from_secs(240));
+    drop(stdin);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", said.join("\n"));
+    assert_clean(&run_dir, pid);
+    let viewed = wait_bounded_named(viewer, Duration::from_secs(30), "the viewer");
+    assert!(
+        viewed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&viewed.stderr)
+    );
+    assert!(stdout.contains("foxglove view ws://127.0.0.1:"), "{stdout}");
+
+    let records: Vec<serde_json::Value> = received
+        .iter()
+        .map(|l| serde_json::from_str(&l).unwrap())
+        .collect();
+    let of = |op: &'static str| records.iter().filter(move |r| r["op"] == op);
+    let first = |op: &'static str| of(op).next().unwrap_or_else(|| panic!("no {op} in {records:?}"));
+    assert_eq!(first("connected")["subprotocol"], "foxglove.sdk.v1");
+    let info = first("serverInfo");
+    assert_eq!(info["name"], "sarex replay");
+    assert!(
+        info["metadata"]["fg-library"]
+            .as_str()
+            .unwrap()
+            .starts_with("foxglove-sdk-rust/")
+    );
+
+    // The channels advertised are the export's derived channels, with the same schemas, plus
+    // the stages' stats; and what arrived on the two watched is what the export derives, byte
+    // for byte at the same times.
+    let exported = dir.path("exported.mcap");
+    sarex_ok(["export", p(&live), "-o", p(&exported)]);
+    let (file, encodings) = messages(&exported);
+    let advertised: BTreeMap<String, serde_json::Value> = first("advertised")["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c["topic"].as_str().unwrap().to_owned(), c.clone()))
+        .collect();
+    let derived: Vec<&String> = encodings.keys().filter(|t| t.contains('/')).collect();
+    let stats: Vec<String> = crate::common::STAGES
+        .iter()
+        .map(|s| format!("{s}.stats/foxglove"))
+        .collect();
+    let mut expected: Vec<&String> = derived.iter().copied().chain(&stats).collect();
+    expected.sort();
+    assert_eq!(advertised.keys().collect::<Vec<_>>(), expected);
+    for topic in derived {
+        let channel = &advertised[topic];
+        let (schema_name, schema_encoding, encoding) = &encodings[topic];
+        assert_eq!(channel["encoding"], encoding.as_str(), "{topic}");
+        assert_eq!(channel["schemaEncoding"], schema_encoding.as_str(), "{topic}");
+        assert_eq!(channel["schemaName"], schema_name.as_str(), "{topic}");
+        let source = topic.split('/').next().unwrap();
+        assert_eq!(channel["metadata"]["sarex.derived_from"], source, "{topic}");
+    }
+    for topic in WATCHED {
+        let live: Vec<(u64, &str)> = of("message")
+            .filter(|m| m["topic"] == topic)
+            .map(|m| (m["log_time"].as_u64().unwrap(), m["payload"].as_str().unwrap()))
+            .collect();
+        let recorded: Vec<(u64, &str)> = file[topic]
+            .iter()
+            .map(|m| (m.publish_time, std::str::from_utf8(&m.data).unwrap()))
+            .collect();
+        assert!(!recorded.is_empty(), "{topic}: nothing exported");
+        assert_eq!(live.len(), recorded.len(), "{topic}: every message arrived");
+        for (i, (seen, exported)) in live.iter().zip(&recorded).enumerate() {
+            assert_eq!(seen, exported, "{topic} message {i}");
+        }
+    }
+}
+
+#[test]
+fn an_address_in_use_or_malformed_fails_before_any_stage_starts() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    let file = repo("pipelines/default.toml");
+    let e = sarex_err([
+        "run",
+        p(&file),
+        "--headless",
+        "--run-dir",
+        p(&run_dir),
+        &format!("--foxglove=127.0.0.1:{port}"),
+    ]);
+    assert!(
+        e.contains(&format!("foxglove: cannot listen on 127.0.0.1:{port}")),
+        "{e}"
+    );
+    for stage in crate::common::STAGES {
+        assert!(
+            !run_dir.join(format!("{stage}.pid")).exists(),
+            "{stage} was started:\n{e}"
+        );
+    }
+    // A bare --foxglove before the file would take the file as its address: said so.
+    let e = sarex_err(["run", "--foxglove", p(&file)]);
+    assert!(
+        e.contains("is not HOST:PORT") && e.contains("--foxglove=HOST:PORT"),
+        "{e}"
+    );
+}
