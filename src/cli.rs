@@ -583,6 +583,10 @@ pub struct BenchArgs {
     /// split over two hosts (`pipelines/realtime-two-hosts.toml`) against one host.
     #[arg(long)]
     pub zenoh: bool,
+    /// `pipeline`: instead, the 30 Hz run with a live Foxglove viewer subscribed to every
+    /// channel (`--foxglove`'s view) against the run without one, alternating.
+    #[arg(long, conflicts_with = "zenoh")]
+    pub foxglove: bool,
     /// `pipeline`: the 30 Hz run once per map side in cells (e.g. 128,256,512) instead of the
     /// rate search: end-to-end p50/p99/max per size.
     #[arg(long, value_delimiter = ',')]

@@ -176,3 +176,41 @@ fn bench_pipeline_zenoh_compares_one_host_with_two() {
         assert_eq!(t["lost_on_link"], 0, "{t}");
     }
 }
+
+/// `sarex bench pipeline --foxglove --quick`: the unwatched and the watched run each give a
+/// row; the watched run's viewer, subscribed to every channel, received the map, the actions
+/// and the depth images; neither run left shared memory behind.
+#[cfg(feature = "foxglove")]
+#[test]
+fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
+    // (alone: the view converts every frame to JSON, which starves a recorder beside it)
+    let _cores = crate::common::spinning();
+    let out = sarex_ok(["bench", "pipeline", "--foxglove", "--quick", "--json"]);
+    for row in ["| 1 | none | ", "| 1 | one | ", "p99 with a viewer / without: **"] {
+        assert!(out.contains(row), "no `{row}` in:\n{out}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(out.lines().last().expect("a JSON line")).expect("the last line is JSON");
+    let rows = json["pipeline_foxglove"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2, "{json}");
+    for row in rows {
+        let prefix = row["trial"]["prefix"].as_str().expect("the run's prefix");
+        let left = sarex_stage_runtime::prefixed_entries(prefix);
+        assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
+    }
+    assert_eq!(rows[0]["viewer_messages"], serde_json::Value::Null);
+    let seen = &rows[1]["viewer_topics"];
+    for topic in [
+        "sensor.map/foxglove",
+        "policy.action/foxglove",
+        "sensor.depth/foxglove",
+    ] {
+        assert!(seen[topic][0].as_u64().is_some_and(|n| n > 0), "{topic}: {seen}");
+    }
+    let actions = rows[1]["trial"]["end_to_end"]["count"].as_u64().expect("actions");
+    assert!(
+        seen["policy.action/foxglove"][0].as_u64() <= Some(actions),
+        "{seen}"
+    );
+    assert!(json["p99_ratio"].as_f64().is_some_and(|r| r > 0.0), "{json}");
+}

@@ -63,6 +63,8 @@ pub struct FoxgloveOptions {
     /// The niceness of the view's threads: above the stages' 0, so that on a loaded machine
     /// the stages win.
     pub nice: i32,
+    /// Say on stderr where it serves and each subscription a viewer makes.
+    pub announce: bool,
 }
 
 impl FoxgloveOptions {
@@ -73,6 +75,7 @@ impl FoxgloveOptions {
             port,
             backlog: 64,
             nice: 10,
+            announce: true,
         }
     }
 
@@ -170,11 +173,12 @@ impl std::fmt::Display for FoxgloveReport {
     }
 }
 
-/// Counts the viewers and their subscriptions, and says when one subscribes.
+/// Counts the viewers and their subscriptions, and says (`announce`) when one subscribes.
 #[derive(Default)]
 struct Viewers {
     seen: AtomicUsize,
     subscriptions: AtomicUsize,
+    announce: bool,
 }
 
 impl ServerListener for Viewers {
@@ -184,6 +188,9 @@ impl ServerListener for Viewers {
 
     fn on_subscribe(&self, client: Client, channel: ChannelView) {
         self.subscriptions.fetch_add(1, Ordering::SeqCst);
+        if !self.announce {
+            return;
+        }
         eprintln!(
             "[sarex] foxglove: viewer {} subscribed to {}",
             client.id(),
@@ -370,7 +377,10 @@ impl LiveFoxglove {
             .map_err(|e| AttachError::Foxglove(format!("cannot start its runtime: {e}")))?;
         let context = Context::new();
         let channels = Arc::new(Channels::create(&context, run)?);
-        let viewers = Arc::new(Viewers::default());
+        let viewers = Arc::new(Viewers {
+            announce: options.announce,
+            ..Viewers::default()
+        });
         let server = context
             .websocket_server()
             .name(format!("sarex {}", run.pipeline))
@@ -707,6 +717,10 @@ impl FoxgloveHook {
 impl RunHooks for FoxgloveHook {
     fn before_stages(&mut self, run: &RunManifest) -> Result<(), String> {
         let live = LiveFoxglove::start(run, &self.options).map_err(|e| e.to_string())?;
+        if !self.options.announce {
+            self.live = Some(live);
+            return Ok(());
+        }
         eprintln!(
             "[sarex] foxglove: {} (in Foxglove: Open connection → Foxglove WebSocket; or {})",
             live.url(),

@@ -10,6 +10,8 @@ use sarex_core::mdp::{Action, GridMdp, Threads, ValueIteration};
 
 use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
 pub mod hop;
 pub mod pipeline;
 pub mod soak;
@@ -40,7 +42,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         irl(args.repeats)?;
     }
     if all || args.target == BenchTarget::Pipeline {
-        pipeline::run(args.quick, args.json, &args.map, args.zenoh)?;
+        pipeline::run(args.quick, args.json, &args.map, args.zenoh, args.foxglove)?;
     }
     if all || args.target == BenchTarget::Hop {
         hop::run(args)?;

@@ -468,9 +468,10 @@ fn print_stages(run: &RunReport) {
 /// `sarex bench pipeline [--quick] [--json] [--map 128,256,512]`: the 30 Hz run of
 /// `pipelines/realtime.toml` (900 frames; `--quick`: [`QUICK_STEPS`], and only two search
 /// trials), then the rate search ([`TRIAL_STEPS`] per trial), then both side by side; with
-/// `--map`, instead, the 30 Hz run once per map side ([`map_sweep`]). `--json` adds one JSON
-/// line.
-pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool) -> anyhow::Result<()> {
+/// `--map`, instead, the 30 Hz run once per map side ([`map_sweep`]); with `--zenoh` or
+/// `--foxglove`, instead, the 30 Hz run split over two hosts or watched live, each against the
+/// plain run. `--json` adds one JSON line.
+pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool, foxglove: bool) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let file = root.join("pipelines/realtime.toml");
     let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
@@ -486,6 +487,7 @@ pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool) -> anyhow::Result
     std::fs::create_dir_all(&dir)?;
     let result = match maps {
         _ if zenoh => split(&pipeline, file_rate_hz, quick, json, &dir),
+        _ if foxglove => watched(&pipeline, file_rate_hz, quick, json, &dir),
         [] => measure(&pipeline, file_rate_hz, quick, json, &dir),
         _ => map_sweep(&pipeline, file_rate_hz, maps, quick, json, &dir),
     };
@@ -501,6 +503,17 @@ fn split(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path)
     {
         let _ = (pipeline, rate_hz, quick, json, dir);
         anyhow::bail!("--zenoh: this sarex was built without the `zenoh` feature")
+    }
+}
+
+/// `--foxglove`: the 30 Hz run with a live Foxglove viewer against the run without one.
+fn watched(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
+    #[cfg(feature = "foxglove")]
+    return super::foxglove::compare(pipeline, rate_hz, quick, json, dir);
+    #[cfg(not(feature = "foxglove"))]
+    {
+        let _ = (pipeline, rate_hz, quick, json, dir);
+        anyhow::bail!("--foxglove: this sarex was built without the `foxglove` feature")
     }
 }
 
