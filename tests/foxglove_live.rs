@@ -101,7 +101,7 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
             .then(|| rest.split_whitespace().next().unwrap().to_owned())
     });
 
-    let mut viewer = Command::new(python)
+    let mut viewer = Command::new(&python)
         .arg(repo("tests/foxglove/client.py"))
         .arg(&url)
         .args(WATCHED.iter().flat_map(|t| ["--topic", t]))
@@ -117,25 +117,50 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
         });
     }
     // Both subscriptions hold: play (what Enter does at a paused start).
-    std::fs::remove_file(run_dir.join("sensor.paused")).unwrap();
+    let pause = run_dir.join("sensor.paused");
+    std::fs::remove_file(&pause).unwrap();
+    // Once the map has arrived, pause again, and let a second viewer subscribe to it: the map
+    // is latched, so that viewer is sent it although it was published before it connected.
+    let mut viewed = Vec::new();
+    wait_for(&received, &mut viewed, Duration::from_secs(60), |line| {
+        let message = serde_json::from_str::<serde_json::Value>(line).ok()?;
+        (message["op"] == "message" && message["topic"] == WATCHED[0]).then_some(())
+    });
+    std::fs::write(&pause, b"").unwrap();
+    let mut late = Command::new(&python)
+        .arg(repo("tests/foxglove/client.py"))
+        .arg(&url)
+        .args(["--topic", WATCHED[0]])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let late_received = lines(late.stdout.take().unwrap());
+    let mut late_viewed = Vec::new();
+    wait_for(
+        &late_received,
+        &mut late_viewed,
+        Duration::from_secs(30),
+        |line| line.contains(r#""op": "message""#).then_some(()),
+    );
+    std::fs::remove_file(&pause).unwrap();
     let stdin = sarex.stdin.take();
     let out = wait_bounded(sarex, Duration::from_secs(240));
     drop(stdin);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", said.join("\n"));
     assert_clean(&run_dir, pid);
-    let viewed = wait_bounded_named(viewer, Duration::from_secs(30), "the viewer");
-    assert!(
-        viewed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&viewed.stderr)
-    );
+    for (child, what) in [(viewer, "the viewer"), (late, "the late viewer")] {
+        let out = wait_bounded_named(child, Duration::from_secs(30), what);
+        assert!(
+            out.status.success(),
+            "{what}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     assert!(stdout.contains("foxglove view ws://127.0.0.1:"), "{stdout}");
-
-    let records: Vec<serde_json::Value> = received
-        .iter()
-        .map(|l| serde_json::from_str(&l).unwrap())
-        .collect();
+    let records = parsed(viewed, received);
+    let late_records = parsed(late_viewed, late_received);
     let of = |op: &'static str| records.iter().filter(move |r| r["op"] == op);
     let first = |op: &'static str| of(op).next().unwrap_or_else(|| panic!("no {op} in {records:?}"));
     assert_eq!(first("connected")["subprotocol"], "foxglove.sdk.v1");
@@ -178,13 +203,10 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
         assert_eq!(channel["metadata"]["sarex.derived_from"], source, "{topic}");
     }
     for topic in WATCHED {
-        let live: Vec<(u64, &str)> = of("message")
-            .filter(|m| m["topic"] == topic)
-            .map(|m| (m["log_time"].as_u64().unwrap(), m["payload"].as_str().unwrap()))
-            .collect();
-        let recorded: Vec<(u64, &str)> = file[topic]
+        let live = messages_on(&records, topic);
+        let recorded: Vec<(u64, String)> = file[topic]
             .iter()
-            .map(|m| (m.publish_time, std::str::from_utf8(&m.data).unwrap()))
+            .map(|m| (m.publish_time, String::from_utf8(m.data.clone()).unwrap()))
             .collect();
         assert!(!recorded.is_empty(), "{topic}: nothing exported");
         assert_eq!(live.len(), recorded.len(), "{topic}: every message arrived");
@@ -192,6 +214,36 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
             assert_eq!(seen, exported, "{topic} message {i}");
         }
     }
+    // The late viewer: the map latched when it subscribed, then any later ones.
+    let late = messages_on(&late_records, WATCHED[0]);
+    let maps = &file[WATCHED[0]];
+    assert!(
+        !late.is_empty() && late.len() <= maps.len(),
+        "the late viewer's maps: {late:?}"
+    );
+    for ((seen_at, seen), m) in late.iter().zip(&maps[maps.len() - late.len()..]) {
+        assert_eq!((*seen_at, seen.as_bytes()), (m.publish_time, &m.data[..]));
+    }
+}
+
+/// The viewer's JSON lines: those already read, then the rest until it exited.
+fn parsed(read: Vec<String>, rest: Receiver<String>) -> Vec<serde_json::Value> {
+    let all = read.into_iter().chain(rest.iter());
+    all.map(|l| serde_json::from_str(&l).unwrap()).collect()
+}
+
+/// The (log time, payload) of each message a viewer received on `topic`.
+fn messages_on(records: &[serde_json::Value], topic: &str) -> Vec<(u64, String)> {
+    let on = records
+        .iter()
+        .filter(|r| r["op"] == "message" && r["topic"] == topic);
+    on.map(|m| {
+        (
+            m["log_time"].as_u64().unwrap(),
+            m["payload"].as_str().unwrap().to_owned(),
+        )
+    })
+    .collect()
 }
 
 #[test]

@@ -14,6 +14,10 @@
 //! - the server's runtime (one worker) sends them, each viewer through a bounded queue that
 //!   drops its oldest message when full.
 //!
+//! The map and the world truth are latched, as ROS latches a map: their newest message is kept
+//! and sent to a viewer when it subscribes, so a viewer that connects mid-run sees the map
+//! published at the start.
+//!
 //! A message's log time, and the `timestamp` inside it, is the sample's publish time on the
 //! wall clock: what a recording of the same run stores as its publish time, so a live message
 //! is byte for byte the one `sarex export` derives from the recording.
@@ -24,7 +28,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use foxglove::websocket::{ChannelView, Client, ServerListener};
-use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle};
+use foxglove::{ChannelId, Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle};
 use sarex_ipc_types::{SampleHeader, StageStats};
 use sarex_pipeline::{RunHooks, RunManifest};
 use sarex_record::codec::{self, Decoded};
@@ -173,13 +177,19 @@ impl std::fmt::Display for FoxgloveReport {
     }
 }
 
-/// Counts the viewers and their subscriptions, and says (`announce`) when one subscribes.
+/// Counts the viewers and their subscriptions, says (`announce`) when one subscribes, and
+/// sends a new subscriber of a latched channel its newest message.
 #[derive(Default)]
 struct Viewers {
     seen: AtomicUsize,
     subscriptions: AtomicUsize,
     announce: bool,
+    latched: Latched,
 }
+
+/// The newest message (JSON, log time) of each latched channel, by channel id; held while
+/// logging it, so that a subscriber never gets an older one after a newer.
+type Latched = Mutex<std::collections::HashMap<ChannelId, (Arc<RawChannel>, Vec<u8>, u64)>>;
 
 impl ServerListener for Viewers {
     fn on_client_connect(&self) {
@@ -188,14 +198,20 @@ impl ServerListener for Viewers {
 
     fn on_subscribe(&self, client: Client, channel: ChannelView) {
         self.subscriptions.fetch_add(1, Ordering::SeqCst);
-        if !self.announce {
-            return;
+        {
+            let latched = self.latched.lock().unwrap_or_else(PoisonError::into_inner);
+            if let Some((raw, bytes, log_time_ns)) = latched.get(&channel.id()) {
+                let meta = PartialMetadata::with_log_time(*log_time_ns);
+                raw.log_with_meta_to_sink(bytes, meta, client.sink_id());
+            }
         }
-        eprintln!(
-            "[sarex] foxglove: viewer {} subscribed to {}",
-            client.id(),
-            channel.topic()
-        );
+        if self.announce {
+            eprintln!(
+                "[sarex] foxglove: viewer {} subscribed to {}",
+                client.id(),
+                channel.topic()
+            );
+        }
     }
 
     fn on_unsubscribe(&self, _client: Client, _channel: ChannelView) {
@@ -248,6 +264,8 @@ struct Channels {
     /// Per stage, its stats channel.
     stats: Vec<Arc<RawChannel>>,
     topics: Vec<Topic>,
+    /// Per topic, whether its channels are latched (the map, the world truth).
+    latched: Vec<bool>,
 }
 
 impl Channels {
@@ -275,10 +293,12 @@ impl Channels {
                 channel(ctx, &derived[0], &t)
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let latched = topics.iter().map(|t| is_latched(&t.type_name)).collect();
         Ok(Channels {
             per_topic,
             stats,
             topics,
+            latched,
         })
     }
 
@@ -286,33 +306,18 @@ impl Channels {
         self.per_topic.iter().flatten().chain(&self.stats)
     }
 
-    /// Per topic, the channels whose watching makes the topic's samples wanted: its own, and
-    /// for an occupancy map also every grid's (basis and value grids are placed by the latest
-    /// map, so the converter must see the maps).
-    fn watchers(&self) -> Vec<Vec<Arc<RawChannel>>> {
-        let grids: Vec<Arc<RawChannel>> = self
-            .topics
-            .iter()
-            .zip(&self.per_topic)
-            .filter(|(t, _)| is_grid(&t.type_name))
-            .flat_map(|(_, chs)| chs.iter().cloned())
-            .collect();
-        self.topics
-            .iter()
-            .zip(&self.per_topic)
-            .map(
-                |(t, own)| match t.type_name == sarex_ipc_types::type_names::OCCUPANCY_MAP {
-                    true => grids.clone(),
-                    false => own.clone(),
-                },
-            )
-            .collect()
+    /// Whether the samples of `topic` are wanted: a viewer watches one of its channels, or it
+    /// is latched (which also keeps the converter's map geometry, by which basis and value
+    /// grids are placed, up to date).
+    fn wanted(&self, topic: usize) -> bool {
+        self.latched[topic] || self.per_topic[topic].iter().any(|c| c.has_sinks())
     }
 }
 
-fn is_grid(type_name: &str) -> bool {
-    use sarex_ipc_types::type_names::{BASIS_MAPS, OCCUPANCY_MAP, VALUE_GRID};
-    [OCCUPANCY_MAP, BASIS_MAPS, VALUE_GRID].contains(&type_name)
+/// The payload types sent once or seldom, whose newest message a new viewer is sent.
+fn is_latched(type_name: &str) -> bool {
+    use sarex_ipc_types::type_names::{OCCUPANCY_MAP, WORLD_TRUTH};
+    [OCCUPANCY_MAP, WORLD_TRUTH].contains(&type_name)
 }
 
 /// The channel `derived` of `source`: JSON with its JSON schema, and metadata naming the topic
@@ -405,12 +410,12 @@ impl LiveFoxglove {
         }
         let tap = spawn_tap(run, nice, &stop, &channels, &handoff)?;
         let convert = {
-            let (channels, handoff) = (channels.clone(), handoff.clone());
+            let (channels, handoff, viewers) = (channels.clone(), handoff.clone(), viewers.clone());
             std::thread::Builder::new()
                 .name("foxglove-convert".into())
                 .spawn(move || {
                     lower_this_thread(nice);
-                    convert_until_done(&channels, &handoff)
+                    convert_until_done(&channels, &handoff, &viewers.latched)
                 })
                 .map_err(|e| AttachError::Foxglove(format!("cannot start its converter: {e}")))?
         };
@@ -563,7 +568,6 @@ fn spawn_tap(
                     handoff.filled.notify_one();
                 }
             };
-            let watchers = channels.watchers();
             let offset = clock_offset_ns();
             let mut counts = TapCounts {
                 superseded: vec![0; channels.topics.len()],
@@ -577,7 +581,7 @@ fn spawn_tap(
                     stop.load(Ordering::SeqCst)
                 },
                 &mut |s| {
-                    if !watchers[s.topic].iter().any(|c| c.has_sinks()) {
+                    if !channels.wanted(s.topic) {
                         return;
                     }
                     let mut bytes = Vec::new();
@@ -621,7 +625,7 @@ fn spawn_tap(
 
 /// The converter thread: converts and logs what the slots hold until the tap has ended and
 /// they are empty; gives (messages, bytes) logged per channel, in [`Channels::all`] order.
-fn convert_until_done(channels: &Channels, handoff: &Handoff) -> Vec<(u64, u64)> {
+fn convert_until_done(channels: &Channels, handoff: &Handoff, latched: &Latched) -> Vec<(u64, u64)> {
     let mut converter = Converter::new();
     let mut sent: Vec<Vec<(u64, u64)>> = channels
         .per_topic
@@ -657,7 +661,10 @@ fn convert_until_done(channels: &Channels, handoff: &Handoff) -> Vec<(u64, u64)>
                 .zip(&messages)
                 .zip(&mut sent[topic])
             {
-                log(channel, message, pending.publish_ns, count);
+                match channels.latched[topic] {
+                    true => log_latched(channel, message, pending.publish_ns, count, latched),
+                    false => log(channel, message, pending.publish_ns, count),
+                }
             }
         }
         for (index, stats) in stats.into_iter().enumerate() {
@@ -687,6 +694,24 @@ fn log(channel: &RawChannel, message: &serde_json::Value, log_time_ns: u64, coun
     channel.log_with_meta(&bytes, PartialMetadata::with_log_time(log_time_ns));
     count.0 += 1;
     count.1 += bytes.len() as u64;
+}
+
+/// [`log`] for a latched channel: the message is also kept, for viewers that subscribe later.
+fn log_latched(
+    channel: &Arc<RawChannel>,
+    message: &serde_json::Value,
+    log_time_ns: u64,
+    count: &mut (u64, u64),
+    latched: &Latched,
+) {
+    let bytes = serde_json::to_vec(message).unwrap_or_default();
+    let mut latched = latched.lock().unwrap_or_else(PoisonError::into_inner);
+    if channel.has_sinks() {
+        channel.log_with_meta(&bytes, PartialMetadata::with_log_time(log_time_ns));
+        count.0 += 1;
+        count.1 += bytes.len() as u64;
+    }
+    latched.insert(channel.id(), (channel.clone(), bytes, log_time_ns));
 }
 
 /// The live view as a launcher hook: serving before the first stage starts, closed after the
