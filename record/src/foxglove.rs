@@ -429,22 +429,10 @@ fn strip_reserved(value: Value) -> Value {
     }
 }
 
-/// Standard base64 (RFC 4648, with padding).
+/// Standard base64 (RFC 4648, with padding), as JSON schemas' `contentEncoding: base64` means.
 pub fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = u32::from(b[0]) << 16 | u32::from(b[1]) << 8 | u32::from(b[2]);
-        for (i, shift) in [18, 12, 6, 0].into_iter().enumerate() {
-            if i <= chunk.len() {
-                out.push(char::from(ALPHABET[(n >> shift & 63) as usize]));
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(bytes)
 }
 
 // ---- schemas ----
@@ -894,26 +882,8 @@ mod tests {
     };
 
     fn unbase64(text: &str) -> Vec<u8> {
-        let value = |c: u8| match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            _ => panic!("not base64: {c}"),
-        };
-        let bytes = text.as_bytes();
-        assert_eq!(bytes.len() % 4, 0);
-        let mut out = Vec::new();
-        for q in bytes.chunks(4) {
-            let pad = q.iter().filter(|&&c| c == b'=').count();
-            let n = q
-                .iter()
-                .map(|&c| if c == b'=' { 0 } else { u32::from(value(c)) })
-                .fold(0u32, |n, v| n << 6 | v);
-            out.extend_from_slice(&n.to_be_bytes()[1..4 - pad]);
-        }
-        out
+        use base64::Engine;
+        base64::engine::general_purpose::STANDARD.decode(text).expect("base64")
     }
 
     /// Checks `message` against the shape of `schema`: every required property present, each
