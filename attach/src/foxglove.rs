@@ -417,7 +417,14 @@ impl LiveFoxglove {
                     lower_this_thread(nice);
                     convert_until_done(&channels, &handoff, &viewers.latched)
                 })
-                .map_err(|e| AttachError::Foxglove(format!("cannot start its converter: {e}")))?
+        };
+        let convert = match convert {
+            Ok(convert) => convert,
+            Err(e) => {
+                stop.store(true, Ordering::SeqCst);
+                let _ = tap.join();
+                return Err(AttachError::Foxglove(format!("cannot start its converter: {e}")));
+            }
         };
         Ok(LiveFoxglove {
             url,

@@ -883,7 +883,9 @@ mod tests {
 
     fn unbase64(text: &str) -> Vec<u8> {
         use base64::Engine;
-        base64::engine::general_purpose::STANDARD.decode(text).expect("base64")
+        base64::engine::general_purpose::STANDARD
+            .decode(text)
+            .expect("base64")
     }
 
     /// Checks `message` against the shape of `schema`: every required property present, each
