@@ -340,6 +340,17 @@ impl ZenohLink {
             .wait()
             .map_err(zerr("liveliness subscriber"))?;
         self.held.push(Box::new(liveliness));
+        // This host's clock, for the others' offset estimates: answering before this host's
+        // token says it is up, since a peer starts its estimate when it sees the token.
+        let queryable = session
+            .declare_queryable(format!("{}/clock/{}", self.namespace, self.host.name))
+            .callback(|query| {
+                let now = sarex_stage_runtime::monotonic_ns().to_le_bytes();
+                let _ = query.reply(query.key_expr().clone(), now.to_vec()).wait();
+            })
+            .wait()
+            .map_err(zerr("clock queryable"))?;
+        self.held.push(Box::new(queryable));
         let boot = clock::boot_id();
         let token = session
             .liveliness()
@@ -378,16 +389,6 @@ impl ZenohLink {
             .wait()
             .map_err(zerr("end subscriber"))?;
         self.held.push(Box::new(end));
-        // This host's clock, for the others' offset estimates.
-        let queryable = session
-            .declare_queryable(format!("{}/clock/{}", self.namespace, self.host.name))
-            .callback(|query| {
-                let now = sarex_stage_runtime::monotonic_ns().to_le_bytes();
-                let _ = query.reply(query.key_expr().clone(), now.to_vec()).wait();
-            })
-            .wait()
-            .map_err(zerr("clock queryable"))?;
-        self.held.push(Box::new(queryable));
 
         // Received topics: queued for the inbound thread, which republishes them here.
         let (tx, rx) = bounded::<Inbound>(INBOUND_QUEUE);

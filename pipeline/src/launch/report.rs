@@ -171,21 +171,36 @@ impl RunReport {
             .and_then(|o| o.as_array())
             .map(|o| o.iter().filter_map(|v| v.as_str()).collect());
         let mut out = String::new();
-        let ended = self
-            .summary_value("outcome")
-            .and_then(|o| o.as_str())
-            .unwrap_or("?");
-        let steps = self
-            .summary_value("steps")
-            .map_or_else(|| "?".to_owned(), |s| s.to_string());
-        let _ = writeln!(out, "episode: {ended}, {steps} steps");
+        let ended = self.summary_value("outcome").and_then(|o| o.as_str());
+        let steps = self.summary_value("steps");
+        match (ended, steps) {
+            (Some(ended), Some(steps)) => {
+                let _ = writeln!(out, "episode: {ended}, {steps} steps");
+            }
+            // (the sensor, which ends the episode and counts its steps, runs elsewhere)
+            _ if self.host.is_some() => {
+                let _ = writeln!(out, "episode (its end and steps: on the sensor's host)");
+            }
+            (ended, steps) => {
+                let steps = steps.map_or_else(|| "?".to_owned(), |s| s.to_string());
+                let _ = writeln!(out, "episode: {}, {steps} steps", ended.unwrap_or("?"));
+            }
+        }
+        // (what the world holds is known to a simulating sensor only: no column without it)
+        let world = |there: &str| match in_world {
+            Some(_) => format!("  {there}"),
+            None => String::new(),
+        };
         if targets.is_empty() {
             let _ = writeln!(out, "  no search target was chosen");
         } else {
             let _ = writeln!(
                 out,
-                "  {:<14} {:<8} {:>6}  in the world",
-                "target", "outcome", "frame"
+                "  {:<14} {:<8} {:>6}{}",
+                "target",
+                "outcome",
+                "frame",
+                world("in the world")
             );
         }
         for t in targets {
@@ -201,8 +216,8 @@ impl RunReport {
             };
             let there = in_world
                 .as_ref()
-                .map_or("?", |w| if w.contains(&class) { "yes" } else { "no" });
-            let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}  {there}");
+                .map_or("", |w| if w.contains(&class) { "yes" } else { "no" });
+            let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}{}", world(there));
         }
         if let Some(concepts) = self.summary_value("concepts").and_then(|c| c.as_array()) {
             let list: Vec<String> = concepts
@@ -370,6 +385,72 @@ mod tests {
             describe_exit(&ExitStatus::from_raw(15)),
             "killed by signal 15 (SIGTERM)"
         );
+    }
+
+    /// A report whose stages' summaries are `summaries` (stage name, summary JSON).
+    fn report(host: Option<&str>, summaries: &[(&str, serde_json::Value)]) -> RunReport {
+        let stage = |(name, summary): &(&str, serde_json::Value)| StageReport {
+            name: (*name).to_owned(),
+            state: StageState::Stopped,
+            restarts: 0,
+            recoveries: Vec::new(),
+            last_exit: None,
+            pids: Vec::new(),
+            error: None,
+            summary: summary.as_object().cloned(),
+            summary_error: None,
+            last_stats: None,
+        };
+        RunReport {
+            pipeline: "p".into(),
+            outcome: Outcome::EpisodeEnd,
+            wall_time: Duration::ZERO,
+            prefix: "sx_".into(),
+            run_dir: PathBuf::new(),
+            run_dir_kept: false,
+            stages: summaries.iter().map(stage).collect(),
+            leftovers: Vec::new(),
+            stalls: Vec::new(),
+            host: host.map(str::to_owned),
+            link: None,
+        }
+    }
+
+    #[test]
+    fn the_episode_says_what_each_host_knows_and_no_question_marks() {
+        let semantic = serde_json::json!({
+            "targets_found": [{"class": "fork", "frame": 12}, {"class": "cup", "frame": null}],
+            "concepts": [{"name": "eating", "p": 0.75}],
+        });
+        let sensor = serde_json::json!({
+            "outcome": "all targets found", "steps": 40, "objects_in_world": ["fork"],
+        });
+        let one = report(None, &[("sensor", sensor), ("semantic", semantic.clone())]);
+        let lines = one.episode_lines().unwrap();
+        assert!(
+            lines.starts_with("episode: all targets found, 40 steps\n"),
+            "{lines}"
+        );
+        assert!(lines.contains("in the world"), "{lines}");
+        assert!(
+            lines.contains("  fork           found        12  yes\n"),
+            "{lines}"
+        );
+        assert!(
+            lines.contains("  cup            missed        -  no\n"),
+            "{lines}"
+        );
+        assert!(lines.contains("activities: eating 0.75"), "{lines}");
+        // A host without the sensor (the workstation of a split pipeline): no world column,
+        // the end left to the sensor's host, and nothing shown as `?`.
+        let workstation = report(Some("workstation"), &[("semantic", semantic)]);
+        let lines = workstation.episode_lines().unwrap();
+        assert!(
+            lines.starts_with("episode (its end and steps: on the sensor's host)\n"),
+            "{lines}"
+        );
+        assert!(!lines.contains('?') && !lines.contains("in the world"), "{lines}");
+        assert!(lines.contains("  fork           found        12\n"), "{lines}");
     }
 
     #[test]
