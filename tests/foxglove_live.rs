@@ -21,19 +21,62 @@ fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
-/// The Python that has the client's packages: `SAREX_TEST_PYTHON` (what `.ci/run` sets up),
-/// else `python3`; without `websockets` the test fails saying how to install it.
+/// The Python that has the client's packages: `SAREX_TEST_PYTHON` (what `.ci/run` sets up);
+/// else `python3` if it has them; else a venv the test makes once under the target directory
+/// from `tests/foxglove/requirements.txt` (so `cargo test` needs no step of its own). Fails
+/// saying how to install the client when none of these works.
 fn python() -> String {
-    let python = std::env::var("SAREX_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
-    let has = Command::new(&python)
-        .args(["-c", "import websockets"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    assert!(
-        has,
-        "{python} lacks the test client's `websockets`: run .ci/run, or `python3 -m venv V && V/bin/pip install -r tests/foxglove/requirements.txt` and set SAREX_TEST_PYTHON=V/bin/python"
-    );
-    python
+    static PYTHON: std::sync::OnceLock<Result<String, String>> = std::sync::OnceLock::new();
+    PYTHON
+        .get_or_init(find_python)
+        .clone()
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn find_python() -> Result<String, String> {
+    let has_client = |python: &str| {
+        Command::new(python)
+            .args(["-c", "import websockets"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let how = "run .ci/run, or `python3 -m venv V && V/bin/pip install -r tests/foxglove/requirements.txt` and set SAREX_TEST_PYTHON=V/bin/python";
+    if let Ok(python) = std::env::var("SAREX_TEST_PYTHON") {
+        return match has_client(&python) {
+            true => Ok(python),
+            false => Err(format!(
+                "SAREX_TEST_PYTHON={python} lacks the test client's `websockets`: {how}"
+            )),
+        };
+    }
+    if has_client("python3") {
+        return Ok("python3".into());
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("foxglove-client-venv");
+    let python = venv.join("bin/python").to_string_lossy().into_owned();
+    if !has_client(&python) {
+        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).output();
+        let installed = made.is_ok_and(|o| o.status.success())
+            && Command::new(&python)
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                    "-r",
+                ])
+                .arg(repo("tests/foxglove/requirements.txt"))
+                .output()
+                .is_ok_and(|o| o.status.success());
+        if !installed || !has_client(&python) {
+            return Err(format!(
+                "could not install the test client's `websockets` into {}: {how}",
+                venv.display()
+            ));
+        }
+    }
+    Ok(python)
 }
 
 /// Lines of `stream`, sent one by one from a thread of their own.
