@@ -596,15 +596,9 @@ fn spawn_tap(
                         counts.undecodable += 1;
                         return;
                     }
-                    // (the recorder's publish time: the last stage's publish, else the origin)
-                    let published = s
-                        .header
-                        .trace()
-                        .last()
-                        .map_or(s.header.origin_ns, |h| h.publish_ns);
                     let pending = Pending {
                         bytes,
-                        publish_ns: published + offset,
+                        publish_ns: s.published_ns() + offset,
                     };
                     {
                         let queue = &mut handoff.lock().samples[s.topic];

@@ -290,11 +290,7 @@ impl Recorder {
                                 encode_errors[s.topic] += 1;
                                 return;
                             }
-                            let published = s
-                                .header
-                                .trace()
-                                .last()
-                                .map_or(s.header.origin_ns, |h| h.publish_ns);
+                            let published = s.published_ns();
                             let message = Message {
                                 topic: s.topic,
                                 sequence: s.header.sequence,

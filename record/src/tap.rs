@@ -29,6 +29,13 @@ impl Tapped<'_> {
     pub fn encode(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
         (self.encode)(out)
     }
+
+    /// When the sample was published (monotonic ns): its last stage's publish, else (a source
+    /// sample without a trace) its origin. What a recording stores as the publish time.
+    pub fn published_ns(&self) -> u64 {
+        let last = self.header.trace().last();
+        last.map_or(self.header.origin_ns, |h| h.publish_ns)
+    }
 }
 
 trait ErasedTap {

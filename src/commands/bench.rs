@@ -65,9 +65,10 @@ fn machine() -> String {
     format!("{model}, {cores} cores available")
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
+/// The middle value (the upper of the two middle ones for an even count; NaN for none).
+pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
+    xs.get(xs.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// A grid of `side`² cells with 10 % random obstacles and a random reward.

@@ -410,11 +410,6 @@ fn one_run(
     Ok((ms("p50"), ms("p99")))
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs.get(xs.len() / 2).copied().unwrap_or(f64::NAN)
-}
-
 fn latency(dir: &Path, repeats: usize) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     println!("\n## End-to-end latency with and without recording (policy: sensor frame → action)\n");
@@ -448,7 +443,7 @@ fn latency(dir: &Path, repeats: usize) -> anyhow::Result<()> {
             let v: Vec<f64> = xs.iter().map(|x| if p99 { x.1 } else { x.0 }).collect();
             let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let med = median(v.clone());
+            let med = super::bench::median(v.clone());
             (med, format!("{med:.2} ms ({lo:.2}–{hi:.2})"))
         };
         let (a50, t50) = range(&without, false);

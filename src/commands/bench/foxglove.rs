@@ -180,11 +180,6 @@ fn watched_trial(
     Ok((t, report, seen))
 }
 
-fn median(mut xs: Vec<u64>) -> u64 {
-    xs.sort_unstable();
-    xs.get(xs.len() / 2).copied().unwrap_or(0)
-}
-
 /// The unwatched and the watched run, alternating, `pairs` times each; a table, the ratio of
 /// the median p99s against the goal and, with `json`, one JSON line.
 pub fn compare(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
@@ -192,11 +187,7 @@ pub fn compare(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: 
     let pairs = if quick { 1 } else { 3 };
     println!(
         "\n## The 30 Hz pipeline with a live Foxglove viewer subscribed to every channel, and without, sensor frame to action, the whole run{}\n",
-        if quick {
-            " (--quick: the figures mean nothing)"
-        } else {
-            ""
-        }
+        super::pipeline::quick_note(quick)
     );
     println!(
         "| pair | viewer | frames | e2e p50 ms | p99 | max | late | dropped | viewer messages | viewer MB/s | dropped for newer | verdict |"
@@ -239,8 +230,8 @@ pub fn compare(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: 
                 verdict(&t.failures)
             );
             match watched {
-                false => without.push(e.p99_ns),
-                true => with.push(e.p99_ns),
+                false => without.push(e.p99_ns as f64),
+                true => with.push(e.p99_ns as f64),
             }
             rows.push(serde_json::json!({
                 "pair": pair,
@@ -253,12 +244,12 @@ pub fn compare(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: 
             }));
         }
     }
-    let (a, b) = (median(with), median(without));
-    let ratio = a as f64 / b.max(1) as f64;
+    let (a, b) = (super::median(with), super::median(without));
+    let ratio = a / b.max(1.0);
     println!(
         "\np99 with a viewer / without: **{ratio:.2}×** (median of {pairs} runs each: {} ms against {} ms); goal ≤ {GOAL}×: {}",
-        ms(a),
-        ms(b),
+        ms(a as u64),
+        ms(b as u64),
         if ratio <= GOAL { "met" } else { "not met" }
     );
     if json {

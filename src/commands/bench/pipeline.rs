@@ -384,6 +384,14 @@ pub(crate) fn evaluate(run: RunReport, hook: ProfileHook, rate_hz: f64) -> anyho
     })
 }
 
+/// What a table's heading adds in `--quick` mode.
+pub(crate) fn quick_note(quick: bool) -> &'static str {
+    match quick {
+        true => " (--quick: the figures mean nothing)",
+        false => "",
+    }
+}
+
 pub(crate) fn ms(ns: u64) -> String {
     format!("{:.3}", ns as f64 / 1e6)
 }
@@ -542,11 +550,7 @@ fn map_sweep(
     }
     println!(
         "\n## Pipeline latency by map size: sensor frame to action, {file_rate_hz} Hz, 320x240, the whole run{}\n",
-        if quick {
-            " (--quick: the figures mean nothing)"
-        } else {
-            ""
-        }
+        quick_note(quick)
     );
     println!(
         "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | verdict |"
@@ -623,11 +627,7 @@ fn measure(
     let trial_steps = if quick { QUICK_STEPS } else { TRIAL_STEPS };
     println!(
         "\n## Pipeline latency: sensor frame to action, {file_rate_hz} Hz, 320x240, 128x128 map{}\n",
-        if quick {
-            " (--quick: the figures mean nothing)"
-        } else {
-            ""
-        }
+        quick_note(quick)
     );
     let base = trial(pipeline, file_rate_hz, None, base_steps, &dir.join("run-base"))?;
     let sensor = base.run.stages.iter().find(|s| s.name == "sensor");

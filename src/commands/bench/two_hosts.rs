@@ -133,11 +133,7 @@ pub fn compare(one: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path
     let pairs = if quick { 1 } else { 2 };
     println!(
         "\n## The 30 Hz pipeline on one host and split over two (Zenoh on loopback), sensor frame to action, the whole run{}\n",
-        if quick {
-            " (--quick: the figures mean nothing)"
-        } else {
-            ""
-        }
+        super::pipeline::quick_note(quick)
     );
     println!(
         "| run | hosts | frames | e2e p50 ms | p99 | max | late | dropped | lost on the link | link's added latency p50 / p99 ms | verdict |"
