@@ -554,6 +554,11 @@ pub enum BenchTarget {
     /// shared memory, losses and end-to-end latency sampled every `--every` seconds; a table,
     /// a verdict and a plot (not part of `all`).
     Soak,
+    /// Value iteration per decision, as the policy stage solves: one episode's rewards
+    /// (`pipelines/realtime.toml`, the map sides of `--map`, default 128) solved by each sweep
+    /// order and stopping test, sweeps and solve time against Jacobi with the sup-norm test
+    /// (not part of `all`).
+    Decide,
 }
 
 /// `sarex bench`
@@ -588,7 +593,7 @@ pub struct BenchArgs {
     #[arg(long, conflicts_with = "zenoh")]
     pub foxglove: bool,
     /// `pipeline`: the 30 Hz run once per map side in cells (e.g. 128,256,512) instead of the
-    /// rate search: end-to-end p50/p99/max per size.
+    /// rate search: end-to-end p50/p99/max per size; `decide`: the map sides to solve on.
     #[arg(long, value_delimiter = ',')]
     pub map: Vec<u32>,
     /// `soak`: how long the pipeline runs, minutes.

@@ -545,9 +545,45 @@ impl Threads {
     }
 }
 
+/// When value iteration stops. Both leave the greedy policy of the returned values
+/// epsilon-optimal and the values within epsilon / 2 of V*; they differ in how soon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stopping {
+    /// ||V_{k+1} − V_k||_∞ < epsilon · (1 − gamma) / (2 · gamma) (Puterman 1994, Theorem
+    /// 6.3.1; pymdptoolbox's rule).
+    #[default]
+    Sup,
+    /// sp(V_{k+1} − V_k) < epsilon · (1 − gamma) / gamma, with sp(x) = max x − min x over the
+    /// free cells, and the values then moved by gamma / (1 − gamma) times the middle of the
+    /// change (the MacQueen bounds; Puterman 1994, §6.6.3). A change that is the same at every
+    /// cell does not hold it up: after a small change of the reward a warm-started solve stops
+    /// as soon as the change has the same size everywhere. Never needs more sweeps than
+    /// [`Stopping::Sup`] (sp(x) ≤ 2 ||x||_∞).
+    Span,
+}
+
+/// Which cells a sweep updates, and from which values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    /// Synchronous (Jacobi) sweeps of every cell from the previous sweep's values.
+    #[default]
+    Jacobi,
+    /// Sweeps of only the cells whose inputs changed: after a Jacobi sweep, the cells that
+    /// changed by more than the stopping threshold and their four neighbours are
+    /// swept again, in place, row by row (a row from the rows above as this sweep left them),
+    /// and so on while any cell changes that much; then a Jacobi sweep of every cell takes the
+    /// stopping test, so the guarantees are the Jacobi ones. After a small change of the reward
+    /// (a look changes a few hundred cells) the sweeps between the tests touch a few hundred
+    /// cells, not the whole grid. On one thread: the rows depend on each other.
+    Changed,
+}
+
 /// Value iteration on a [`GridMdp`] (method.md §4): the solver's settings.
 ///
-/// Defaults: epsilon = 0.01 (as pymdptoolbox), at most 10 000 sweeps, [`Threads::Auto`].
+/// Defaults: epsilon = 0.01 (as pymdptoolbox), at most 10 000 sweeps, [`Threads::Auto`],
+/// [`Stopping::Sup`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ValueIteration {
     /// Target accuracy epsilon > 0 of the returned policy: the sweeps stop once
@@ -557,6 +593,10 @@ pub struct ValueIteration {
     pub max_iterations: usize,
     /// How sweeps use threads.
     pub threads: Threads,
+    /// The stopping test.
+    pub stopping: Stopping,
+    /// The sweeps' order.
+    pub order: Order,
 }
 
 impl Default for ValueIteration {
@@ -565,6 +605,8 @@ impl Default for ValueIteration {
             epsilon: 0.01,
             max_iterations: 10_000,
             threads: Threads::Auto,
+            stopping: Stopping::Sup,
+            order: Order::Jacobi,
         }
     }
 }
@@ -693,21 +735,87 @@ fn argmax(q: [f64; 4]) -> i8 {
     best as i8
 }
 
-/// max |a_i − b_i| with eight independent accumulators, so that the reduction vectorises.
-fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    let mut lanes = [0.0f64; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            lanes[i] = fmax(lanes[i], (x[i] - y[i]).abs());
+/// The smallest and largest change over a sweep: min and max of `next − prev` over the free
+/// cells (+∞, −∞ when there are none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Change {
+    lo: f64,
+    hi: f64,
+}
+
+impl Change {
+    const NONE: Change = Change {
+        lo: f64::INFINITY,
+        hi: f64::NEG_INFINITY,
+    };
+
+    fn merge(self, other: Change) -> Change {
+        Change {
+            lo: fmin(self.lo, other.lo),
+            hi: fmax(self.hi, other.hi),
         }
     }
-    let mut m = lanes.iter().copied().fold(0.0, fmax);
-    for (x, y) in ra.iter().zip(rb) {
-        m = fmax(m, (x - y).abs());
+
+    /// max |change| (0 without free cells).
+    fn sup(self) -> f64 {
+        fmax(fmax(self.hi, -self.lo), 0.0)
     }
-    m
+
+    /// max change − min change (0 without free cells).
+    fn span(self) -> f64 {
+        if self.hi >= self.lo {
+            self.hi - self.lo
+        } else {
+            0.0
+        }
+    }
+
+    /// The middle of the range (0 without free cells).
+    fn middle(self) -> f64 {
+        if self.hi >= self.lo {
+            0.5 * (self.lo + self.hi)
+        } else {
+            0.0
+        }
+    }
+}
+
+/// `a < b ? a : b` (see [`fmax`]).
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// The [`Change`] from `prev` to `next` over the cells whose `mask` has [`FREE`], with eight
+/// independent accumulators so that the reduction vectorises.
+fn change_range(next: &[f64], prev: &[f64], mask: &[u8]) -> Change {
+    const LANES: usize = 8;
+    let mut lo = [f64::INFINITY; LANES];
+    let mut hi = [f64::NEG_INFINITY; LANES];
+    let (cn, cp, cm) = (
+        next.chunks_exact(LANES),
+        prev.chunks_exact(LANES),
+        mask.chunks_exact(LANES),
+    );
+    let (rn, rp, rm) = (cn.remainder(), cp.remainder(), cm.remainder());
+    for ((n, p), m) in cn.zip(cp).zip(cm) {
+        for i in 0..LANES {
+            let d = n[i] - p[i];
+            let free = m[i] & FREE != 0;
+            lo[i] = fmin(lo[i], if free { d } else { f64::INFINITY });
+            hi[i] = fmax(hi[i], if free { d } else { f64::NEG_INFINITY });
+        }
+    }
+    let mut change = Change {
+        lo: lo.iter().copied().fold(f64::INFINITY, fmin),
+        hi: hi.iter().copied().fold(f64::NEG_INFINITY, fmax),
+    };
+    for ((n, p), m) in rn.iter().zip(rp).zip(rm) {
+        if m & FREE != 0 {
+            change = change.merge(Change { lo: n - p, hi: n - p });
+        }
+    }
+    change
 }
 
 /// Rows per parallel work item: about four items per pool thread, none smaller than
@@ -736,28 +844,29 @@ fn row_neighbourhood(values: &[f64], width: usize, height: usize, row: usize) ->
 }
 
 /// One synchronous sweep: `next[row]` = `kernel(row, up, cur, down, next_row)` over all rows,
-/// where the three input rows come from `prev`; returns max_s |next(s) − prev(s)|.
-fn sweep<K>(mdp: &GridMdp, prev: &[f64], next: &mut [f64], parallel: bool, kernel: &K) -> f64
+/// where the three input rows come from `prev`; returns the range of next(s) − prev(s) over
+/// the free cells.
+fn sweep<K>(mdp: &GridMdp, prev: &[f64], next: &mut [f64], parallel: bool, kernel: &K) -> Change
 where
     K: Fn(usize, [&[f64]; 3], &mut [f64]) + Sync,
 {
     let (w, h) = (mdp.width, mdp.height);
-    let run_band = |first_row: usize, band: &mut [f64]| -> f64 {
-        let mut diff = 0.0f64;
+    let run_band = |first_row: usize, band: &mut [f64]| -> Change {
+        let mut change = Change::NONE;
         for (i, out) in band.chunks_exact_mut(w).enumerate() {
             let row = first_row + i;
             let rows = row_neighbourhood(prev, w, h, row);
             kernel(row, rows, out);
-            diff = fmax(diff, max_abs_diff(out, rows[1]));
+            change = change.merge(change_range(out, rows[1], &mdp.mask[row * w..(row + 1) * w]));
         }
-        diff
+        change
     };
     if parallel {
         let rows = band_rows(w, h);
         next.par_chunks_mut(rows * w)
             .enumerate()
             .map(|(band, chunk)| run_band(band * rows, chunk))
-            .reduce(|| 0.0, fmax)
+            .reduce(|| Change::NONE, Change::merge)
     } else {
         run_band(0, next)
     }
@@ -787,36 +896,52 @@ where
 }
 
 /// The Bellman optimality backup of one row: `out[c] = max_a Q(s, a)`, 0 at blocked cells.
+#[inline(always)]
+fn bellman_row(k: Stencil, rows: [&[f64]; 3], reward: &[f64], mask: &[u8], out: &mut [f64]) {
+    bellman_cols(k, rows, reward, mask, out, 0..rows[1].len());
+}
+
+/// [`bellman_row`] for the columns `cols` only (the rest of `out` is left as it is).
 ///
 /// Written with equal-length slices and branch-free selects so that LLVM vectorises the
 /// interior columns; the two edge columns are done separately.
 #[inline(always)]
-fn bellman_row(k: Stencil, [up, cur, down]: [&[f64]; 3], reward: &[f64], mask: &[u8], out: &mut [f64]) {
+fn bellman_cols(
+    k: Stencil,
+    [up, cur, down]: [&[f64]; 3],
+    reward: &[f64],
+    mask: &[u8],
+    out: &mut [f64],
+    cols: std::ops::Range<usize>,
+) {
     let w = cur.len();
     let cell = |m: u8, r: f64, c: f64, u: f64, d: f64, l: f64, rt: f64| -> f64 {
         let v = k.best(r, resolve(m, c, u, d, l, rt));
         if m & FREE != 0 { v } else { 0.0 }
     };
-    if w == 1 {
-        out[0] = cell(mask[0], reward[0], cur[0], up[0], down[0], cur[0], cur[0]);
+    let edge = |c: usize| {
+        let left = if c > 0 { cur[c - 1] } else { cur[c] };
+        let right = if c + 1 < w { cur[c + 1] } else { cur[c] };
+        cell(mask[c], reward[c], cur[c], up[c], down[c], left, right)
+    };
+    if cols.is_empty() {
         return;
     }
-    out[0] = cell(mask[0], reward[0], cur[0], up[0], down[0], cur[0], cur[1]);
-    out[w - 1] = cell(
-        mask[w - 1],
-        reward[w - 1],
-        cur[w - 1],
-        up[w - 1],
-        down[w - 1],
-        cur[w - 2],
-        cur[w - 1],
-    );
-    let n = w - 2;
-    let (left, centre, right) = (&cur[..n], &cur[1..=n], &cur[2..]);
-    let (up, down) = (&up[1..=n], &down[1..=n]);
-    let (reward, mask) = (&reward[1..=n], &mask[1..=n]);
-    let out = &mut out[1..=n];
-    for i in 0..n {
+    if cols.start == 0 {
+        out[0] = edge(0);
+    }
+    if cols.end == w && w > 1 {
+        out[w - 1] = edge(w - 1);
+    }
+    let (a, b) = (cols.start.max(1), cols.end.min(w - 1));
+    if a >= b {
+        return;
+    }
+    let (left, centre, right) = (&cur[a - 1..b - 1], &cur[a..b], &cur[a + 1..b + 1]);
+    let (up, down) = (&up[a..b], &down[a..b]);
+    let (reward, mask) = (&reward[a..b], &mask[a..b]);
+    let out = &mut out[a..b];
+    for i in 0..b - a {
         out[i] = cell(mask[i], reward[i], centre[i], up[i], down[i], left[i], right[i]);
     }
 }
@@ -901,6 +1026,15 @@ impl From<RewardIssue> for EvaluateError {
 }
 
 impl ValueIteration {
+    fn schedule(&self, parallel: bool) -> Schedule {
+        Schedule {
+            epsilon: self.epsilon,
+            stopping: self.stopping,
+            max_iterations: self.max_iterations,
+            parallel,
+        }
+    }
+
     /// Solves the grid MDP by value iteration: optimal values and the greedy policy.
     ///
     /// Synchronous (Jacobi) sweeps of the Bellman optimality operator (method.md §4):
@@ -913,7 +1047,9 @@ impl ValueIteration {
     /// from V_0 = 0 (or `warm_start`), until ||V_{k+1} − V_k||_∞ < epsilon · (1 − gamma) /
     /// (2 · gamma). Then ||V_{k+1} − V*||_∞ < epsilon / 2 and the greedy policy of V_{k+1} is
     /// epsilon-optimal (Puterman 1994, Theorem 6.3.1; the stopping rule of pymdptoolbox's
-    /// `ValueIteration`). The policy is the arg-max of Q computed from the returned values,
+    /// `ValueIteration`). [`Stopping::Span`] tests the change's spread instead, with the same
+    /// guarantees; [`Order::Changed`] sweeps only the cells whose inputs changed between the
+    /// Jacobi sweeps that take the test. The policy is the arg-max of Q computed from the returned values,
     /// ties (exactly equal Q) to the lowest action index.
     ///
     /// The sweep is a stencil: with U, D, L, Rt the values the four moves reach (the cell's own
@@ -1019,8 +1155,19 @@ impl ValueIteration {
             let span = row * w..(row + 1) * w;
             bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
         };
-        let (values, iterations, converged) =
-            iterate(mdp, values, self.epsilon, self.max_iterations, parallel, &kernel);
+        let schedule = self.schedule(parallel);
+        let (values, iterations, converged, backups) = match self.order {
+            Order::Jacobi => {
+                let (values, iterations, converged) = iterate(mdp, values, schedule, &kernel);
+                (
+                    values,
+                    iterations,
+                    converged,
+                    (NUM_ACTIONS * mdp.num_free) as u64 * iterations as u64,
+                )
+            }
+            Order::Changed => iterate_changed(mdp, values, schedule, reward),
+        };
         let mut policy = vec![-1i8; cells];
         fill_greedy(mdp, reward, &values, &mut policy, parallel);
         Ok(Solution {
@@ -1028,38 +1175,199 @@ impl ValueIteration {
             policy,
             iterations,
             converged,
-            backups: (NUM_ACTIONS * mdp.num_free) as u64 * iterations as u64,
+            backups,
         })
     }
 }
 
-/// Runs sweeps of `kernel` from `values` until the stopping test or `max_iterations`;
-/// returns (values, sweeps, converged).
-fn iterate<K>(
-    mdp: &GridMdp,
-    mut values: Vec<f64>,
+/// How [`iterate`] runs: the test, the limit, the threads.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
     epsilon: f64,
+    stopping: Stopping,
     max_iterations: usize,
     parallel: bool,
-    kernel: &K,
-) -> (Vec<f64>, usize, bool)
+}
+
+impl Schedule {
+    /// Jacobi sweeps to the sup-norm test (the evaluators' and soft value iteration's).
+    fn jacobi(epsilon: f64, max_iterations: usize, parallel: bool) -> Schedule {
+        Schedule {
+            epsilon,
+            stopping: Stopping::Sup,
+            max_iterations,
+            parallel,
+        }
+    }
+}
+
+impl Schedule {
+    /// Whether a Jacobi sweep's change passes the stopping test.
+    fn passes(&self, change: Change, threshold: f64) -> bool {
+        match self.stopping {
+            Stopping::Sup => change.sup() < threshold,
+            // (sp < 2 · threshold is epsilon (1 − gamma) / gamma)
+            Stopping::Span => change.span() < 2.0 * threshold,
+        }
+    }
+
+    /// With [`Stopping::Span`], moves the free cells' values by gamma / (1 − gamma) times the
+    /// middle of the last change (the test was met).
+    fn finish(&self, mdp: &GridMdp, values: &mut [f64], change: Change) {
+        if self.stopping == Stopping::Span {
+            let shift = mdp.gamma / (1.0 - mdp.gamma) * change.middle();
+            for (v, &b) in values.iter_mut().zip(&mdp.blocked) {
+                if !b {
+                    *v += shift;
+                }
+            }
+        }
+    }
+}
+
+/// Runs Jacobi sweeps of `kernel` from `values` until the stopping test or the sweep limit;
+/// returns (values, sweeps, converged).
+fn iterate<K>(mdp: &GridMdp, mut values: Vec<f64>, schedule: Schedule, kernel: &K) -> (Vec<f64>, usize, bool)
 where
     K: Fn(usize, [&[f64]; 3], &mut [f64]) + Sync,
 {
-    let threshold = stopping_threshold(epsilon, mdp.gamma);
+    let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
     let mut next = vec![0.0; values.len()];
     let mut iterations = 0;
-    let mut converged = false;
-    while iterations < max_iterations {
-        let diff = sweep(mdp, &values, &mut next, parallel, kernel);
+    while iterations < schedule.max_iterations {
+        let change = sweep(mdp, &values, &mut next, schedule.parallel, kernel);
         std::mem::swap(&mut values, &mut next);
         iterations += 1;
-        if diff < threshold {
-            converged = true;
-            break;
+        if schedule.passes(change, threshold) {
+            schedule.finish(mdp, &mut values, change);
+            return (values, iterations, true);
         }
     }
-    (values, iterations, converged)
+    (values, iterations, false)
+}
+
+/// The columns of each row a [`Order::Changed`] sweep updates: one range per row (empty when
+/// the row has none).
+struct Changed {
+    width: usize,
+    /// Per row, the columns that changed by more than the tolerance in the last sweep.
+    changed: Vec<std::ops::Range<usize>>,
+}
+
+impl Changed {
+    fn new(width: usize, height: usize) -> Changed {
+        Changed {
+            width,
+            changed: vec![0..0; height],
+        }
+    }
+
+    /// Records the columns of `row` where `next` and `prev` differ by more than `tolerance`.
+    fn record(
+        &mut self,
+        row: usize,
+        next: &[f64],
+        prev: &[f64],
+        cols: std::ops::Range<usize>,
+        tolerance: f64,
+    ) {
+        let offset = cols.start;
+        let over = |i: &usize| (next[*i] - prev[*i]).abs() > tolerance;
+        let first = (cols.clone()).find(over);
+        self.changed[row] = match first {
+            Some(first) => first..(cols.rev().find(over).unwrap_or(first) + 1),
+            None => offset..offset,
+        };
+    }
+
+    fn any(&self) -> bool {
+        self.changed.iter().any(|r| !r.is_empty())
+    }
+
+    /// The columns of `row` whose inputs changed: the changed columns of the row and of the
+    /// rows above and below, each widened by one column.
+    fn inputs_changed(&self, row: usize) -> std::ops::Range<usize> {
+        let h = self.changed.len();
+        let mut lo = usize::MAX;
+        let mut hi = 0;
+        for r in row.saturating_sub(1)..(row + 2).min(h) {
+            let c = &self.changed[r];
+            if !c.is_empty() {
+                lo = lo.min(c.start.saturating_sub(1));
+                hi = hi.max((c.end + 1).min(self.width));
+            }
+        }
+        if lo < hi { lo..hi } else { 0..0 }
+    }
+}
+
+/// Value iteration with [`Order::Changed`]: Jacobi sweeps for the stopping test, and between
+/// them in-place sweeps of the cells whose inputs changed by more than the threshold. Returns (values, sweeps, converged, backups).
+fn iterate_changed(
+    mdp: &GridMdp,
+    mut values: Vec<f64>,
+    schedule: Schedule,
+    reward: &[f64],
+) -> (Vec<f64>, usize, bool, u64) {
+    let (w, h) = (mdp.width, mdp.height);
+    let k = mdp.coefficients();
+    let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
+    let tolerance = threshold;
+    let kernel = |row: usize, rows: [&[f64]; 3], out: &mut [f64]| {
+        let span = row * w..(row + 1) * w;
+        bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
+    };
+    let mut next = vec![0.0; values.len()];
+    let mut changed = Changed::new(w, h);
+    let mut old_changed = Changed::new(w, h);
+    let mut scratch = vec![0.0; w];
+    let mut iterations = 0;
+    let mut backups = 0u64;
+    while iterations < schedule.max_iterations {
+        // The test: a Jacobi sweep of every cell.
+        let change = sweep(mdp, &values, &mut next, false, &kernel);
+        iterations += 1;
+        backups += (NUM_ACTIONS * mdp.num_free) as u64;
+        if schedule.passes(change, threshold) {
+            std::mem::swap(&mut values, &mut next);
+            schedule.finish(mdp, &mut values, change);
+            return (values, iterations, true, backups);
+        }
+        for row in 0..h {
+            let span = row * w..(row + 1) * w;
+            changed.record(row, &next[span.clone()], &values[span], 0..w, tolerance);
+        }
+        std::mem::swap(&mut values, &mut next);
+        // Then only what changed, until nothing changes by more than the tolerance.
+        while changed.any() && iterations < schedule.max_iterations {
+            std::mem::swap(&mut changed, &mut old_changed);
+            let mut updated = 0usize;
+            for row in 0..h {
+                let cols = old_changed.inputs_changed(row);
+                if cols.is_empty() {
+                    changed.changed[row] = 0..0;
+                    continue;
+                }
+                let span = row * w..(row + 1) * w;
+                let rows = row_neighbourhood(&values, w, h, row);
+                bellman_cols(
+                    k,
+                    rows,
+                    &reward[span.clone()],
+                    &mdp.mask[span.clone()],
+                    &mut scratch,
+                    cols.clone(),
+                );
+                let current = &mut values[span];
+                changed.record(row, &scratch, current, cols.clone(), tolerance);
+                current[cols.clone()].copy_from_slice(&scratch[cols.clone()]);
+                updated += cols.len();
+            }
+            iterations += 1;
+            backups += (NUM_ACTIONS * updated) as u64;
+        }
+    }
+    (values, iterations, false, backups)
 }
 
 /// Writes the greedy policy of `values` into `policy` (−1 at blocked cells).
@@ -1219,14 +1527,8 @@ pub fn evaluate_policy(
             out[c] = k.q_action(reward[base + c], n, actions[base + c]);
         });
     };
-    let (values, iterations, converged) = iterate(
-        mdp,
-        vec![0.0; cells],
-        epsilon,
-        max_iterations,
-        Threads::Auto.parallel(cells),
-        &kernel,
-    );
+    let schedule = Schedule::jacobi(epsilon, max_iterations, Threads::Auto.parallel(cells));
+    let (values, iterations, converged) = iterate(mdp, vec![0.0; cells], schedule, &kernel);
     Ok(PolicyValues {
         values,
         iterations,
@@ -1306,8 +1608,12 @@ pub fn soft_value_iteration(
             out[c] = log_sum_exp(k.q(reward[base + c], n));
         });
     };
-    let (values, iterations, converged) =
-        iterate(mdp, vec![0.0; cells], epsilon, max_iterations, parallel, &kernel);
+    let (values, iterations, converged) = iterate(
+        mdp,
+        vec![0.0; cells],
+        Schedule::jacobi(epsilon, max_iterations, parallel),
+        &kernel,
+    );
     let mut action_probs = vec![[0.0; NUM_ACTIONS]; cells];
     let row_probs = |row: usize, out: &mut [[f64; NUM_ACTIONS]]| {
         let base = row * w;
@@ -1612,6 +1918,7 @@ mod tests {
             epsilon,
             max_iterations: 100_000,
             threads: Threads::Single,
+            ..ValueIteration::default()
         }
     }
 
@@ -1753,6 +2060,7 @@ mod tests {
                 epsilon: 1e-12,
                 max_iterations: 1,
                 threads: Threads::Single,
+                ..ValueIteration::default()
             };
             let one = vi.solve(&mdp, &reward, Some(&values)).unwrap();
             assert_eq!(one.iterations, 1);
@@ -1837,6 +2145,133 @@ mod tests {
         }
     }
 
+    /// Every stopping test and order, from cold and from warm starts that are off by a
+    /// constant, by a local change of the reward or by a change everywhere: the greedy policy
+    /// is epsilon-optimal and the values within epsilon / 2 of V*, against the dense model.
+    #[test]
+    fn every_stopping_test_and_order_gives_epsilon_optimal_policy_and_values() {
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let (w, h, gamma, slip) = (11, 8, 0.95, 0.1);
+        let mut tried = 0;
+        for case in 0..12 {
+            let epsilon = [0.5, 0.05, 0.01][case % 3];
+            let blocked = random_grid(&mut rng, w, h, 0.15);
+            let mdp = GridMdp::new(w, h, blocked.clone(), gamma, slip).unwrap();
+            let dense = Dense::new(w, h, &blocked, gamma, slip);
+            let before = random_reward(&mut rng, w * h);
+            let mut after = before.clone();
+            match case % 4 {
+                0 => {}
+                1 => after.iter_mut().for_each(|r| *r += 0.3),
+                2 => (0..6).for_each(|i| after[(i * 7) % (w * h)] -= 0.8),
+                _ => after.iter_mut().for_each(|r| *r *= 0.9),
+            }
+            let optimal = dense.value_iteration(&after);
+            let previous = dense.value_iteration(&before);
+            for stopping in [Stopping::Sup, Stopping::Span] {
+                for order in [Order::Jacobi, Order::Changed] {
+                    for warm in [None, Some(previous.as_slice())] {
+                        let vi = ValueIteration {
+                            stopping,
+                            order,
+                            ..single(epsilon)
+                        };
+                        let sol = vi.solve(&mdp, &after, warm).unwrap();
+                        let what = format!("case {case}, {stopping:?}, {order:?}, warm {}", warm.is_some());
+                        assert!(sol.converged, "{what}");
+                        let achieved = dense.evaluate(&after, &sol.policy);
+                        let loss = (0..w * h).map(|s| optimal[s] - achieved[s]).fold(0.0, f64::max);
+                        assert!(loss < epsilon, "{what}: policy loss {loss}");
+                        let error = (0..w * h)
+                            .map(|s| (optimal[s] - sol.values[s]).abs())
+                            .fold(0.0, f64::max);
+                        assert!(error < epsilon / 2.0, "{what}: value error {error}");
+                        assert!(
+                            sol.values.iter().zip(&blocked).all(|(&v, &b)| !b || v == 0.0),
+                            "{what}"
+                        );
+                        tried += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(tried, 12 * 8);
+    }
+
+    #[test]
+    fn the_span_test_stops_at_once_on_a_constant_offset_and_never_later_than_the_sup_test() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let (w, h) = (30, 20);
+        let blocked = random_grid(&mut rng, w, h, 0.2);
+        let reward = random_reward(&mut rng, w * h);
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        let sup = single(1e-3);
+        let span = ValueIteration {
+            stopping: Stopping::Span,
+            ..sup
+        };
+        let exact = single(1e-9).solve(&mdp, &reward, None).unwrap();
+        // V* + 5: every cell's change is the same −5 (1 − gamma), so the span is 0.
+        let offset: Vec<f64> = exact.values.iter().map(|v| v + 5.0).collect();
+        let by_span = span.solve(&mdp, &reward, Some(&offset)).unwrap();
+        assert_eq!(by_span.iterations, 1);
+        let error = by_span
+            .values
+            .iter()
+            .zip(&exact.values)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(error < 1e-6, "moved back onto V*: {error}");
+        assert!(sup.solve(&mdp, &reward, Some(&offset)).unwrap().iterations > 50);
+        for start in [None, Some(offset.as_slice())] {
+            let (a, b) = (
+                span.solve(&mdp, &reward, start).unwrap(),
+                sup.solve(&mdp, &reward, start).unwrap(),
+            );
+            assert!(
+                a.iterations <= b.iterations,
+                "{} > {}",
+                a.iterations,
+                b.iterations
+            );
+        }
+    }
+
+    #[test]
+    fn changed_cells_after_a_local_change_sweep_a_fraction_of_the_grid() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (w, h) = (96, 96);
+        let blocked = random_grid(&mut rng, w, h, 0.1);
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        let before = random_reward(&mut rng, w * h);
+        let jacobi = single(1e-2);
+        let changed = ValueIteration {
+            order: Order::Changed,
+            ..jacobi
+        };
+        let previous = jacobi.solve(&mdp, &before, None).unwrap();
+        // a look: 40 cells in one corner lose most of their reward
+        let mut after = before.clone();
+        for r in 10..15 {
+            for c in 20..28 {
+                after[r * w + c] *= 0.1;
+            }
+        }
+        let by_jacobi = jacobi.solve(&mdp, &after, Some(&previous.values)).unwrap();
+        let by_changed = changed.solve(&mdp, &after, Some(&previous.values)).unwrap();
+        assert!(by_jacobi.converged && by_changed.converged);
+        let whole = (NUM_ACTIONS * mdp.num_free()) as u64;
+        assert!(
+            by_changed.backups * 2 < by_jacobi.backups,
+            "changed cells {} backups against Jacobi's {} ({} a sweep)",
+            by_changed.backups,
+            by_jacobi.backups,
+            whole
+        );
+        // A sweep's backups are counted as done: at least one whole sweep (the test).
+        assert!(by_changed.backups >= whole);
+    }
+
     #[test]
     fn warm_start_from_solution_stops_at_once() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -1863,6 +2298,7 @@ mod tests {
             epsilon: 1e-2,
             max_iterations: 10_000,
             threads: Threads::Single,
+            ..ValueIteration::default()
         };
         let one = base.solve(&mdp, &reward, None).unwrap();
         let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
@@ -1896,6 +2332,7 @@ mod tests {
             epsilon: 0.1,
             max_iterations: 1000,
             threads: Threads::Auto,
+            ..ValueIteration::default()
         };
         let sol = vi.solve(&mdp, &reward, None).unwrap();
         assert!(sol.converged && sol.iterations > 20, "{} sweeps", sol.iterations);

@@ -986,60 +986,28 @@ impl SpatialModel {
             width: grid.width,
             height: grid.height,
         })?;
-        let (w, h, res) = (grid.width, grid.height, grid.resolution);
+        let (w, h) = (grid.width, grid.height);
         let mut values = vec![0.0; cells];
         if w == 0 || h == 0 {
             return Ok(values);
         }
-        // Per term: the cell box that can hold distances within [lo, hi] (planar distance ≤
-        // 3-D distance, so the planar box bounds both metrics).
         let boxes: Vec<Option<SupportBox>> = terms
             .terms
             .iter()
-            .map(|t| {
-                let hi = t.density.mu + tail_sigmas * t.density.sigma;
-                if hi < 0.0 {
-                    return None;
-                }
-                let lo = (t.density.mu - tail_sigmas * t.density.sigma).max(0.0);
-                let span = |centre: f64, origin: f64, n: usize| {
-                    let first = ((centre - hi - origin) / res - 0.5).floor().max(0.0) as usize;
-                    let last = (((centre + hi - origin) / res - 0.5).ceil().max(0.0) as usize).min(n - 1);
-                    (first, last)
-                };
-                let (c0, c1) = span(t.position[0], grid.origin[0], w);
-                let (r0, r1) = span(t.position[1], grid.origin[1], h);
-                (c0 <= c1 && r0 <= r1).then_some(SupportBox {
-                    c0,
-                    c1,
-                    r0,
-                    r1,
-                    lo,
-                    hi,
-                })
-            })
+            .map(|t| SupportBox::of(t, grid, tail_sigmas))
             .collect();
         // Rows in parallel; within a cell the terms are added in detection order.
         let fill_row = |(row, out): (usize, &mut [f64])| {
             for (t, b) in terms.terms.iter().zip(&boxes) {
-                let Some(SupportBox {
-                    c0,
-                    c1,
-                    r0,
-                    r1,
-                    lo,
-                    hi,
-                }) = *b
-                else {
+                let Some(b) = *b else {
                     continue;
                 };
-                if row < r0 || row > r1 {
+                if row < b.r0 || row > b.r1 {
                     continue;
                 }
-                for (col, v) in out.iter_mut().enumerate().take(c1 + 1).skip(c0) {
-                    let r = terms.metric.distance(&grid.cell_centre(col, row), &t.position);
-                    if r >= lo && r <= hi {
-                        *v += t.density.pdf(r) * t.confidence;
+                for (col, v) in out.iter_mut().enumerate().take(b.c1 + 1).skip(b.c0) {
+                    if let Some(pdf) = b.density(terms.metric, t, grid, col, row) {
+                        *v += pdf * t.confidence;
                     }
                 }
             }
@@ -1050,6 +1018,181 @@ impl SpatialModel {
             values.chunks_mut(w).enumerate().for_each(fill_row);
         }
         Ok(values)
+    }
+
+    /// [`SpatialModel::value_grid_support`] with each term's densities over its support kept
+    /// in `cache`: a detection seen again at the same position (the same class and bits) for
+    /// the same target costs its additions only, not its densities. The result is the same
+    /// bit for bit. The cache holds what the queries since its last
+    /// [`TermCache::next_generation`] and the one before used.
+    ///
+    /// # Errors
+    /// As [`SpatialModel::value_grid_support`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn value_grid_support_cached(
+        &self,
+        target: usize,
+        grid: &GridSpec,
+        detections: &[Detection],
+        metric: Metric,
+        sigma_min: f64,
+        tail_sigmas: f64,
+        cache: &mut TermCache,
+    ) -> Result<Vec<f64>, ValueError> {
+        if !(tail_sigmas.is_finite() && tail_sigmas > 0.0) {
+            return Err(ValueError::InvalidSigmaMin {
+                sigma_min: tail_sigmas,
+            });
+        }
+        let probe = GridSpec {
+            width: 0,
+            height: 0,
+            ..*grid
+        };
+        self.value_grid(target, &probe, detections, metric, sigma_min)?;
+        let terms = ValueTerms::new(self, target, detections, metric, sigma_min)?;
+        let cells = grid.cell_count().ok_or(ValueError::GridTooLarge {
+            width: grid.width,
+            height: grid.height,
+        })?;
+        let (w, h) = (grid.width, grid.height);
+        let mut values = vec![0.0; cells];
+        if w == 0 || h == 0 {
+            return Ok(values);
+        }
+        cache.prepare(grid, metric, sigma_min, tail_sigmas);
+        let generation = cache.generation;
+        // (the cache's terms for this query, in term order)
+        let mut keys = Vec::with_capacity(terms.terms.len());
+        for t in &terms.terms {
+            let key = TermKey::new(target, t);
+            let entry = cache
+                .terms
+                .entry(key)
+                .or_insert_with(|| CachedTerm::new(&terms, t, grid, tail_sigmas));
+            entry.used = generation;
+            keys.push(key);
+        }
+        let cached: Vec<(&CachedTerm, f64)> = keys
+            .iter()
+            .zip(&terms.terms)
+            .map(|(k, t)| (&cache.terms[k], t.confidence))
+            .collect();
+        let fill_row = |(row, out): (usize, &mut [f64])| {
+            for &(term, confidence) in &cached {
+                term.add_row(row, confidence, out);
+            }
+        };
+        if terms.is_parallel_worthwhile(cells) {
+            values.par_chunks_mut(w).enumerate().for_each(fill_row);
+        } else {
+            values.chunks_mut(w).enumerate().for_each(fill_row);
+        }
+        Ok(values)
+    }
+}
+
+/// What [`SpatialModel::value_grid_support_cached`] keeps between queries: per (target,
+/// detection class, position) the term's densities over its support box, for one grid, metric,
+/// σ floor and tail.
+#[derive(Debug, Clone, Default)]
+pub struct TermCache {
+    context: Option<(GridSpec, Metric, u64, u64)>,
+    terms: std::collections::HashMap<TermKey, CachedTerm>,
+    generation: u64,
+}
+
+impl TermCache {
+    /// An empty cache.
+    pub fn new() -> TermCache {
+        TermCache::default()
+    }
+
+    /// Ends a generation of queries: terms no query used in the generation ending now or in the
+    /// one before are dropped.
+    pub fn next_generation(&mut self) {
+        let generation = self.generation;
+        self.terms.retain(|_, t| t.used + 1 >= generation);
+        self.generation += 1;
+    }
+
+    /// Terms kept.
+    pub fn len(&self) -> usize {
+        self.terms.len()
+    }
+
+    /// Whether no term is kept.
+    pub fn is_empty(&self) -> bool {
+        self.terms.is_empty()
+    }
+
+    /// Empties the cache if it was filled for another grid, metric, σ floor or tail.
+    fn prepare(&mut self, grid: &GridSpec, metric: Metric, sigma_min: f64, tail_sigmas: f64) {
+        let context = (*grid, metric, sigma_min.to_bits(), tail_sigmas.to_bits());
+        if self.context != Some(context) {
+            self.terms.clear();
+            self.context = Some(context);
+        }
+    }
+}
+
+/// A cached term's identity: the target, the detection's class and its position's bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct TermKey {
+    target: usize,
+    class: usize,
+    position: [u64; 3],
+}
+
+impl TermKey {
+    fn new(target: usize, t: &ValueTerm) -> TermKey {
+        TermKey {
+            target,
+            class: t.class,
+            position: t.position.map(f64::to_bits),
+        }
+    }
+}
+
+/// One term's densities over its support box (0 where the distance is outside [lo, hi]).
+#[derive(Debug, Clone)]
+struct CachedTerm {
+    support: Option<SupportBox>,
+    density: Vec<f64>,
+    used: u64,
+}
+
+impl CachedTerm {
+    fn new(terms: &ValueTerms, t: &ValueTerm, grid: &GridSpec, tail_sigmas: f64) -> CachedTerm {
+        let support = SupportBox::of(t, grid, tail_sigmas);
+        let density = match support {
+            Some(b) => (b.r0..=b.r1)
+                .flat_map(|row| (b.c0..=b.c1).map(move |col| (col, row)))
+                .map(|(col, row)| b.density(terms.metric, t, grid, col, row).unwrap_or(0.0))
+                .collect(),
+            None => Vec::new(),
+        };
+        CachedTerm {
+            support,
+            density,
+            used: 0,
+        }
+    }
+
+    /// Adds density · `confidence` to `out`, row `row` of the grid, where the term reaches.
+    fn add_row(&self, row: usize, confidence: f64, out: &mut [f64]) {
+        let Some(b) = self.support else {
+            return;
+        };
+        if row < b.r0 || row > b.r1 {
+            return;
+        }
+        let n = b.c1 - b.c0 + 1;
+        let densities = &self.density[(row - b.r0) * n..(row - b.r0 + 1) * n];
+        for (v, &d) in out[b.c0..=b.c1].iter_mut().zip(densities) {
+            // (0 outside the support: adding +0 leaves a value ≥ +0 as it was, bit for bit)
+            *v += d * confidence;
+        }
     }
 }
 
@@ -1065,8 +1208,44 @@ struct SupportBox {
     hi: f64,
 }
 
+impl SupportBox {
+    /// The cell box that can hold distances within [lo, hi] of term `t`'s position (planar
+    /// distance ≤ 3-D distance, so the planar box bounds both metrics), or `None`.
+    fn of(t: &ValueTerm, grid: &GridSpec, tail_sigmas: f64) -> Option<SupportBox> {
+        let (w, h, res) = (grid.width, grid.height, grid.resolution);
+        let hi = t.density.mu + tail_sigmas * t.density.sigma;
+        if hi < 0.0 {
+            return None;
+        }
+        let lo = (t.density.mu - tail_sigmas * t.density.sigma).max(0.0);
+        let span = |centre: f64, origin: f64, n: usize| {
+            let first = ((centre - hi - origin) / res - 0.5).floor().max(0.0) as usize;
+            let last = (((centre + hi - origin) / res - 0.5).ceil().max(0.0) as usize).min(n - 1);
+            (first, last)
+        };
+        let (c0, c1) = span(t.position[0], grid.origin[0], w);
+        let (r0, r1) = span(t.position[1], grid.origin[1], h);
+        (c0 <= c1 && r0 <= r1).then_some(SupportBox {
+            c0,
+            c1,
+            r0,
+            r1,
+            lo,
+            hi,
+        })
+    }
+
+    /// Term `t`'s density at cell (col, row), if its distance is within [lo, hi].
+    #[inline]
+    fn density(&self, metric: Metric, t: &ValueTerm, grid: &GridSpec, col: usize, row: usize) -> Option<f64> {
+        let r = metric.distance(&grid.cell_centre(col, row), &t.position);
+        (r >= self.lo && r <= self.hi).then(|| t.density.pdf(r))
+    }
+}
+
 /// One detection's contribution to V_i, ready to evaluate.
 struct ValueTerm {
+    class: usize,
     position: [f64; 3],
     confidence: f64,
     density: TruncatedNormal,
@@ -1131,6 +1310,7 @@ impl ValueTerms {
                     detail: "a mean or standard deviation is not finite",
                 })?;
             terms.push(ValueTerm {
+                class: d.class,
                 position: d.position,
                 confidence: d.confidence,
                 density,
@@ -1157,6 +1337,87 @@ mod tests {
     use crate::special::reference::{reference_table, rel_err};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// Frame after frame, with detections that move, appear and vanish, two targets and a
+    /// change of grid: the cached query gives the uncached one's values bit for bit, and the
+    /// cache keeps only recent terms.
+    #[test]
+    fn value_grid_support_cached_equals_the_uncached_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let m = 4;
+        let scenes: Vec<Vec<(usize, [f64; 3])>> = (0..200)
+            .map(|_| {
+                (0..6)
+                    .map(|_| {
+                        (
+                            rng.random_range(0..m),
+                            [rng.random_range(0.0..3.0), rng.random_range(0.0..3.0), 0.0],
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let model = SpatialModel::learn(m, &scenes).unwrap();
+        let mut grid = GridSpec {
+            width: 36,
+            height: 28,
+            resolution: 0.125,
+            origin: [0.0, 0.0],
+            z: 0.0,
+        };
+        let mut detections: Vec<Detection> = (0..6)
+            .map(|i| Detection {
+                class: i % m,
+                position: [rng.random_range(0.0..4.0), rng.random_range(0.0..3.0), 0.0],
+                confidence: rng.random_range(0.3..1.0),
+            })
+            .collect();
+        let mut cache = TermCache::new();
+        for frame in 0..30 {
+            match frame % 5 {
+                1 => detections[frame % 6].position[0] += 0.01, // one fused position moves
+                2 => detections.push(Detection {
+                    class: rng.random_range(0..m),
+                    position: [rng.random_range(0.0..4.0), rng.random_range(0.0..3.0), 0.0],
+                    confidence: 0.7,
+                }),
+                3 if detections.len() > 3 => {
+                    detections.remove(1);
+                }
+                _ => {}
+            }
+            if frame == 20 {
+                grid.width = 40; // another map: the cache starts again
+            }
+            for target in [0, 2] {
+                let plain = model
+                    .value_grid_support(target, &grid, &detections, Metric::Planar, 0.05, 8.0)
+                    .unwrap();
+                let cached = model
+                    .value_grid_support_cached(
+                        target,
+                        &grid,
+                        &detections,
+                        Metric::Planar,
+                        0.05,
+                        8.0,
+                        &mut cache,
+                    )
+                    .unwrap();
+                assert!(plain.iter().any(|&v| v > 0.0));
+                assert!(
+                    plain.iter().zip(&cached).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "frame {frame}, target {target}"
+                );
+            }
+            cache.next_generation();
+            assert!(
+                cache.len() <= 4 * (detections.len() + 2),
+                "frame {frame}: {} terms kept",
+                cache.len()
+            );
+        }
+    }
 
     #[test]
     fn value_grid_support_equals_the_full_sum_to_f32_precision() {

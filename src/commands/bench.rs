@@ -6,10 +6,11 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::demos::{self, DemoSpec, IrlProblem, ProblemSpec};
-use sarex_core::mdp::{Action, GridMdp, Threads, ValueIteration};
+use sarex_core::mdp::{Action, GridMdp, Order, Stopping, Threads, ValueIteration};
 
 use crate::cli::{BenchArgs, BenchTarget, LearnSemanticsArgs};
 
+pub mod decide;
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
 pub mod hop;
@@ -30,6 +31,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     if args.target == BenchTarget::Soak {
         return soak::run(args);
+    }
+    if args.target == BenchTarget::Decide {
+        return decide::run(&args.map, args.quick);
     }
     let all = args.target == BenchTarget::All;
     if all || args.target == BenchTarget::Vi {
@@ -170,6 +174,9 @@ fn value_iteration(repeats: usize) -> anyhow::Result<()> {
                 epsilon,
                 max_iterations: max_sweeps,
                 threads,
+                // (pymdptoolbox's rule, as the baseline)
+                stopping: Stopping::Sup,
+                order: Order::Jacobi,
             };
             let mut rates = Vec::new();
             let mut sweeps = 0;

@@ -101,6 +101,7 @@ pub fn solve(args: &SolveArgs) -> anyhow::Result<()> {
         } else {
             Threads::Auto
         },
+        ..ValueIteration::default()
     };
     let pool = super::thread_pool(args.threads)?;
     let started = Instant::now();

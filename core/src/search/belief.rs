@@ -167,6 +167,26 @@ pub struct Looks {
     bins: usize,
     /// Per cell and bin, the range codes looked from it, as bits (cells · bins).
     codes: Vec<u16>,
+    /// Calls of [`Looks::observe_from`] and [`Looks::observe`] so far.
+    epoch: u64,
+    /// Per cell, the epoch at which its looks last changed (0: never).
+    changed_at: Vec<u64>,
+}
+
+/// One class's miss products m(s) ([`Looks::miss_with`]) kept up to date across frames:
+/// [`Looks::update_misses`] recomputes only the cells whose looks changed since.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissProducts {
+    p: [f64; RANGE_CODES],
+    epoch: u64,
+    miss: Vec<f64>,
+}
+
+impl MissProducts {
+    /// m(s), one per cell.
+    pub fn values(&self) -> &[f64] {
+        &self.miss
+    }
 }
 
 impl Looks {
@@ -178,6 +198,8 @@ impl Looks {
             count: 0,
             bins: 0,
             codes: Vec::new(),
+            epoch: 0,
+            changed_at: vec![0; cells],
         }
     }
 
@@ -207,9 +229,11 @@ impl Looks {
     /// # Complexity
     /// O(cells looked at).
     pub fn observe(&mut self, looks: impl IntoIterator<Item = (usize, f64)>) {
+        self.epoch += 1;
         for (s, p_detect) in looks {
             if let Some(m) = self.miss.get_mut(s) {
                 *m *= 1.0 - p_detect.clamp(0.0, 1.0);
+                self.changed_at[s] = self.epoch;
                 if !self.looked[s] {
                     self.looked[s] = true;
                     self.count += 1;
@@ -226,12 +250,17 @@ impl Looks {
     /// O(cells looked at).
     pub fn observe_from(&mut self, looks: impl IntoIterator<Item = (usize, usize, usize)>) {
         let bins = self.bins;
+        self.epoch += 1;
         for (s, code, bin) in looks {
             if s >= self.looked.len() || code >= RANGE_CODES {
                 continue;
             }
             if bins > 0 {
-                self.codes[s * bins + bin.min(bins - 1)] |= 1 << code;
+                let slot = &mut self.codes[s * bins + bin.min(bins - 1)];
+                if *slot & (1 << code) == 0 {
+                    *slot |= 1 << code;
+                    self.changed_at[s] = self.epoch;
+                }
             }
             if !self.looked[s] {
                 self.looked[s] = true;
@@ -247,24 +276,55 @@ impl Looks {
     /// # Complexity
     /// O(cells · bins · codes looked from a bin).
     pub fn miss_with(&self, p: &[f64; RANGE_CODES]) -> Vec<f64> {
+        (0..self.looked.len()).map(|s| self.miss_at(s, p)).collect()
+    }
+
+    /// m(s) of one cell ([`Looks::miss_with`]).
+    fn miss_at(&self, s: usize, p: &[f64; RANGE_CODES]) -> f64 {
         if self.bins == 0 {
-            return self.miss.clone();
+            return self.miss[s];
         }
-        self.codes
-            .chunks_exact(self.bins)
-            .map(|row| {
-                row.iter()
-                    .filter(|&&mask| mask != 0)
-                    .map(|&mask| {
-                        let best = (0..RANGE_CODES)
-                            .filter(|&c| mask & (1 << c) != 0)
-                            .map(|c| p[c].clamp(0.0, 1.0))
-                            .fold(0.0, f64::max);
-                        1.0 - best
-                    })
-                    .product()
+        self.codes[s * self.bins..(s + 1) * self.bins]
+            .iter()
+            .filter(|&&mask| mask != 0)
+            .map(|&mask| {
+                let best = (0..RANGE_CODES)
+                    .filter(|&c| mask & (1 << c) != 0)
+                    .map(|c| p[c].clamp(0.0, 1.0))
+                    .fold(0.0, f64::max);
+                1.0 - best
             })
-            .collect()
+            .product()
+    }
+
+    /// [`Looks::miss_with`] as [`MissProducts`], to keep up to date with
+    /// [`Looks::update_misses`].
+    pub fn misses(&self, p: &[f64; RANGE_CODES]) -> MissProducts {
+        MissProducts {
+            p: *p,
+            epoch: self.epoch,
+            miss: self.miss_with(p),
+        }
+    }
+
+    /// Brings `products` up to date with these looks: recomputes the cells whose looks changed
+    /// since they were last computed, or all of them when they are of another class or grid
+    /// (or of another `Looks`' later epoch). Afterwards they equal [`Looks::miss_with`] of
+    /// their class.
+    ///
+    /// # Complexity
+    /// O(cells) comparisons, and O(bins · codes) for each cell looked at since.
+    pub fn update_misses(&self, products: &mut MissProducts, p: &[f64; RANGE_CODES]) {
+        if products.p != *p || products.miss.len() != self.looked.len() || products.epoch > self.epoch {
+            *products = self.misses(p);
+            return;
+        }
+        for (s, &at) in self.changed_at.iter().enumerate() {
+            if at > products.epoch {
+                products.miss[s] = self.miss_at(s, p);
+            }
+        }
+        products.epoch = self.epoch;
     }
 
     /// m(s) = Π (1 − p_d(s)) over the looks at s (1 for a cell never looked at), as
@@ -478,6 +538,63 @@ mod tests {
         let mut plain = Looks::new(1);
         plain.observe([(0, 0.5), (0, 0.5)]);
         assert!((plain.miss_with(&p)[0] - 0.25).abs() < 1e-15);
+    }
+
+    /// Products kept up to date frame by frame, for two classes read in turn (one of them
+    /// skipping frames), equal those computed from scratch after every frame, bit for bit —
+    /// and from scratch here means the product over each cell's bins of the best probability
+    /// looked from the bin, written out again below without `Looks`.
+    #[test]
+    fn miss_products_kept_up_to_date_equal_those_computed_afresh() {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let (cells, bins) = (60, 4);
+        let classes: [[f64; RANGE_CODES]; 2] = [
+            std::array::from_fn(|_| rng.random_range(0.0..1.0)),
+            std::array::from_fn(|_| rng.random_range(0.0..1.0)),
+        ];
+        let mut looks = Looks::with_bins(cells, bins);
+        let mut kept: Vec<MissProducts> = classes.iter().map(|p| looks.misses(p)).collect();
+        let mut codes = vec![0u16; cells * bins];
+        for frame in 0..40 {
+            let frame_looks: Vec<(usize, usize, usize)> = (0..rng.random_range(0..15))
+                .map(|_| {
+                    (
+                        rng.random_range(0..cells),
+                        rng.random_range(0..RANGE_CODES),
+                        rng.random_range(0..bins),
+                    )
+                })
+                .collect();
+            for &(s, code, bin) in &frame_looks {
+                codes[s * bins + bin] |= 1 << code;
+            }
+            looks.observe_from(frame_looks);
+            for (k, p) in classes.iter().enumerate() {
+                if k == 1 && frame % 3 != 0 {
+                    continue; // read every third frame only
+                }
+                looks.update_misses(&mut kept[k], p);
+                let afresh: Vec<f64> = (0..cells)
+                    .map(|s| {
+                        codes[s * bins..(s + 1) * bins]
+                            .iter()
+                            .map(|&mask| {
+                                let best = (0..RANGE_CODES)
+                                    .filter(|c| mask & (1 << c) != 0)
+                                    .map(|c| p[c])
+                                    .fold(0.0, f64::max);
+                                1.0 - best
+                            })
+                            .product()
+                    })
+                    .collect();
+                assert_eq!(kept[k].values(), afresh.as_slice(), "class {k}, frame {frame}");
+            }
+        }
+        // Products of one class handed another class's probabilities are recomputed.
+        let mut swapped = kept[0].clone();
+        looks.update_misses(&mut swapped, &classes[1]);
+        assert_eq!(swapped.values(), looks.miss_with(&classes[1]).as_slice());
     }
 
     /// Brute-force Bayes on a small grid: the hypotheses "target at s" (prior b₀(s)) and

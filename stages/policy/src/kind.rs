@@ -45,6 +45,8 @@ pub const KIND: KindSpec = KindSpec {
         param("gamma", float(BELOW_ONE)),
         param("slip", float(PROBABILITY)),
         param("epsilon", float(POSITIVE)),
+        param("stopping", ParamType::Enum(&["sup", "span"])),
+        param("order", ParamType::Enum(&["jacobi", "changed"])),
         param("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("world_height", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("resolution_m", float(CELL_SIDE_M)),

@@ -29,7 +29,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
-use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Threads, ValueIteration};
+use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration};
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
 use sarex_ipc_types::{
@@ -80,6 +80,13 @@ pub struct Params {
     pub slip: f64,
     /// Value-iteration accuracy epsilon.
     pub epsilon: f64,
+    /// Value iteration's stopping test: `span` (the change's spread, after a small change of
+    /// the reward the fewer sweeps) or `sup` (its largest magnitude, pymdptoolbox's). Both
+    /// give an epsilon-optimal policy.
+    pub stopping: Stopping,
+    /// Which cells value iteration sweeps: `jacobi` (every cell, every sweep) or `changed`
+    /// (between full sweeps, only the cells whose inputs changed; one thread).
+    pub order: Order,
     /// `oracle`: the sensor's world width (cells).
     pub world_width: usize,
     /// `oracle`: the sensor's world height (cells).
@@ -98,6 +105,8 @@ impl Default for Params {
             gamma: 0.95,
             slip: 0.1,
             epsilon: 0.01,
+            stopping: Stopping::Span,
+            order: Order::Changed,
             world_width: 64,
             world_height: 64,
             resolution_m: 0.125,
@@ -295,6 +304,8 @@ impl Policy {
                 epsilon: params.epsilon,
                 max_iterations: 100_000,
                 threads: Threads::Auto,
+                stopping: params.stopping,
+                order: params.order,
             },
             last: None,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
@@ -313,6 +324,30 @@ impl Policy {
     /// V and the greedy policy of the last decision, if there was one.
     pub fn last_solution(&self) -> Option<&Solved> {
         self.last.as_ref()
+    }
+
+    /// R = ωᵀφ over the basis's cells (eq. 4.3–4.4): the learned methods' reward, 0 everywhere
+    /// for the others.
+    pub fn reward(&self, basis: &BasisMaps) -> Vec<f64> {
+        let cells = basis.width as usize * basis.height as usize;
+        let weights = self
+            .weights
+            .as_ref()
+            .map(|wt| {
+                wt.for_basis(
+                    usize::from(basis.num_values),
+                    usize::from(basis.num_explore),
+                    usize::from(basis.num_costmaps),
+                )
+            })
+            .unwrap_or_default();
+        let mut reward = vec![0.0; cells];
+        for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
+            for (r, &f) in reward.iter_mut().zip(&feature[..cells]) {
+                *r += wk * f64::from(f);
+            }
+        }
+        reward
     }
 
     /// Decides the action at `cell` given the basis.
@@ -352,18 +387,7 @@ impl Policy {
             }
             Method::Lfd | Method::Projection | Method::Maxent => {}
         }
-        let k = usize::from(basis.num_values);
-        let weights = self
-            .weights
-            .as_ref()
-            .map(|wt| wt.for_basis(k, usize::from(basis.num_explore), usize::from(basis.num_costmaps)))
-            .unwrap_or_default();
-        let mut reward = vec![0.0; cells];
-        for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
-            for (r, &f) in reward.iter_mut().zip(&feature[..cells]) {
-                *r += wk * f64::from(f);
-            }
-        }
+        let reward = self.reward(basis);
         let warm = self
             .last
             .as_ref()

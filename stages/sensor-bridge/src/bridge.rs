@@ -125,6 +125,8 @@ pub struct Params {
     pub labels: Option<String>,
     /// A ROS 2 bag: the camera's height above the floor (m) when `/tf` does not give it.
     pub camera_height_m: f64,
+    /// `sim`: threads rendering a frame's rows (the frame is the same for any number).
+    pub render_threads: usize,
 }
 
 impl Default for Params {
@@ -162,6 +164,7 @@ impl Default for Params {
             ros2_stamp_tolerance_ms: 20.0,
             labels: None,
             camera_height_m: CAMERA_HEIGHT_M,
+            render_threads: 2,
         }
     }
 }
@@ -205,6 +208,9 @@ pub struct Simulation {
     motion_rng: ChaCha8Rng,
     /// The vocabulary's class names, by class id.
     class_names: Vec<String>,
+    /// The threads rendering the rows ([`Simulation::with_render_threads`]); without, the
+    /// caller's rayon pool.
+    render_pool: Option<rayon::ThreadPool>,
 }
 
 impl Simulation {
@@ -262,7 +268,20 @@ impl Simulation {
             render_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45),
             motion_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0707),
             class_names: vocabulary.class_names(),
+            render_pool: None,
         })
+    }
+
+    /// Renders on a pool of `threads` threads of its own (a stage process's rayon pool has one
+    /// thread); frames do not depend on the number.
+    pub fn with_render_threads(mut self, threads: usize) -> Result<Simulation, String> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("render-{i}"))
+            .build()
+            .map_err(|e| format!("render threads: {e}"))?;
+        self.render_pool = Some(pool);
+        Ok(self)
     }
 
     /// The robot's pose payload.
@@ -287,15 +306,14 @@ impl Simulation {
             class_id: &mut segmentation.class_id,
             confidence: &mut segmentation.confidence,
         };
-        self.world
-            .render(
-                &self.pose,
-                &mut self.camera,
-                &self.noise,
-                &mut self.render_rng,
-                out,
-            )
-            .map_err(|e| e.to_string())
+        let seed: u64 = self.render_rng.random();
+        let (world, pose, camera, noise) = (&self.world, &self.pose, &mut self.camera, &self.noise);
+        let render = || world.render(pose, camera, noise, seed, out);
+        match &self.render_pool {
+            Some(pool) => pool.install(render),
+            None => render(),
+        }
+        .map_err(|e| e.to_string())
     }
 
     /// Writes the occupancy map.
@@ -443,7 +461,9 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     if params.source == Source::Replay {
         return crate::replay::run(config, &params);
     }
-    let mut sim = Simulation::new(&params, config.seed).map_err(RuntimeError::Stage)?;
+    let mut sim = Simulation::new(&params, config.seed)
+        .and_then(|sim| sim.with_render_threads(params.render_threads))
+        .map_err(RuntimeError::Stage)?;
     let max_steps = config.max_steps;
     let mut rt = Runtime::new(config)?;
     let mut action_in = crate::kind::ACTION.open_optional(&mut rt)?;
@@ -583,6 +603,61 @@ mod tests {
     use sarex_ipc_types::{MAX_TRUTH_FURNITURE, MAX_TRUTH_OBJECTS, Validate, boxed_default};
 
     use super::*;
+
+    /// One seed, one episode: the frames (depth, labels, confidences) and the poses are the
+    /// same whether one thread renders the rows or two (or the caller's pool).
+    #[test]
+    fn the_same_seed_gives_the_same_frames_on_one_and_two_render_threads() {
+        let params = Params {
+            depth_noise_m: 0.02,
+            label_confusion: 0.1,
+            ..Params::default()
+        };
+        let episode = |sim: Simulation| {
+            let mut sim = sim;
+            let mut frames = Vec::new();
+            for action in [
+                Action::Forward,
+                Action::Left,
+                Action::Forward,
+                Action::Right,
+                Action::Backward,
+            ] {
+                let mut depth = boxed_default::<DepthFrame>();
+                let mut segmentation = boxed_default::<SegmentationFrame>();
+                sim.render(&mut depth, &mut segmentation).unwrap();
+                frames.push((
+                    depth.depth_mm.to_vec(),
+                    segmentation.class_id.to_vec(),
+                    segmentation.confidence.to_vec(),
+                    sim.robot_pose().cell,
+                ));
+                sim.apply(action);
+            }
+            frames
+        };
+        let one = episode(
+            Simulation::new(&params, 7)
+                .unwrap()
+                .with_render_threads(1)
+                .unwrap(),
+        );
+        let two = episode(
+            Simulation::new(&params, 7)
+                .unwrap()
+                .with_render_threads(2)
+                .unwrap(),
+        );
+        let caller = episode(Simulation::new(&params, 7).unwrap());
+        assert!(one == two && one == caller);
+        let other_seed = episode(
+            Simulation::new(&params, 8)
+                .unwrap()
+                .with_render_threads(2)
+                .unwrap(),
+        );
+        assert_ne!(one, other_seed);
+    }
 
     /// A simulation restored from another's checkpoint renders the checkpoint's frame as the
     /// other did, and moves as it does after it: a restarted sensor takes up the same episode.

@@ -26,6 +26,9 @@ pub const MAP: OutputPort<OccupancyMap> = OutputPort::new("map");
 /// The simulated world's objects and furniture (recorded, not consumed).
 pub const TRUTH: OutputPort<WorldTruth> = OutputPort::new("truth");
 
+/// The most threads `render_threads` may ask for.
+pub const MAX_RENDER_THREADS: i64 = 64;
+
 /// Frame rate of the realtime clock: (0, 1000] Hz.
 const RATE_HZ: FloatRange = FloatRange {
     min: 0.0,
@@ -103,6 +106,7 @@ pub const KIND: KindSpec = KindSpec {
         param("ros2_stamp_tolerance_ms", float(STAMP_TOLERANCE_MS)),
         param("labels", ParamType::Path { must_exist: true }),
         param("camera_height_m", float(CAMERA_HEIGHT_M)),
+        param("render_threads", int(1, MAX_RENDER_THREADS)),
     ],
     required_unless: &[],
     together: None,

@@ -22,11 +22,11 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use sarex_core::costmap::{self, Basis};
-use sarex_core::search::belief::{self, Absence, BeliefParams, Looks};
+use sarex_core::search::belief::{self, Absence, BeliefParams, Looks, MissProducts};
 use sarex_core::search::detector::DetectorModel;
 use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel, VisibleSets};
 use sarex_core::semantics::SemanticModel;
-use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric};
+use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric, TermCache};
 use sarex_ipc_types::{
     BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS,
     OccupancyMap, SemanticState, TargetEstimate, validate_capacity,
@@ -342,11 +342,15 @@ pub struct ValueMapper {
     detector: DetectorModel,
     map_basis: Option<MapBasis>,
     looks: Option<Looks>,
+    /// Per target class, its miss products over `looks`, kept up to date frame by frame.
+    misses: Vec<(usize, MissProducts)>,
     /// Frame of the newest depth frame looked through.
     last_look: Option<u64>,
     absent: Vec<Declared>,
     /// The value maps V_i of the open targets and what they are a function of.
     values: Option<(BasisKey, Vec<Vec<f64>>)>,
+    /// Each detection's term of the value maps, for the next rebuild.
+    terms: TermCache,
     in_house: Vec<(usize, f64)>,
     rebuilt: u64,
     /// What a look from each cell could see, for `view_value` (built per map).
@@ -379,9 +383,11 @@ impl ValueMapper {
             params,
             map_basis: None,
             looks: None,
+            misses: Vec::new(),
             last_look: None,
             absent: Vec::new(),
             values: None,
+            terms: TermCache::new(),
             in_house: Vec::new(),
             rebuilt: 0,
             visible: None,
@@ -418,6 +424,7 @@ impl ValueMapper {
             let cells = (map.width * map.height) as usize;
             if self.looks.as_ref().is_none_or(|l| l.cells() != cells) {
                 self.looks = Some(Looks::with_bins(cells, self.params.look_bins()));
+                self.misses.clear();
             }
             let map_basis = MapBasis::new(map, &self.params)?;
             if self.params.belief && self.params.view_value {
@@ -510,10 +517,25 @@ impl ValueMapper {
             };
             let mut kept = (Vec::new(), Vec::new(), Vec::new());
             for (&t, values) in targets.iter().zip(&maps) {
-                let miss = looks.miss_with(&self.detector.codes(&self.model.objects[t]));
-                let posterior =
-                    belief::posterior_given(values, &map_basis.support, &miss, looks.looked(), &self.belief)
-                        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
+                let p = self.detector.codes(&self.model.objects[t]);
+                let miss = match self.misses.iter().position(|(class, _)| *class == t) {
+                    Some(i) => {
+                        looks.update_misses(&mut self.misses[i].1, &p);
+                        &self.misses[i].1
+                    }
+                    None => {
+                        self.misses.push((t, looks.misses(&p)));
+                        &self.misses[self.misses.len() - 1].1
+                    }
+                };
+                let posterior = belief::posterior_given(
+                    values,
+                    &map_basis.support,
+                    miss.values(),
+                    looks.looked(),
+                    &self.belief,
+                )
+                .map_err(|e| RuntimeError::Stage(e.to_string()))?;
                 if posterior.is_absent(&self.belief) {
                     self.absent.push(Declared {
                         class: t,
@@ -636,17 +658,19 @@ impl ValueMapper {
             let values = self
                 .model
                 .spatial
-                .value_grid_support(
+                .value_grid_support_cached(
                     t,
                     &grid,
                     &found,
                     Metric::Planar,
                     self.params.sigma_min,
                     TAIL_SIGMAS,
+                    &mut self.terms,
                 )
                 .map_err(|e| RuntimeError::Stage(e.to_string()))?;
             maps.push(values);
         }
+        self.terms.next_generation();
         self.rebuilt += 1;
         self.values = Some((key, maps.clone()));
         Ok(maps)

@@ -1,7 +1,9 @@
 //! The pinhole camera, its noise model, the output buffers, and the renderer.
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 use sarex_ipc_types::{CameraIntrinsics, NO_CLASS};
 
 use super::traverse::GridWalk;
@@ -451,8 +453,10 @@ impl SimWorld {
     ///   yaw.
     /// * `camera`: the camera, with the scratch space the render reuses.
     /// * `noise`: depth noise (proportional Gaussian), label confusion and confidence.
-    /// * `rng`: the noise's random stream; pixels draw from it in row-major order, so a seeded
-    ///   generator gives identical frames. Nothing is drawn for a noise term that is zero.
+    /// * `seed`: the frame's noise: image row v draws from its own stream (ChaCha8 seeded with
+    ///   `seed`, stream v) in column order, so the rows render in parallel on the current rayon
+    ///   pool and the frame is the same whatever the number of threads. Nothing is drawn for a
+    ///   noise term that is zero.
     /// * `out`: the buffers, each at least `width · height` long.
     ///
     /// # Returns
@@ -467,13 +471,14 @@ impl SimWorld {
     ///
     /// # Complexity
     /// O(columns · cells walked per column + pixels · (blocks before the hit + objects near the
-    /// column)); no allocation once the camera's scratch has grown to the scene.
-    pub fn render<R: Rng + ?Sized>(
+    /// column)), the pixels spread over the pool's threads; no allocation once the camera's
+    /// scratch has grown to the scene.
+    pub fn render(
         &self,
         pose: &Pose,
         camera: &mut Camera,
         noise: &Noise,
-        rng: &mut R,
+        seed: u64,
         out: FrameMut<'_>,
     ) -> Result<(), RenderError> {
         let n = camera.num_pixels();
@@ -496,90 +501,115 @@ impl SimWorld {
         }
         camera.cast_columns(self, pose);
 
-        let spec = camera.spec;
-        let h = spec.camera_height_m;
-        let num_classes = self.num_classes;
-        let confuse = noise.label_confusion > 0.0 && num_classes > 1;
+        let camera = &*camera;
+        let width = camera.spec.width;
         let (depth_mm, class_id, confidence) = (
             &mut out.depth_mm[..n],
             &mut out.class_id[..n],
             &mut out.confidence[..n],
         );
-        for (v, &yn) in camera.row_yn.iter().enumerate() {
-            let inv_yn = 1.0 / yn;
-            let floor_d = if yn > 0.0 { h * inv_yn } else { f64::INFINITY };
-            let row = v * spec.width..(v + 1) * spec.width;
-            for (((column, depth), class), conf) in camera
-                .columns
-                .iter()
-                .zip(&mut depth_mm[row.clone()])
-                .zip(&mut class_id[row.clone()])
-                .zip(&mut confidence[row])
-            {
-                let mut best = floor_d;
-                let mut label = NO_CLASS;
-                let [c0, c1] = column.crossings;
-                for c in &camera.crossings[c0 as usize..c1 as usize] {
-                    if c.d_in >= best {
-                        break;
-                    }
-                    if h - yn * c.d_in < c.top_m {
-                        (best, label) = (c.d_in, c.label); // the block's side
-                        break;
-                    }
-                    if yn > 0.0 && h - yn * c.d_out < c.top_m {
-                        (best, label) = ((h - c.top_m) * inv_yn, c.label); // its top
-                        break;
-                    }
-                }
-                let [s0, s1] = column.spans;
-                for o in &camera.spans[s0 as usize..s1 as usize] {
-                    if o.d0 >= best {
-                        continue;
-                    }
-                    // Depths at which the ray's height h − yn · d is within [z_min, z_max].
-                    let (lo, hi) = if yn > 0.0 {
-                        ((h - o.z_max) * inv_yn, (h - o.z_min) * inv_yn)
-                    } else if yn < 0.0 {
-                        ((h - o.z_min) * inv_yn, (h - o.z_max) * inv_yn)
-                    } else if (o.z_min..=o.z_max).contains(&h) {
-                        (f64::NEG_INFINITY, f64::INFINITY)
-                    } else {
-                        continue;
-                    };
-                    let (enter, exit) = (lo.max(o.d0), hi.min(o.d1));
-                    if enter <= exit && exit >= 0.0 && enter < best {
-                        (best, label) = (enter.max(0.0), o.class);
-                    }
-                }
-                if best > spec.max_range_m {
-                    (*depth, *class, *conf) = (0, NO_CLASS, 0);
-                    continue;
-                }
-                let d = if noise.depth_std_m > 0.0 {
-                    let z: f64 = StandardNormal.sample(rng);
-                    best * (1.0 + noise.depth_std_m * z)
-                } else {
-                    best
-                };
-                *depth = (d * 1000.0).round().clamp(1.0, f64::from(u16::MAX)) as u16;
-                if label == NO_CLASS {
-                    (*class, *conf) = (NO_CLASS, 0);
-                    continue;
-                }
-                let mut c = noise.confidence_mean;
-                if confuse && rng.random::<f64>() < noise.label_confusion {
-                    let other = rng.random_range(0..num_classes - 1) as u16;
-                    label = if other >= label { other + 1 } else { other };
-                    c *= CONFUSED_CONFIDENCE_FACTOR;
-                }
-                if noise.confidence_jitter > 0.0 {
-                    c += noise.confidence_jitter * (2.0 * rng.random::<f64>() - 1.0);
-                }
-                *class = label;
-                *conf = (c.clamp(0.0, 1.0) * 255.0).round().max(1.0) as u8;
-            }
-        }
+        depth_mm
+            .par_chunks_mut(width)
+            .zip(class_id.par_chunks_mut(width))
+            .zip(confidence.par_chunks_mut(width))
+            .enumerate()
+            .with_min_len(ROWS_PER_TASK)
+            .for_each(|(v, ((depth, class), conf))| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(v as u64);
+                self.render_row(camera, noise, v, &mut rng, RowMut { depth, class, conf });
+            });
         Ok(())
     }
+
+    /// Image row `v` of [`SimWorld::render`], its noise from `rng`.
+    fn render_row(&self, camera: &Camera, noise: &Noise, v: usize, rng: &mut ChaCha8Rng, out: RowMut<'_>) {
+        let spec = camera.spec;
+        let h = spec.camera_height_m;
+        let num_classes = self.num_classes;
+        let confuse = noise.label_confusion > 0.0 && num_classes > 1;
+        let yn = camera.row_yn[v];
+        let inv_yn = 1.0 / yn;
+        let floor_d = if yn > 0.0 { h * inv_yn } else { f64::INFINITY };
+        for (((column, depth), class), conf) in camera
+            .columns
+            .iter()
+            .zip(out.depth.iter_mut())
+            .zip(out.class.iter_mut())
+            .zip(out.conf.iter_mut())
+        {
+            let mut best = floor_d;
+            let mut label = NO_CLASS;
+            let [c0, c1] = column.crossings;
+            for c in &camera.crossings[c0 as usize..c1 as usize] {
+                if c.d_in >= best {
+                    break;
+                }
+                if h - yn * c.d_in < c.top_m {
+                    (best, label) = (c.d_in, c.label); // the block's side
+                    break;
+                }
+                if yn > 0.0 && h - yn * c.d_out < c.top_m {
+                    (best, label) = ((h - c.top_m) * inv_yn, c.label); // its top
+                    break;
+                }
+            }
+            let [s0, s1] = column.spans;
+            for o in &camera.spans[s0 as usize..s1 as usize] {
+                if o.d0 >= best {
+                    continue;
+                }
+                // Depths at which the ray's height h − yn · d is within [z_min, z_max].
+                let (lo, hi) = if yn > 0.0 {
+                    ((h - o.z_max) * inv_yn, (h - o.z_min) * inv_yn)
+                } else if yn < 0.0 {
+                    ((h - o.z_min) * inv_yn, (h - o.z_max) * inv_yn)
+                } else if (o.z_min..=o.z_max).contains(&h) {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                } else {
+                    continue;
+                };
+                let (enter, exit) = (lo.max(o.d0), hi.min(o.d1));
+                if enter <= exit && exit >= 0.0 && enter < best {
+                    (best, label) = (enter.max(0.0), o.class);
+                }
+            }
+            if best > spec.max_range_m {
+                (*depth, *class, *conf) = (0, NO_CLASS, 0);
+                continue;
+            }
+            let d = if noise.depth_std_m > 0.0 {
+                let z: f64 = StandardNormal.sample(rng);
+                best * (1.0 + noise.depth_std_m * z)
+            } else {
+                best
+            };
+            *depth = (d * 1000.0).round().clamp(1.0, f64::from(u16::MAX)) as u16;
+            if label == NO_CLASS {
+                (*class, *conf) = (NO_CLASS, 0);
+                continue;
+            }
+            let mut c = noise.confidence_mean;
+            if confuse && rng.random::<f64>() < noise.label_confusion {
+                let other = rng.random_range(0..num_classes - 1) as u16;
+                label = if other >= label { other + 1 } else { other };
+                c *= CONFUSED_CONFIDENCE_FACTOR;
+            }
+            if noise.confidence_jitter > 0.0 {
+                c += noise.confidence_jitter * (2.0 * rng.random::<f64>() - 1.0);
+            }
+            *class = label;
+            *conf = (c.clamp(0.0, 1.0) * 255.0).round().max(1.0) as u8;
+        }
+    }
+}
+
+/// Tasks of at least this many image rows (a row is a few microseconds).
+const ROWS_PER_TASK: usize = 8;
+
+/// One image row of the three output buffers.
+struct RowMut<'a> {
+    depth: &'a mut [u16],
+    class: &'a mut [u16],
+    conf: &'a mut [u8],
 }

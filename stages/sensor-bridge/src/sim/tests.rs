@@ -50,9 +50,8 @@ fn spec() -> CameraSpec {
 fn render(world: &SimWorld, pose: &Pose, spec: CameraSpec, noise: &Noise, seed: u64) -> Frame {
     let mut camera = Camera::new(spec).unwrap();
     let mut frame = Frame::new(spec.width, spec.height);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     world
-        .render(pose, &mut camera, noise, &mut rng, frame.view_mut())
+        .render(pose, &mut camera, noise, seed, frame.view_mut())
         .unwrap();
     frame
 }
@@ -842,12 +841,20 @@ fn same_seed_gives_identical_frames_and_scratch_reuse_is_clean() {
     let mut camera = Camera::new(spec).unwrap();
     let mut frame = Frame::new(spec.width, spec.height);
     for pose in [b, a] {
-        let mut rng = ChaCha8Rng::seed_from_u64(42);
         world
-            .render(&pose, &mut camera, &noise, &mut rng, frame.view_mut())
+            .render(&pose, &mut camera, &noise, 42, frame.view_mut())
             .unwrap();
     }
     assert_eq!(frame, first);
+    // The rows' streams do not depend on the threads rendering them.
+    for threads in [1, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let on_pool = pool.install(|| render(&world, &a, spec, &noise, 42));
+        assert_eq!(on_pool, first, "{threads} threads");
+    }
 }
 
 #[test]
@@ -856,7 +863,6 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
     let spec = spec();
     let pose = world.start_pose(0);
     let mut camera = Camera::new(spec).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
     let n = spec.width * spec.height;
     // A loaned sample is MAX_PIXELS long: only the first width · height entries are written.
     let (mut depth, mut class, mut conf) = (vec![7u16; n + 5], vec![7u16; n + 5], vec![7u8; n + 5]);
@@ -865,9 +871,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
         class_id: &mut class,
         confidence: &mut conf,
     };
-    world
-        .render(&pose, &mut camera, &Noise::NONE, &mut rng, out)
-        .unwrap();
+    world.render(&pose, &mut camera, &Noise::NONE, 0, out).unwrap();
     assert_eq!((depth[n], class[n], conf[n]), (7, 7, 7));
     assert_eq!(
         render(&world, &pose, spec, &Noise::NONE, 0).depth_mm[..],
@@ -876,7 +880,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
 
     let mut short = Frame::new(spec.width, spec.height - 1);
     assert!(matches!(
-        world.render(&pose, &mut camera, &Noise::NONE, &mut rng, short.view_mut()),
+        world.render(&pose, &mut camera, &Noise::NONE, 0, short.view_mut()),
         Err(RenderError::FrameTooSmall {
             buffer: "depth_mm",
             ..
@@ -888,7 +892,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
         ..Noise::NONE
     };
     assert!(matches!(
-        world.render(&pose, &mut camera, &bad, &mut rng, frame.view_mut()),
+        world.render(&pose, &mut camera, &bad, 0, frame.view_mut()),
         Err(RenderError::InvalidNoise {
             field: "label_confusion",
             ..
@@ -900,7 +904,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
     };
     assert!(
         world
-            .render(&nan, &mut camera, &Noise::NONE, &mut rng, frame.view_mut())
+            .render(&nan, &mut camera, &Noise::NONE, 0, frame.view_mut())
             .is_err()
     );
     for bad in [
@@ -974,7 +978,7 @@ fn render_timing() {
                 for pose in &poses {
                     let t = std::time::Instant::now();
                     world
-                        .render(pose, &mut camera, &noise, &mut rng, frame.view_mut())
+                        .render(pose, &mut camera, &noise, rng.random(), frame.view_mut())
                         .unwrap();
                     if round > 0 {
                         times.push(t.elapsed().as_secs_f64() * 1e3);

@@ -1,0 +1,187 @@
+//! `sarex bench decide`: value iteration per decision, the policy stage's solve as it runs in
+//! an episode. One episode of `pipelines/realtime.toml` (lockstep, in process, through the
+//! stage structs) gives the sequence of decision problems — each frame's reward R = ωᵀφ, the
+//! map and the robot's cell — and each solver variant then solves that same sequence, each
+//! warm-started from its own previous solution, as the stage does. The baseline is Jacobi
+//! sweeps with the sup-norm test (the solver before issue 15, pymdptoolbox's rule).
+
+use std::path::Path;
+use std::time::Instant;
+
+use sarex_core::mdp::{GridMdp, Order, Stopping, Threads, ValueIteration};
+use sarex_eval::episode::{self, Setup};
+use sarex_policy_stage::Policy;
+
+/// Steps of the episode (`--quick`: [`QUICK_STEPS`]).
+const STEPS: u64 = 300;
+/// Steps with `--quick` (the machinery only).
+const QUICK_STEPS: u64 = 12;
+
+/// One decision problem of the episode.
+struct Problem {
+    mdp: GridMdp,
+    reward: Vec<f64>,
+    cell: usize,
+}
+
+/// A solver variant: its name and settings.
+struct Variant {
+    name: &'static str,
+    stopping: Stopping,
+    order: Order,
+}
+
+const VARIANTS: [Variant; 4] = [
+    Variant {
+        name: "Jacobi, sup-norm test (baseline)",
+        stopping: Stopping::Sup,
+        order: Order::Jacobi,
+    },
+    Variant {
+        name: "Jacobi, span test",
+        stopping: Stopping::Span,
+        order: Order::Jacobi,
+    },
+    Variant {
+        name: "changed cells, sup-norm test",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+    },
+    Variant {
+        name: "changed cells, span test",
+        stopping: Stopping::Span,
+        order: Order::Changed,
+    },
+];
+
+/// What one variant did over the sequence.
+struct Outcome {
+    sweeps: Vec<f64>,
+    /// Backups over those of a sweep of every cell.
+    work: Vec<f64>,
+    millis: Vec<f64>,
+    actions: Vec<i8>,
+}
+
+/// `sarex bench decide [--map 128,256] [--quick]`.
+pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
+    let maps = if maps.is_empty() { &[128][..] } else { maps };
+    let steps = if quick { QUICK_STEPS } else { STEPS };
+    println!(
+        "\n## Value iteration per decision: one episode's rewards (`pipelines/realtime.toml`, seed of the file, {steps} steps), each variant warm-started from its own last solution{}\n",
+        super::pipeline::quick_note(quick)
+    );
+    println!(
+        "| map | variant | decisions | sweeps p50 / p99 / max | in whole sweeps p50 / p99 | solve ms p50 / p99 / max | p50, p99 / baseline | action as the baseline's |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for &side in maps {
+        let problems = episode_problems(&file, side, steps)?;
+        let outcomes: Vec<Outcome> = VARIANTS
+            .iter()
+            .map(|v| solve_all(v, &problems))
+            .collect::<Result<_, _>>()?;
+        let base = &outcomes[0];
+        for (variant, o) in VARIANTS.iter().zip(&outcomes) {
+            let same = o
+                .actions
+                .iter()
+                .zip(&base.actions)
+                .filter(|(a, b)| a == b)
+                .count();
+            println!(
+                "| {side}² | {} | {} | {:.0} / {:.0} / {:.0} | {:.1} / {:.1} | {:.3} / {:.3} / {:.3} | {:.2}×, {:.2}× | {same} of {} |",
+                variant.name,
+                o.millis.len(),
+                percentile(&o.sweeps, 0.5),
+                percentile(&o.sweeps, 0.99),
+                percentile(&o.sweeps, 1.0),
+                percentile(&o.work, 0.5),
+                percentile(&o.work, 0.99),
+                percentile(&o.millis, 0.5),
+                percentile(&o.millis, 0.99),
+                percentile(&o.millis, 1.0),
+                percentile(&o.millis, 0.5) / percentile(&base.millis, 0.5),
+                percentile(&o.millis, 0.99) / percentile(&base.millis, 0.99),
+                o.actions.len(),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The decision problems of one episode on a `side`² map.
+fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Problem>> {
+    let side_value = toml::Value::Integer(i64::from(side));
+    let setup = Setup::from_pipeline(
+        file,
+        &[
+            ("sensor-bridge", "world_width", side_value.clone()),
+            ("sensor-bridge", "world_height", side_value),
+        ],
+    )?;
+    let policy = Policy::new(&setup.policy, setup.weights.clone(), 0).map_err(anyhow::Error::msg)?;
+    let seed = sarex_pipeline::load(file)
+        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?
+        .seed;
+    let mut problems = Vec::new();
+    let mut failed = None;
+    episode::run_observed(&setup, seed, steps, false, &mut |step| {
+        let (w, h) = (step.basis.width as usize, step.basis.height as usize);
+        let blocked = step.basis.blocked[..w * h].iter().map(|&b| b != 0).collect();
+        match GridMdp::new(w, h, blocked, setup.policy.gamma, setup.policy.slip) {
+            Ok(mdp) => problems.push(Problem {
+                mdp,
+                reward: policy.reward(step.basis),
+                cell: step.from,
+            }),
+            Err(e) => failed = Some(e.to_string()),
+        }
+    })?;
+    if let Some(e) = failed {
+        anyhow::bail!("a decision's map: {e}");
+    }
+    Ok(problems)
+}
+
+/// Solves the sequence with one variant, warm-starting each solve from the previous one.
+fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome> {
+    let solver = ValueIteration {
+        epsilon: 0.01,
+        max_iterations: 100_000,
+        threads: Threads::Single,
+        stopping: variant.stopping,
+        order: variant.order,
+    };
+    let mut outcome = Outcome {
+        sweeps: Vec::new(),
+        work: Vec::new(),
+        millis: Vec::new(),
+        actions: Vec::new(),
+    };
+    let mut last: Option<Vec<f64>> = None;
+    for p in problems {
+        let started = Instant::now();
+        let solution = solver.solve(&p.mdp, &p.reward, last.as_deref())?;
+        outcome.millis.push(started.elapsed().as_secs_f64() * 1e3);
+        outcome.sweeps.push(solution.iterations as f64);
+        outcome
+            .work
+            .push(solution.backups as f64 / (4 * p.mdp.num_free()).max(1) as f64);
+        outcome.actions.push(solution.policy[p.cell]);
+        last = Some(solution.values);
+    }
+    Ok(outcome)
+}
+
+/// The `q`-quantile of `xs` (nearest rank; 1.0 is the maximum).
+fn percentile(xs: &[f64], q: f64) -> f64 {
+    let mut sorted = xs.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
