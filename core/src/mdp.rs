@@ -626,6 +626,19 @@ pub struct Solution {
     pub backups: u64,
 }
 
+/// The result of [`ValueIteration::solve_values`]: a [`Solution`] without the policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Values {
+    /// V after the last sweep, one per cell; 0 at blocked cells.
+    pub values: Vec<f64>,
+    /// Number of sweeps performed.
+    pub iterations: usize,
+    /// `true` if the stopping test was met within `max_iterations` sweeps.
+    pub converged: bool,
+    /// State-action backups performed in the sweeps.
+    pub backups: u64,
+}
+
 /// The result of [`evaluate_policy`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyValues {
@@ -1124,6 +1137,36 @@ impl ValueIteration {
         reward: &[f64],
         warm_start: Option<&[f64]>,
     ) -> Result<Solution, SolveError> {
+        let solved = self.solve_values(mdp, reward, warm_start)?;
+        let mut policy = vec![-1i8; mdp.num_cells()];
+        fill_greedy(
+            mdp,
+            reward,
+            &solved.values,
+            &mut policy,
+            self.threads.parallel(mdp.num_cells()),
+        );
+        Ok(Solution {
+            values: solved.values,
+            policy,
+            iterations: solved.iterations,
+            converged: solved.converged,
+            backups: solved.backups,
+        })
+    }
+
+    /// [`ValueIteration::solve`] without the greedy policy over the grid (a decision that
+    /// needs the action of one cell takes it from [`q_values`]; [`greedy_policy`] gives the
+    /// rest later, the same as `solve`'s).
+    ///
+    /// # Errors
+    /// As [`ValueIteration::solve`].
+    pub fn solve_values(
+        &self,
+        mdp: &GridMdp,
+        reward: &[f64],
+        warm_start: Option<&[f64]>,
+    ) -> Result<Values, SolveError> {
         let cells = mdp.num_cells();
         check_reward(mdp, reward)?;
         if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
@@ -1168,11 +1211,8 @@ impl ValueIteration {
             }
             Order::Changed => iterate_changed(mdp, values, schedule, reward),
         };
-        let mut policy = vec![-1i8; cells];
-        fill_greedy(mdp, reward, &values, &mut policy, parallel);
-        Ok(Solution {
+        Ok(Values {
             values,
-            policy,
             iterations,
             converged,
             backups,

@@ -29,7 +29,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
-use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration};
+use sarex_core::mdp::{
+    Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, greedy_policy, q_values,
+};
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
 use sarex_ipc_types::{
@@ -181,6 +183,8 @@ pub struct Policy {
     slip: f64,
     solver: ValueIteration,
     last: Option<Solved>,
+    /// The last decision's MDP, used again while the map is the same.
+    mdp: Option<GridMdp>,
     rng: ChaCha8Rng,
     truth: Option<Truth>,
     /// The robot's heading (action index) at the last step.
@@ -263,6 +267,9 @@ pub struct Solved {
     /// The greedy action index per cell, −1 at blocked cells (and, for `greedy`, where the
     /// goal cannot be reached).
     pub policy: Vec<i8>,
+    /// The reward V was solved for, while `policy` is still to be derived from it (a learned
+    /// method decides from the robot's cell alone; [`Policy::last_solution`] fills the rest).
+    reward: Option<Vec<f64>>,
 }
 
 /// One decision.
@@ -308,6 +315,7 @@ impl Policy {
                 order: params.order,
             },
             last: None,
+            mdp: None,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             truth: None,
             heading: 0,
@@ -321,8 +329,14 @@ impl Policy {
         self
     }
 
-    /// V and the greedy policy of the last decision, if there was one.
-    pub fn last_solution(&self) -> Option<&Solved> {
+    /// V and the greedy policy of the last decision, if there was one (the policy over the
+    /// grid is derived here, after the decision, for a learned method).
+    pub fn last_solution(&mut self) -> Option<&Solved> {
+        if let (Some(solved), Some(mdp)) = (self.last.as_mut(), self.mdp.as_ref())
+            && let Some(reward) = solved.reward.take()
+        {
+            solved.policy = greedy_policy(mdp, &reward, &solved.values).unwrap_or_default();
+        }
         self.last.as_ref()
     }
 
@@ -357,20 +371,38 @@ impl Policy {
         if cell >= cells {
             return Err(format!("robot cell {cell} is outside the {w} x {h} map"));
         }
-        let blocked: Vec<bool> = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
-        if blocked[cell] {
+        if basis.blocked[cell] != 0 {
             return Err(format!("robot cell {cell} is blocked"));
         }
-        let mdp = GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?;
+        let same_map = self.mdp.as_ref().is_some_and(|m| {
+            m.width() == w
+                && m.height() == h
+                && m.blocked()
+                    .iter()
+                    .zip(&basis.blocked[..cells])
+                    .all(|(&a, &b)| a == (b != 0))
+        });
+        if !same_map {
+            let blocked = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
+            self.mdp = Some(GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?);
+        }
+        let mdp = self.mdp.take().ok_or("no MDP")?;
+        let decision = self.decide_on(&mdp, basis, cell);
+        self.mdp = Some(mdp);
+        decision
+    }
+
+    /// [`Policy::decide`] on the basis's MDP.
+    fn decide_on(&mut self, mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Result<Decision, String> {
         match self.method {
             Method::Greedy => {
-                let (decision, solved) = greedy(&mdp, basis, cell);
+                let (decision, solved) = greedy(mdp, basis, cell);
                 self.last = solved;
                 return Ok(decision);
             }
             Method::Frontier => {
                 self.last = None;
-                return self.frontier(&mdp, basis, cell).map(Decision::plain);
+                return self.frontier(mdp, basis, cell).map(Decision::plain);
             }
             Method::Random => {
                 self.last = None;
@@ -381,9 +413,9 @@ impl Policy {
                 self.last = None;
                 if basis.num_values == 0 {
                     // (no target chosen yet: explore as frontier does)
-                    return self.frontier(&mdp, basis, cell).map(Decision::plain);
+                    return self.frontier(mdp, basis, cell).map(Decision::plain);
                 }
-                return self.oracle(&mdp, basis, cell);
+                return self.oracle(mdp, basis, cell);
             }
             Method::Lfd | Method::Projection | Method::Maxent => {}
         }
@@ -395,11 +427,15 @@ impl Policy {
             .map(|s| s.values.as_slice());
         let solution = self
             .solver
-            .solve(&mdp, &reward, warm)
+            .solve_values(mdp, &reward, warm)
             .map_err(|e| e.to_string())?;
-        let action = usize::try_from(solution.policy[cell])
-            .ok()
-            .and_then(Action::from_index)
+        // (the greedy action of the robot's cell alone: the grid's policy is derived after
+        // the action has gone out, by `last_solution`)
+        let action = q_values(mdp, &reward, &solution.values, cell)
+            .map(|q| {
+                let best = (0..NUM_ACTIONS).fold(0, |best, a| if q[a] > q[best] { a } else { best });
+                Action::ALL[best]
+            })
             .unwrap_or(Action::Forward);
         let decision = Decision {
             action,
@@ -411,7 +447,8 @@ impl Policy {
             width: basis.width,
             height: basis.height,
             values: solution.values,
-            policy: solution.policy,
+            policy: Vec::new(),
+            reward: Some(reward),
         });
         Ok(decision)
     }
@@ -598,6 +635,7 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<So
                 _ => -1,
             })
             .collect(),
+        reward: None,
     };
     let decision = Decision {
         expected_value: f64::from(basis.features[0][goal]),
@@ -725,6 +763,59 @@ mod tests {
         assert_eq!((grid.width, grid.height), (4, 1));
         assert_eq!(grid.policy[..3], [NO_ACTION, NO_ACTION, 3]);
         assert_eq!(grid.values[2], -1.0);
+    }
+
+    /// A learned method's decisions, frame after frame on one map with a reward that moves
+    /// (warm starts, the MDP reused) and then on another map: each action is the greedy action
+    /// of a full solve from the same start, and the grid's policy handed out afterwards is
+    /// that solve's.
+    #[test]
+    fn a_learned_decision_takes_the_full_solves_action_and_policy() {
+        let (w, h) = (24usize, 18usize);
+        let weights =
+            Weights::from_json(r#"{"names":["value_a","explore","clearance_0.2m"],"weights":[0.7,0.4,0.1]}"#)
+                .unwrap();
+        let params = Params {
+            order: Order::Changed,
+            stopping: Stopping::Span,
+            ..Params::default()
+        };
+        let mut policy = Policy::new(&params, Some(weights), 0).unwrap();
+        let reference = ValueIteration {
+            epsilon: params.epsilon,
+            max_iterations: 100_000,
+            threads: Threads::Single,
+            stopping: params.stopping,
+            order: params.order,
+        };
+        let mut basis = sarex_ipc_types::boxed_default::<BasisMaps>();
+        (basis.width, basis.height) = (w as u32, h as u32);
+        (basis.num_values, basis.num_explore, basis.num_costmaps) = (1, 1, 1);
+        let mut warm: Option<Vec<f64>> = None;
+        for frame in 0..8usize {
+            if frame == 5 {
+                basis.blocked[3 * w + 5] = 1; // another map
+            }
+            for s in 0..w * h {
+                let (r, c) = ((s / w) as f64, (s % w) as f64);
+                basis.features[0][s] =
+                    (-((r - 9.0).powi(2) + (c - 4.0 - frame as f64).powi(2)) / 30.0).exp() as f32;
+                basis.features[1][s] = if c > 2.0 * frame as f64 { 1.0 } else { 0.0 };
+                basis.features[2][s] = ((r + c) / 40.0) as f32;
+            }
+            let cell = 9 * w + 12;
+            let decision = policy.decide(&basis, cell).unwrap();
+            let blocked = basis.blocked[..w * h].iter().map(|&b| b != 0).collect();
+            let mdp = GridMdp::new(w, h, blocked, params.gamma, params.slip).unwrap();
+            let full = reference
+                .solve(&mdp, &policy.reward(&basis), warm.as_deref())
+                .unwrap();
+            assert_eq!(decision.action.index() as i8, full.policy[cell], "frame {frame}");
+            let solved = policy.last_solution().unwrap();
+            assert_eq!(solved.policy, full.policy, "frame {frame}");
+            assert_eq!(solved.values, full.values, "frame {frame}");
+            warm = Some(full.values);
+        }
     }
 
     #[test]

@@ -161,6 +161,8 @@ pub struct Runtime {
     earlier: Earlier,
     /// The stamp (frame, start time) the debug delay was last slept for.
     delayed_stamp: Option<(u64, u64)>,
+    /// The file [`Runtime::remember`] writes, kept open, and its length.
+    resume: Option<(std::fs::File, usize)>,
 }
 
 impl Runtime {
@@ -197,6 +199,7 @@ impl Runtime {
             summary: serde_json::Map::new(),
             earlier,
             delayed_stamp: None,
+            resume: None,
         })
     }
 
@@ -226,19 +229,38 @@ impl Runtime {
         }
     }
 
-    /// Keeps `state` for a restart of this stage ([`Runtime::recall`]): written whole or not
-    /// at all (a new file renamed over the old), so a stage killed while writing leaves the
-    /// previous state.
-    pub fn remember<S: serde::Serialize>(&self, state: &S) -> Result<(), RuntimeError> {
+    /// Keeps `state` for a restart of this stage ([`Runtime::recall`]): one write of the whole
+    /// JSON at the file's start, padded with spaces to the file's length, so the file holds
+    /// the previous state or this one (a process killed mid-call does not tear a write of a few
+    /// hundred bytes), and JSON ignores the padding. (It used to be a new file renamed over the
+    /// old: on ext4 that renaming flushes the file to disk, about a millisecond a frame.)
+    pub fn remember<S: serde::Serialize>(&mut self, state: &S) -> Result<(), RuntimeError> {
+        use std::os::unix::fs::FileExt;
         let path = resume_path(&self.config.run_dir, &self.config.name);
         let failed = |source: std::io::Error| RuntimeError::Summary {
             path: path.display().to_string(),
             source,
         };
-        let bytes = serde_json::to_vec(state).map_err(|e| failed(std::io::Error::other(e)))?;
-        let partial = path.with_extension("json.partial");
-        std::fs::write(&partial, bytes).map_err(failed)?;
-        std::fs::rename(&partial, &path).map_err(failed)
+        let mut bytes = serde_json::to_vec(state).map_err(|e| failed(std::io::Error::other(e)))?;
+        if self.resume.is_none() {
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(failed)?;
+            let len = file.metadata().map_err(failed)?.len() as usize;
+            self.resume = Some((file, len));
+        }
+        let Some((file, len)) = self.resume.as_mut() else {
+            return Ok(());
+        };
+        if bytes.len() < *len {
+            bytes.resize(*len, b' ');
+        }
+        file.write_all_at(&bytes, 0).map_err(failed)?;
+        *len = bytes.len();
+        Ok(())
     }
 
     /// Sleeps [`StageConfig::debug_delay_ms`] once per stamp (`frame`, `start_ns`): called by

@@ -338,3 +338,33 @@ fn a_tool_queues_every_small_sample_a_stage_keeps_its_last_eight() {
     let left = leftovers(&prefix);
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
+
+/// What a stage remembers is what a restart recalls, also when a shorter state follows a
+/// longer one (the file is written in place and padded) and when the restarted process
+/// writes into the file an earlier one left.
+#[test]
+fn a_restart_recalls_the_last_state_remembered_whatever_its_length() {
+    let prefix = prefix("r");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut first = Runtime::new(StageConfig::new("sensor", 0, &prefix, dir.path().into())).unwrap();
+        assert_eq!(first.recall::<Vec<u32>>(), None, "nothing remembered yet");
+        first.remember(&vec![123_456u32; 40]).unwrap();
+        first.remember(&vec![7u32; 3]).unwrap();
+        assert_eq!(first.recall::<Vec<u32>>(), Some(vec![7; 3]));
+    }
+    let mut again = Runtime::new(StageConfig::new("sensor", 0, &prefix, dir.path().into())).unwrap();
+    assert_eq!(
+        again.recall::<Vec<u32>>(),
+        Some(vec![7; 3]),
+        "a restart recalls it"
+    );
+    again.remember(&vec![1u32]).unwrap();
+    assert_eq!(again.recall::<Vec<u32>>(), Some(vec![1]));
+    let text = std::fs::read_to_string(sarex_stage_runtime::resume_path(dir.path(), "sensor")).unwrap();
+    assert_eq!(text.trim_end(), "[1]", "the JSON, then only padding");
+    drop(again);
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
