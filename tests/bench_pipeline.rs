@@ -214,3 +214,27 @@ fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
     );
     assert!(json["p99_ratio"].as_f64().is_some_and(|r| r > 0.0), "{json}");
 }
+
+/// `sarex bench decide --quick`: a row per solver variant on the map asked for, the baseline
+/// at 1.00× and agreeing with itself, every variant deciding every step; a side out of range
+/// is refused by name.
+#[test]
+fn bench_decide_quick_solves_one_episode_with_every_variant() {
+    let out = sarex_ok(["bench", "decide", "--quick", "--map", "64"]);
+    let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 64² | ")).collect();
+    assert_eq!(rows.len(), 4, "a row per variant in:\n{out}");
+    assert!(
+        rows[0].contains("(baseline)") && rows[0].contains("| 1.00×, 1.00× |"),
+        "{}",
+        rows[0]
+    );
+    for row in &rows {
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        let decisions: usize = cells[3].parse().expect("decisions");
+        assert!(decisions > 0, "{row}");
+        let agree = cells[8];
+        assert!(agree.ends_with(&format!("of {decisions}")), "{row}");
+    }
+    let err = crate::common::sarex_err(["bench", "decide", "--quick", "--map", "3"]);
+    assert!(err.contains("--map 3"), "{err}");
+}

@@ -67,6 +67,14 @@ struct Outcome {
 pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
     let maps = if maps.is_empty() { &[128][..] } else { maps };
+    let sides = super::pipeline::MAP_SIDES;
+    if let Some(bad) = maps.iter().find(|m| !sides.contains(m)) {
+        anyhow::bail!(
+            "--map {bad}: a side must be {} to {} cells",
+            sides.start(),
+            sides.end()
+        );
+    }
     let steps = if quick { QUICK_STEPS } else { STEPS };
     println!(
         "\n## Value iteration per decision: one episode's rewards (`pipelines/realtime.toml`, seed of the file, {steps} steps), each variant warm-started from its own last solution{}\n",

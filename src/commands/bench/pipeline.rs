@@ -526,7 +526,7 @@ fn watched(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Pat
 }
 
 /// The sides `--map` may ask for: what the sensor's `world_width` accepts.
-const MAP_SIDES: std::ops::RangeInclusive<u32> =
+pub(crate) const MAP_SIDES: std::ops::RangeInclusive<u32> =
     sarex_stage_runtime::kind::MIN_WORLD_SIDE as u32..=sarex_ipc_types::MAX_MAP_SIDE as u32;
 
 /// The 30 Hz run of the file once per map side (a square world of that many cells at the
