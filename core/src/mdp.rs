@@ -558,8 +558,9 @@ pub enum Stopping {
     /// free cells, and the values then moved by gamma / (1 − gamma) times the middle of the
     /// change (the MacQueen bounds; Puterman 1994, §6.6.3). A change that is the same at every
     /// cell does not hold it up: after a small change of the reward a warm-started solve stops
-    /// as soon as the change has the same size everywhere. Never needs more sweeps than
-    /// [`Stopping::Sup`] (sp(x) ≤ 2 ||x||_∞).
+    /// as soon as the change has the same size everywhere. With [`Order::Jacobi`] it never
+    /// needs more sweeps than [`Stopping::Sup`] (sp(x) ≤ 2 ||x||_∞); with [`Order::Changed`]
+    /// the sweeps between the tests differ, and so may their number.
     Span,
 }
 
