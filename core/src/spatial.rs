@@ -969,26 +969,10 @@ impl SpatialModel {
         sigma_min: f64,
         tail_sigmas: f64,
     ) -> Result<Vec<f64>, ValueError> {
-        if !(tail_sigmas.is_finite() && tail_sigmas > 0.0) {
-            return Err(ValueError::InvalidSigmaMin {
-                sigma_min: tail_sigmas,
-            });
-        }
-        // Validates everything value_grid validates (on an empty grid: no evaluation).
-        let probe = GridSpec {
-            width: 0,
-            height: 0,
-            ..*grid
-        };
-        self.value_grid(target, &probe, detections, metric, sigma_min)?;
-        let terms = ValueTerms::new(self, target, detections, metric, sigma_min)?;
-        let cells = grid.cell_count().ok_or(ValueError::GridTooLarge {
-            width: grid.width,
-            height: grid.height,
-        })?;
-        let (w, h) = (grid.width, grid.height);
+        let (terms, cells) = self.support_terms(target, grid, detections, metric, sigma_min, tail_sigmas)?;
+        let w = grid.width;
         let mut values = vec![0.0; cells];
-        if w == 0 || h == 0 {
+        if cells == 0 {
             return Ok(values);
         }
         let boxes: Vec<Option<SupportBox>> = terms
@@ -1020,6 +1004,37 @@ impl SpatialModel {
         Ok(values)
     }
 
+    /// What both support queries check first: the tail, everything
+    /// [`SpatialModel::value_grid`] validates (on an empty grid: no evaluation), the terms and
+    /// the grid's cell count.
+    fn support_terms(
+        &self,
+        target: usize,
+        grid: &GridSpec,
+        detections: &[Detection],
+        metric: Metric,
+        sigma_min: f64,
+        tail_sigmas: f64,
+    ) -> Result<(ValueTerms, usize), ValueError> {
+        if !(tail_sigmas.is_finite() && tail_sigmas > 0.0) {
+            return Err(ValueError::InvalidSigmaMin {
+                sigma_min: tail_sigmas,
+            });
+        }
+        let probe = GridSpec {
+            width: 0,
+            height: 0,
+            ..*grid
+        };
+        self.value_grid(target, &probe, detections, metric, sigma_min)?;
+        let terms = ValueTerms::new(self, target, detections, metric, sigma_min)?;
+        let cells = grid.cell_count().ok_or(ValueError::GridTooLarge {
+            width: grid.width,
+            height: grid.height,
+        })?;
+        Ok((terms, cells))
+    }
+
     /// [`SpatialModel::value_grid_support`] with each term's densities over its support kept
     /// in `cache`: a detection seen again at the same position (the same class and bits) for
     /// the same target costs its additions only, not its densities. The result is the same
@@ -1039,25 +1054,10 @@ impl SpatialModel {
         tail_sigmas: f64,
         cache: &mut TermCache,
     ) -> Result<Vec<f64>, ValueError> {
-        if !(tail_sigmas.is_finite() && tail_sigmas > 0.0) {
-            return Err(ValueError::InvalidSigmaMin {
-                sigma_min: tail_sigmas,
-            });
-        }
-        let probe = GridSpec {
-            width: 0,
-            height: 0,
-            ..*grid
-        };
-        self.value_grid(target, &probe, detections, metric, sigma_min)?;
-        let terms = ValueTerms::new(self, target, detections, metric, sigma_min)?;
-        let cells = grid.cell_count().ok_or(ValueError::GridTooLarge {
-            width: grid.width,
-            height: grid.height,
-        })?;
-        let (w, h) = (grid.width, grid.height);
+        let (terms, cells) = self.support_terms(target, grid, detections, metric, sigma_min, tail_sigmas)?;
+        let w = grid.width;
         let mut values = vec![0.0; cells];
-        if w == 0 || h == 0 {
+        if cells == 0 {
             return Ok(values);
         }
         cache.prepare(grid, metric, sigma_min, tail_sigmas);
