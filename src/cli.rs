@@ -547,7 +547,7 @@ pub enum BenchTarget {
     Hop,
     /// All of the above.
     All,
-    /// Recorder throughput (100 B, 10 KiB, 1 MiB samples, zstd on and off) and the
+    /// Recorder throughput (308 B, 10 kB, 1 MiB samples, zstd on and off) and the
     /// recorder's effect on end-to-end pipeline latency (not part of `all`).
     Record,
     /// The realtime pipeline at 30 Hz for `--minutes`, every stage's memory, descriptors,
@@ -570,8 +570,9 @@ pub struct BenchArgs {
     /// Repetitions per measurement (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
-    /// `hop`: a few round trips per row only; `pipeline`: 20-step runs and two search trials
-    /// (both check the machinery; the figures mean nothing).
+    /// `hop`: a few round trips per row only; `pipeline`: 20-step runs and two search trials;
+    /// `record`: 1/200 of the samples and one 30-step run (all check the machinery; the
+    /// figures mean nothing).
     #[arg(long)]
     pub quick: bool,
     /// `hop`, `pipeline`: also print the results as one JSON object on one line.
@@ -596,6 +597,16 @@ pub struct BenchArgs {
     /// rate search: end-to-end p50/p99/max per size; `decide`: the map sides to solve on.
     #[arg(long, value_delimiter = ',')]
     pub map: Vec<u32>,
+    /// `record`: only these parts (default: both).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub parts: Vec<RecordPart>,
+    /// `record`: only these payloads (default: all four).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub payloads: Vec<RecordPayload>,
+    /// `record`: where the recordings go (default: the system's temporary directory); a
+    /// directory on /dev/shm takes the disk out of the measurement.
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
     /// `soak`: how long the pipeline runs, minutes.
     #[arg(long, default_value_t = 30.0)]
     pub minutes: f64,
@@ -608,6 +619,29 @@ pub struct BenchArgs {
     /// `soak`: no run; the table, verdict and plot of an earlier soak's `--json` output.
     #[arg(long, value_name = "FILE")]
     pub from: Option<PathBuf>,
+}
+
+/// A part of `sarex bench record`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RecordPart {
+    /// The recorder's loss-free rate per payload size, against the MCAP writer alone and
+    /// plain file writes of the same bytes.
+    Throughput,
+    /// The realtime and default pipelines' end-to-end latency with and without `--record`.
+    Latency,
+}
+
+/// A payload of `sarex bench record`'s throughput part.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RecordPayload {
+    /// `ActionCommand`, 308 B recorded.
+    Action,
+    /// A 100 × 100 `OccupancyMap`, 10 kB recorded.
+    Map,
+    /// A 458 × 458 `ValueGrid` of smooth values, 1 MiB recorded.
+    GridSmooth,
+    /// A 458 × 458 `ValueGrid` of random values, 1 MiB recorded.
+    GridRandom,
 }
 
 /// How a `sarex bench hop` measurement moves its samples.
@@ -786,8 +820,11 @@ pub struct RecordingArgs {
     /// (default: every stage output).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
-    /// Write uncompressed chunks (default: zstd).
-    #[arg(long)]
+    /// How chunks are compressed.
+    #[arg(long, value_enum, default_value_t = ChunkCompression::Zstd)]
+    pub compression: ChunkCompression,
+    /// Write uncompressed chunks (`--compression none`).
+    #[arg(long, conflicts_with = "compression")]
     pub no_compression: bool,
 }
 
@@ -796,8 +833,32 @@ impl RecordingArgs {
     pub fn choice(&self, foxglove: bool) -> sarex_attach::RecordingChoice {
         sarex_attach::RecordingChoice {
             topics: self.topics.clone(),
-            no_compression: self.no_compression,
+            compression: self.compression.chosen(self.no_compression),
             foxglove,
+        }
+    }
+}
+
+/// How a recording's chunks are compressed (`--compression`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ChunkCompression {
+    /// zstd at level 1 (its fastest positive level).
+    Zstd,
+    /// lz4: faster, larger files.
+    Lz4,
+    /// None.
+    None,
+}
+
+impl ChunkCompression {
+    /// This, or none if `--no-compression` was given.
+    pub fn chosen(self, no_compression: bool) -> sarex_record::write::Compression {
+        use sarex_record::write::Compression;
+        match self {
+            _ if no_compression => Compression::None,
+            ChunkCompression::Zstd => Compression::Zstd,
+            ChunkCompression::Lz4 => Compression::Lz4,
+            ChunkCompression::None => Compression::None,
         }
     }
 }
@@ -954,8 +1015,11 @@ pub struct ExportArgs {
     /// `nav_msgs/OccupancyGrid`, the actions as `geometry_msgs/TwistStamped` on `/cmd_vel`.
     #[arg(long, requires = "output", conflicts_with_all = ["jsonl", "topics"])]
     pub ros2: bool,
-    /// Write uncompressed chunks (default: zstd).
-    #[arg(long, conflicts_with = "jsonl")]
+    /// How the output's chunks are compressed.
+    #[arg(long, value_enum, default_value_t = ChunkCompression::Zstd, conflicts_with = "jsonl")]
+    pub compression: ChunkCompression,
+    /// Write uncompressed chunks (`--compression none`).
+    #[arg(long, conflicts_with_all = ["jsonl", "compression"])]
     pub no_compression: bool,
     /// Accept a partial export of a damaged recording: what was lost is still reported (count
     /// and byte offset), as a warning, and the exit status is 0.

@@ -238,3 +238,64 @@ fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let err = crate::common::sarex_err(["bench", "decide", "--quick", "--map", "3"]);
     assert!(err.contains("--map 3"), "{err}");
 }
+
+/// `sarex bench record --quick`: a row per payload and compression, each a loss-free rate
+/// (or said to be lossy) beside its two writer-alone baselines, the latency row of the
+/// realtime file, and nothing left behind: not the recordings, not the shared memory.
+#[test]
+fn bench_record_quick_measures_every_payload_and_compression_and_cleans_up() {
+    let _alone = crate::common::spinning();
+    let scratch = crate::common::Scratch::new();
+    let dir = scratch.path("recordings");
+    std::fs::create_dir_all(&dir).unwrap();
+    let shm_before = sarex_entries();
+    let out = sarex_ok(["bench", "record", "--quick", "--dir", crate::common::p(&dir)]);
+    for payload in [
+        "ActionCommand",
+        "OccupancyMap",
+        "ValueGrid 458 × 458, smooth",
+        "ValueGrid 458 × 458, random",
+    ] {
+        for compression in ["None", "Zstd", "Lz4"] {
+            let row = out
+                .lines()
+                .find(|l| {
+                    l.starts_with(&format!("| {payload}")) && l.contains(&format!(" | {compression} | "))
+                })
+                .unwrap_or_else(|| panic!("no {payload} / {compression} row in:\n{out}"));
+            let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+            let rate = cells[4];
+            assert!(
+                rate == "lossy" || rate.parse::<f64>().is_ok_and(|r| r > 0.0),
+                "{row}"
+            );
+            for baseline in [cells[7], cells[8]] {
+                assert!(baseline.parse::<f64>().is_ok_and(|r| r > 0.0), "{row}");
+            }
+        }
+    }
+    assert!(
+        out.contains("| `pipelines/realtime.toml` (30 steps) | 1 | "),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "the bench left files in {}",
+        dir.display()
+    );
+    let left: Vec<_> = sarex_entries().difference(&shm_before).cloned().collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+}
+
+/// The names under /dev/shm of the benchmark's prefixes (`sxb<pid>_`).
+fn sarex_entries() -> std::collections::BTreeSet<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.contains("sxb"))
+                .collect()
+        })
+        .unwrap_or_default()
+}

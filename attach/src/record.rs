@@ -50,13 +50,13 @@ pub fn select_topics(manifest: &RunManifest, wanted: &[String]) -> Result<Vec<To
     Ok(chosen)
 }
 
-/// What to record of a run and how (`--topics`, `--no-compression`, `--foxglove`).
+/// What to record of a run and how (`--topics`, `--compression`, `--foxglove`).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecordingChoice {
     /// Topic patterns (`stage.output`, `stage.*`); empty: every data topic.
     pub topics: Vec<String>,
-    /// Write chunks uncompressed instead of zstd.
-    pub no_compression: bool,
+    /// How chunks are compressed.
+    pub compression: Compression,
     /// Add Foxglove-viewable JSON channels derived from the sarex messages.
     pub foxglove: bool,
 }
@@ -100,9 +100,7 @@ pub fn chosen_options(
         path,
         from_start,
     );
-    if choice.no_compression {
-        options.compression = Compression::None;
-    }
+    options.compression = choice.compression;
     options.foxglove = choice.foxglove;
     Ok(options)
 }

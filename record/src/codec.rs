@@ -94,6 +94,13 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
     fn fill(&mut self, wire: Self::Wire<'_>) -> Result<(), CodecError>;
     /// The owned wire form as a [`Decoded`].
     fn decoded(wire: Self::Wire<'static>) -> Decoded;
+    /// Appends the encoding of [`wire`](Recordable::wire) to `out`. The payloads with bulk
+    /// arrays write each array in one copy instead of element by element through serde: the
+    /// same bytes (a test compares them with bincode's), at memory speed.
+    fn encode_payload(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
+        bincode::serde::encode_into_std_write(self.wire(), out, config())?;
+        Ok(())
+    }
     /// A sample of `output` to [`fill`](Recordable::fill): zeroed, except for the
     /// megabyte payloads, whose bulk arrays are left as they are
     /// ([`Output::loan_recycled`]): `fill` writes every entry the size fields declare.
@@ -130,10 +137,69 @@ pub fn encode<P: Recordable>(
     payload: &P,
     out: &mut Vec<u8>,
 ) -> Result<(), CodecError> {
-    bincode::serde::encode_into_std_write(header, out, config())?;
-    bincode::serde::encode_into_std_write(payload.wire(), out, config())?;
-    Ok(())
+    encode_header(header, out);
+    payload.encode_payload(out)
 }
+
+/// Appends the encoding of `header` (bincode's, field by field: a test compares them).
+fn encode_header(header: &SampleHeader, out: &mut Vec<u8>) {
+    out.reserve(size_of::<SampleHeader>());
+    header.sequence.put(out);
+    header.frame.put(out);
+    header.origin_ns.put(out);
+    header.hops.put(out);
+    header._reserved.put(out);
+    for hop in &header.trace {
+        hop.stage.put(out);
+        hop._reserved.put(out);
+        hop.receive_ns.put(out);
+        hop.start_ns.put(out);
+        hop.publish_ns.put(out);
+    }
+}
+
+/// Writing the encoding directly, for [`Recordable::encode_payload`]: bincode's standard
+/// configuration with fixed-width little-endian integers writes a number as its
+/// little-endian bytes and a slice as its length (u64) followed by its elements, so a slice
+/// of numbers is, on a little-endian machine, its own memory.
+mod bulk {
+    /// A number as bincode writes it.
+    pub trait Number: bytemuck::Pod {
+        /// Appends the little-endian bytes.
+        fn put(self, out: &mut Vec<u8>);
+    }
+
+    macro_rules! number {
+        ($($t:ty),*) => {$(
+            impl Number for $t {
+                fn put(self, out: &mut Vec<u8>) {
+                    out.extend_from_slice(&self.to_le_bytes());
+                }
+            }
+        )*};
+    }
+    number!(u8, u16, u32, f32, u64);
+
+    /// Appends a slice: its length, then its elements.
+    pub fn slice<T: Number>(out: &mut Vec<u8>, items: &[T]) {
+        (items.len() as u64).put(out);
+        elements(out, items);
+    }
+
+    /// Appends the elements of a slice (no length).
+    pub fn elements<T: Number>(out: &mut Vec<u8>, items: &[T]) {
+        if cfg!(target_endian = "little") {
+            out.extend_from_slice(bytemuck::cast_slice(items));
+        } else {
+            out.reserve(size_of_val(items));
+            for &x in items {
+                x.put(out);
+            }
+        }
+    }
+}
+
+use bulk::Number;
 
 fn split_header(bytes: &[u8]) -> Result<(SampleHeader, &[u8]), CodecError> {
     let (header, used): (SampleHeader, usize) = bincode::serde::decode_from_slice(bytes, decode_config())?;
@@ -334,6 +400,14 @@ impl Recordable for DepthFrame {
         }
     }
 
+    fn encode_payload(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
+        let w = self.wire();
+        bincode::serde::encode_into_std_write(w.intrinsics, out, config())?;
+        bincode::serde::encode_into_std_write(w.pose, out, config())?;
+        bulk::slice(out, &w.depth_mm);
+        Ok(())
+    }
+
     fn fill(&mut self, wire: DepthWire<'_>) -> Result<(), CodecError> {
         let n = pixels(wire.intrinsics.width, wire.intrinsics.height);
         expect_len("depth_mm", wire.depth_mm.len(), n.min(MAX_PIXELS))?;
@@ -382,6 +456,16 @@ impl Recordable for SegmentationFrame {
             class_id: Cow::Borrowed(prefix(&self.class_id, n)),
             confidence: Cow::Borrowed(prefix(&self.confidence, n)),
         }
+    }
+
+    fn encode_payload(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
+        let w = self.wire();
+        for x in [w.width, w.height, w.num_classes] {
+            x.put(out);
+        }
+        bulk::slice(out, &w.class_id);
+        bulk::slice(out, &w.confidence);
+        Ok(())
     }
 
     fn fill(&mut self, wire: SegmentationWire<'_>) -> Result<(), CodecError> {
@@ -734,8 +818,10 @@ impl Recordable for BasisMaps {
         let rows = self.len().min(MAX_BASIS);
         let features = self.features.as_flattened();
         // Rows are stored at a stride of MAX_MAP_CELLS: contiguous only when the map is full.
-        let features = if cells == MAX_MAP_CELLS || rows <= 1 {
-            Cow::Borrowed(prefix(features, rows.saturating_sub(1) * MAX_MAP_CELLS + cells))
+        let features = if rows == 0 {
+            Cow::Borrowed(&features[..0])
+        } else if cells == MAX_MAP_CELLS || rows == 1 {
+            Cow::Borrowed(prefix(features, (rows - 1) * MAX_MAP_CELLS + cells))
         } else {
             Cow::Owned(
                 self.features[..rows]
@@ -759,6 +845,31 @@ impl Recordable for BasisMaps {
             looked: Cow::Borrowed(prefix(&self.looked, cells)),
             features,
         }
+    }
+
+    /// (Written from the payload, not from [`wire`](Recordable::wire), which copies the
+    /// features of a map smaller than the capacity into one array first.)
+    fn encode_payload(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
+        let cells = pixels(self.width, self.height).min(MAX_MAP_CELLS);
+        let rows = self.len().min(MAX_BASIS);
+        let values = usize::from(self.num_values);
+        self.width.put(out);
+        self.height.put(out);
+        self.num_values.put(out);
+        self.num_costmaps.put(out);
+        self.episode_done.put(out);
+        bulk::slice(out, prefix(&self.targets, values));
+        self.num_explore.put(out);
+        bulk::slice(out, prefix(&self.absent, usize::from(self.num_absent)));
+        bulk::slice(out, prefix(&self.in_house, values));
+        bulk::slice(out, prefix(&self.blocked, cells));
+        bulk::slice(out, prefix(&self.looked, cells));
+        ((rows * cells) as u64).put(out);
+        out.reserve(rows * cells * size_of::<f32>());
+        for row in &self.features[..rows] {
+            bulk::elements(out, &row[..cells]);
+        }
+        Ok(())
     }
 
     fn fill(&mut self, w: BasisWire<'_>) -> Result<(), CodecError> {
@@ -866,6 +977,15 @@ impl Recordable for ValueGrid {
             values: Cow::Borrowed(prefix(&self.values, n)),
             policy: Cow::Borrowed(prefix(&self.policy, n)),
         }
+    }
+
+    fn encode_payload(&self, out: &mut Vec<u8>) -> Result<(), CodecError> {
+        let w = self.wire();
+        w.width.put(out);
+        w.height.put(out);
+        bulk::slice(out, &w.values);
+        bulk::slice(out, &w.policy);
+        Ok(())
     }
 
     fn fill(&mut self, wire: ValueGridWire<'_>) -> Result<(), CodecError> {
@@ -994,6 +1114,109 @@ mod tests {
         // rows packed one after the other at the used width
         assert_eq!(wire.features[12], 1.0);
         assert_eq!(wire.features[13], 1.0 + 1.0 / 16.0);
+    }
+
+    /// `encode_payload` of `p` against bincode's encoding of `p.wire()` through serde.
+    fn bulk_is_bincode<P: Recordable>(p: &P) -> usize {
+        let mut fast = Vec::new();
+        p.encode_payload(&mut fast).unwrap();
+        let serde = bincode::serde::encode_to_vec(p.wire(), config()).unwrap();
+        assert_eq!(fast.len(), serde.len(), "{}", P::TYPE_NAME);
+        assert!(fast == serde, "{}: the bytes differ", P::TYPE_NAME);
+        fast.len()
+    }
+
+    /// Numbers that use every byte of their width (a bulk copy that swapped or dropped bytes
+    /// would show).
+    fn noise(i: usize) -> u64 {
+        (i as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15).rotate_left(17)
+    }
+
+    #[test]
+    fn the_header_is_encoded_as_bincode_encodes_it() {
+        let mut h = header();
+        h._reserved = 0x0102_0304;
+        for (i, hop) in h.trace.iter_mut().enumerate() {
+            hop.stage = noise(i) as u32;
+            hop._reserved = noise(i + 1) as u32;
+            hop.receive_ns = noise(i + 2);
+            hop.start_ns = noise(i + 3);
+            hop.publish_ns = noise(i + 4);
+        }
+        let mut fast = Vec::new();
+        encode_header(&h, &mut fast);
+        assert!(fast == bincode::serde::encode_to_vec(h, config()).unwrap());
+        assert_eq!(decode_header(&fast).unwrap(), h);
+    }
+
+    #[test]
+    fn the_bulk_encodings_are_the_bytes_bincode_writes() {
+        let mut d = boxed_default::<DepthFrame>();
+        d.intrinsics.width = 37;
+        d.intrinsics.height = 11;
+        d.intrinsics.fx = 101.5;
+        d.pose.yaw_rad = -0.75;
+        d.pose.step = 9;
+        for (i, v) in d.depth_mm.iter_mut().enumerate() {
+            *v = noise(i) as u16;
+        }
+        assert_eq!(
+            bulk_is_bincode(&*d) - bulk_is_bincode(&*boxed_default::<DepthFrame>()),
+            37 * 11 * 2
+        );
+
+        let mut s = boxed_default::<SegmentationFrame>();
+        (s.width, s.height, s.num_classes) = (13, 7, 40);
+        for i in 0..s.class_id.len() {
+            s.class_id[i] = noise(i) as u16;
+            s.confidence[i] = noise(i + 7) as u8;
+        }
+        bulk_is_bincode(&*s);
+
+        let mut g = boxed_default::<ValueGrid>();
+        (g.width, g.height) = (29, 17);
+        for i in 0..g.values.len() {
+            g.values[i] = f32::from_bits(noise(i) as u32 & 0x3fff_ffff);
+            g.policy[i] = noise(i) as u8;
+        }
+        bulk_is_bincode(&*g);
+
+        // the basis: a map narrower than the capacity (rows at a stride), a full one (one
+        // contiguous array), one row, and none
+        let mut basis = boxed_default::<BasisMaps>();
+        basis.num_values = 2;
+        basis.num_explore = 1;
+        basis.num_costmaps = 2;
+        basis.targets[..2].copy_from_slice(&[4, 9]);
+        basis.in_house[..2].copy_from_slice(&[0.5, 0.25]);
+        basis.num_absent = 3;
+        basis.absent[..3].copy_from_slice(&[11, 2, 7]);
+        basis.episode_done = 1;
+        for (r, row) in basis.features.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = f32::from_bits(noise(r * MAX_MAP_CELLS + c) as u32 & 0x3fff_ffff);
+            }
+        }
+        for i in 0..basis.blocked.len() {
+            basis.blocked[i] = noise(i) as u8 & 1;
+            basis.looked[i] = noise(i + 3) as u8 & 1;
+        }
+        for (width, height, rows) in [
+            (23, 19, 5u16),
+            (MAX_MAP_SIDE as u32, MAX_MAP_SIDE as u32, 5),
+            (23, 19, 1),
+            (23, 19, 0),
+        ] {
+            (basis.width, basis.height) = (width, height);
+            basis.num_costmaps = rows.saturating_sub(3);
+            (basis.num_values, basis.num_explore) = match rows {
+                0 => (0, 0),
+                1 => (1, 0),
+                _ => (2, 1),
+            };
+            assert_eq!(basis.len(), usize::from(rows));
+            bulk_is_bincode(&*basis);
+        }
     }
 
     #[test]

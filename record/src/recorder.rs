@@ -9,7 +9,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -162,12 +162,111 @@ impl std::fmt::Display for RecordReport {
     }
 }
 
-struct Message {
+/// Where one message is in its [`Batch`].
+struct Entry {
     topic: usize,
     sequence: u64,
     log_time: u64,
     publish_time: u64,
+    /// Its encoding ends here in the batch's data (and starts where the previous one ends).
+    end: usize,
+}
+
+/// What the tap thread hands the writer thread at a time: the messages of one pass over the
+/// topics (or [`BATCH_BYTES`] or [`BATCH_MESSAGES`] of them, whichever comes first), their
+/// encodings one after the other. The writer sends each batch back emptied, and the tap fills
+/// it again: a message costs no allocation and a batch one channel operation, where a
+/// megabyte sample in a fresh buffer cost a page fault per 4 KiB and a small one a wake-up of
+/// the writer.
+#[derive(Default)]
+struct Batch {
     data: Vec<u8>,
+    entries: Vec<Entry>,
+    /// When the first message was taken.
+    since: Option<Instant>,
+}
+
+impl Batch {
+    /// The messages, with their encodings.
+    fn messages(&self) -> impl Iterator<Item = (&Entry, &[u8])> {
+        let mut start = 0;
+        self.entries.iter().map(move |e| {
+            let data = &self.data[start..e.end];
+            start = e.end;
+            (e, data)
+        })
+    }
+}
+
+/// A batch is handed on once it holds this many bytes, ...
+const BATCH_BYTES: usize = 4 << 20;
+/// ... or this many messages, or at the end of a pass over the topics once its first message
+/// is this old (the tap makes a pass at least every tick, so a message waits for the writer
+/// at most about a tick): the writer thread, woken once per batch, spends its time writing
+/// rather than waiting, and a small sample costs it no wake-up of its own.
+const BATCH_MESSAGES: usize = 4096;
+const BATCH_AGE: Duration = Duration::from_millis(1);
+/// Batches the tap thread may queue for the writer before it blocks (at most about 256 MiB
+/// of small samples' batches; a megabyte sample makes a batch of its own).
+const BACKLOG: usize = 64;
+/// Emptied batches kept for reuse.
+const SPARE: usize = 8;
+
+/// The tap thread's side: encodes each sample into the current batch and hands full ones on.
+struct Batcher {
+    batch: Batch,
+    to_writer: crossbeam_channel::Sender<Batch>,
+    spare: crossbeam_channel::Receiver<Batch>,
+    clock_offset: u64,
+    /// Messages taken (shared with [`Recorder::messages`]).
+    messages: Arc<AtomicU64>,
+    /// Messages queued for the writer, not yet written (shared with the writer thread).
+    backlog: Arc<AtomicUsize>,
+    max_backlog: usize,
+    encode_errors: Vec<u64>,
+    writer_gone: bool,
+}
+
+impl Batcher {
+    fn take(&mut self, s: &crate::tap::Tapped<'_>) {
+        let start = self.batch.data.len();
+        if s.encode(&mut self.batch.data).is_err() {
+            self.batch.data.truncate(start);
+            self.encode_errors[s.topic] += 1;
+            return;
+        }
+        self.batch.since.get_or_insert_with(Instant::now);
+        self.batch.entries.push(Entry {
+            topic: s.topic,
+            sequence: s.header.sequence,
+            log_time: s.receive_ns + self.clock_offset,
+            publish_time: s.published_ns() + self.clock_offset,
+            end: self.batch.data.len(),
+        });
+        self.messages.fetch_add(1, Ordering::Relaxed);
+        if self.batch.data.len() >= BATCH_BYTES || self.batch.entries.len() >= BATCH_MESSAGES {
+            self.hand_on();
+        }
+    }
+
+    /// At the end of a pass: hands the batch on if it has waited [`BATCH_AGE`].
+    fn passed(&mut self) {
+        if self.batch.since.is_some_and(|t| t.elapsed() >= BATCH_AGE) {
+            self.hand_on();
+        }
+    }
+
+    /// Sends the batch to the writer (blocking while its queue is full) and starts another.
+    fn hand_on(&mut self) {
+        if self.batch.entries.is_empty() {
+            return;
+        }
+        let next = self.spare.try_recv().unwrap_or_default();
+        let full = std::mem::replace(&mut self.batch, next);
+        let queued = self.backlog.fetch_add(full.entries.len(), Ordering::Relaxed) + full.entries.len();
+        self.max_backlog = self.max_backlog.max(queued);
+        self.writer_gone |= self.to_writer.send(full).is_err();
+    }
 }
 
 /// What the tap thread counted: lost and unencodable samples per topic, the deepest backlog.
@@ -175,6 +274,52 @@ type Tapped = (Vec<u64>, Vec<u64>, usize);
 /// What the writer thread wrote per topic: messages, bytes, samples that did not convert to
 /// Foxglove messages.
 type Written = (u64, u64, u64);
+
+/// The writer thread: writes every batch's messages (and their Foxglove channels, if any),
+/// sends the emptied batch back, and finishes the file when the tap thread is done.
+fn write_batches(
+    batches: crossbeam_channel::Receiver<Batch>,
+    mut writer: RecordingWriter,
+    mut foxglove: Option<FoxgloveChannels>,
+    topics: usize,
+    backlog: &AtomicUsize,
+    spare: &crossbeam_channel::Sender<Batch>,
+) -> Result<Vec<Written>, WriteError> {
+    // (messages, bytes, Foxglove conversion failures) per topic
+    let mut per_topic = vec![(0u64, 0u64, 0u64); topics];
+    for mut batch in batches {
+        for (m, data) in batch.messages() {
+            writer.write(m.topic, m.sequence, m.log_time, m.publish_time, data)?;
+            let converted = match foxglove.as_mut() {
+                Some(derived) => match derived.write(
+                    &mut writer,
+                    m.topic,
+                    m.sequence as u32,
+                    m.log_time,
+                    m.publish_time,
+                    data,
+                ) {
+                    Ok(()) => true,
+                    Err(FoxgloveError::Write(e)) => return Err(e),
+                    Err(FoxgloveError::Decode(_)) => false,
+                },
+                None => true,
+            };
+            if let Some(t) = per_topic.get_mut(m.topic) {
+                t.0 += 1;
+                t.1 += data.len() as u64;
+                t.2 += u64::from(!converted);
+            }
+        }
+        backlog.fetch_sub(batch.entries.len(), Ordering::Relaxed);
+        batch.data.clear();
+        batch.entries.clear();
+        batch.since = None;
+        let _ = spare.try_send(batch);
+    }
+    writer.finish()?;
+    Ok(per_topic)
+}
 
 /// A recording in progress.
 pub struct Recorder {
@@ -190,9 +335,6 @@ pub struct Recorder {
 /// How long [`Recorder::stop`] keeps draining after the topics go quiet (samples already
 /// queued, e.g. the last ones of stages that have exited, are taken).
 pub const SETTLE: Duration = Duration::from_millis(200);
-
-/// Messages the tap thread may queue for the writer before it blocks.
-const BACKLOG: usize = 1024;
 
 impl Recorder {
     /// Creates the file, subscribes to every topic, and starts recording. Returns once the
@@ -212,43 +354,17 @@ impl Recorder {
             }
             foxglove = Some(derived);
         }
-        let (tx, rx) = crossbeam_channel::bounded::<Message>(BACKLOG);
+        let (tx, rx) = crossbeam_channel::bounded::<Batch>(BACKLOG);
+        let (spare_tx, spare_rx) = crossbeam_channel::bounded::<Batch>(SPARE);
+        let backlog = Arc::new(AtomicUsize::new(0));
         let topics_n = options.topics.len();
-        let writer_thread = std::thread::Builder::new()
-            .name("recorder-writer".into())
-            .spawn(move || {
-                // (messages, bytes, Foxglove conversion failures) per topic
-                let mut per_topic = vec![(0u64, 0u64, 0u64); topics_n];
-                for m in rx {
-                    writer.write(m.topic, m.sequence, m.log_time, m.publish_time, &m.data)?;
-                    let converted = match foxglove.as_mut() {
-                        Some(derived) => {
-                            let sequence = m.sequence as u32;
-                            match derived.write(
-                                &mut writer,
-                                m.topic,
-                                sequence,
-                                m.log_time,
-                                m.publish_time,
-                                &m.data,
-                            ) {
-                                Ok(()) => true,
-                                Err(FoxgloveError::Write(e)) => return Err(e),
-                                Err(FoxgloveError::Decode(_)) => false,
-                            }
-                        }
-                        None => true,
-                    };
-                    if let Some(t) = per_topic.get_mut(m.topic) {
-                        t.0 += 1;
-                        t.1 += m.data.len() as u64;
-                        t.2 += u64::from(!converted);
-                    }
-                }
-                writer.finish()?;
-                Ok(per_topic)
-            })
-            .map_err(|_| RecordError::Thread("writer"))?;
+        let writer_thread = {
+            let backlog = backlog.clone();
+            std::thread::Builder::new()
+                .name("recorder-writer".into())
+                .spawn(move || write_batches(rx, writer, foxglove, topics_n, &backlog, &spare_tx))
+                .map_err(|_| RecordError::Thread("writer"))?
+        };
 
         let stop = Arc::new(AtomicBool::new(false));
         let messages = Arc::new(AtomicU64::new(0));
@@ -256,6 +372,7 @@ impl Recorder {
         let tap_thread = {
             let stop = stop.clone();
             let messages = messages.clone();
+            let backlog = backlog.clone();
             let prefix = options.prefix.clone();
             let topics = options.topics.clone();
             let from_start = options.from_start;
@@ -276,36 +393,29 @@ impl Recorder {
                             return Ok((Vec::new(), Vec::new(), 0));
                         }
                     };
-                    let clock_offset = clock_offset_ns();
-                    let mut encode_errors = vec![0u64; topics.len()];
-                    let mut max_backlog = 0;
-                    let mut writer_gone = false;
-                    taps.run(
+                    let batcher = std::cell::RefCell::new(Batcher {
+                        batch: Batch::default(),
+                        to_writer: tx,
+                        spare: spare_rx,
+                        clock_offset: clock_offset_ns(),
+                        messages,
+                        backlog,
+                        max_backlog: 0,
+                        encode_errors: vec![0u64; topics.len()],
+                        writer_gone: false,
+                    });
+                    taps.run_in_passes(
                         Duration::from_millis(50),
                         SETTLE,
                         &|| stop.load(Ordering::SeqCst),
-                        &mut |s| {
-                            let mut data = Vec::new();
-                            if s.encode(&mut data).is_err() {
-                                encode_errors[s.topic] += 1;
-                                return;
-                            }
-                            let published = s.published_ns();
-                            let message = Message {
-                                topic: s.topic,
-                                sequence: s.header.sequence,
-                                log_time: s.receive_ns + clock_offset,
-                                publish_time: published + clock_offset,
-                                data,
-                            };
-                            max_backlog = max_backlog.max(tx.len());
-                            writer_gone |= tx.send(message).is_err();
-                            messages.fetch_add(1, Ordering::Relaxed);
-                        },
+                        &mut |s| batcher.borrow_mut().take(s),
+                        &mut || batcher.borrow_mut().passed(),
                     )?;
-                    drop(tx);
-                    let _ = writer_gone; // the writer's own error is reported when joined
-                    Ok((taps.lost(), encode_errors, max_backlog))
+                    let mut batcher = batcher.into_inner();
+                    batcher.hand_on();
+                    // (the writer's own error, if it is gone, is reported when it is joined)
+                    let _ = batcher.writer_gone;
+                    Ok((taps.lost(), batcher.encode_errors, batcher.max_backlog))
                 })
                 .map_err(|_| RecordError::Thread("tap"))?
         };

@@ -189,6 +189,19 @@ impl Taps {
         stop: &dyn Fn() -> bool,
         sink: &mut dyn FnMut(&Tapped<'_>),
     ) -> Result<(), RuntimeError> {
+        self.run_in_passes(tick, settle, stop, sink, &mut || {})
+    }
+
+    /// [`Taps::run`], calling `passed` after every pass over the topics (at least one every
+    /// `tick`): where a sink that collects samples hands them on (the recorder's batches).
+    pub fn run_in_passes(
+        &mut self,
+        tick: Duration,
+        settle: Duration,
+        stop: &dyn Fn() -> bool,
+        sink: &mut dyn FnMut(&Tapped<'_>),
+        passed: &mut dyn FnMut(),
+    ) -> Result<(), RuntimeError> {
         let ipc = |what: &'static str| {
             move |e: iceoryx2::waitset::WaitSetAttachmentError| RuntimeError::Ipc(format!("{what}: {e:?}"))
         };
@@ -203,7 +216,14 @@ impl Taps {
         let _tick = waitset.attach_interval(tick).map_err(ipc("attach interval"))?;
         let listeners = &self.listeners;
         while !stop() {
-            drain(&mut self.taps, sink)?;
+            let took = drain(&mut self.taps, sink)?;
+            passed();
+            if took > 0 {
+                // More may have come meanwhile: look again before sleeping. (The publishers'
+                // notifications stay pending until the wait takes them, and while one is
+                // pending, notifying again costs a publisher no system call.)
+                continue;
+            }
             waitset
                 .wait_and_process_once(|_| {
                     for l in listeners {
@@ -219,6 +239,7 @@ impl Taps {
         let mut quiet_since = stopped;
         while quiet_since.elapsed() < settle && stopped.elapsed() < 4 * settle {
             if drain(&mut self.taps, sink)? > 0 {
+                passed();
                 quiet_since = std::time::Instant::now();
             } else {
                 std::thread::sleep(Duration::from_millis(1));

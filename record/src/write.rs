@@ -12,7 +12,8 @@
 //!   (pipeline name and path, seed, recorder);
 //! - with `--foxglove` (or in a `sarex export` output) also the JSON channels derived from
 //!   each topic ([`crate::foxglove`]), metadata `sarex.derived_from` naming their source;
-//! - zstd chunks (or none), message and chunk indexes, statistics and the summary.
+//! - zstd chunks at level 1 (or lz4, or none), message and chunk indexes, statistics and the
+//!   summary.
 //!
 //! Message times: `log_time` is when the recorder took the sample (CLOCK_REALTIME, ns since
 //! the Unix epoch, as viewers expect); `publish_time` is the sample's last publish time from
@@ -27,13 +28,21 @@ use std::path::{Path, PathBuf};
 use crate::codec::{MESSAGE_ENCODING, PayloadVisitor, Recordable, SCHEMA_ENCODING, visit_type};
 
 /// How chunks are compressed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Compression {
-    /// zstd (the default).
+    #[default]
+    /// zstd at level 1, its fastest positive level (the default): a recorder has to keep up
+    /// with the pipeline (`sarex bench record`: level 1 writes megabyte samples 1.3–2.3× as fast
+    /// as the library default, level 3, for files 0–11 % larger).
     Zstd,
+    /// lz4 (the mcap library's level): faster than zstd, larger files.
+    Lz4,
     /// No compression.
     None,
 }
+
+/// The zstd level of [`Compression::Zstd`].
+pub const ZSTD_LEVEL: u32 = 1;
 
 /// Where a recording comes from (the channel metadata and the `sarex.run` record).
 #[derive(Debug, Clone, Default)]
@@ -190,7 +199,13 @@ impl RecordingWriter {
             .library(format!("sarex {} (mcap 0.26)", env!("CARGO_PKG_VERSION")))
             .compression(match compression {
                 Compression::Zstd => Some(mcap::Compression::Zstd),
+                Compression::Lz4 => Some(mcap::Compression::Lz4),
                 Compression::None => None,
+            })
+            .compression_level(match compression {
+                Compression::Zstd => ZSTD_LEVEL,
+                // (the library's default)
+                Compression::Lz4 | Compression::None => 0,
             })
             // 1 MiB chunks (before compression): a truncated file loses at most about that much.
             .chunk_size(Some(1 << 20))

@@ -15,6 +15,7 @@ pub mod decide;
 pub mod foxglove;
 pub mod hop;
 pub mod pipeline;
+pub mod record;
 pub mod soak;
 #[cfg(feature = "zenoh")]
 pub mod two_hosts;
@@ -27,7 +28,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         println!("warning: a debug build; run `cargo run --release -- bench` for figures worth keeping");
     }
     if args.target == BenchTarget::Record {
-        return super::bench_record::run(args);
+        return record::run(args);
     }
     if args.target == BenchTarget::Soak {
         return soak::run(args);

@@ -41,11 +41,7 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
             .map(|t| t.trim().to_owned())
             .filter(|t| !t.is_empty())
             .collect(),
-        compression: Some(if args.no_compression {
-            Compression::None
-        } else {
-            Compression::Zstd
-        }),
+        compression: Some(args.compression.chosen(args.no_compression)),
         times: args.times,
     };
     let tmp = crate::files::temporary_path(output);

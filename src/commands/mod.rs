@@ -2,7 +2,6 @@
 //! recordings, `sarex-record`).
 
 mod bench;
-mod bench_record;
 mod check;
 mod demo;
 mod eval;

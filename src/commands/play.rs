@@ -210,6 +210,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         recording: RecordingArgs {
             topics: args.record_topics.clone(),
+            compression: crate::cli::ChunkCompression::Zstd,
             no_compression: false,
         },
         record_foxglove: false,

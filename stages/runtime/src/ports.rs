@@ -26,13 +26,14 @@ fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
 /// The deepest queue a subscriber to a topic of payload `T` may ask for: a stage's input
 /// takes at most 8 of it; a tool (recorder, profiler) takes all of it, so that one starved of
 /// CPU for a while (a loaded machine, a lockstep run or a replay going as fast as it can)
-/// catches up instead of losing samples: 32 samples, or as many as fit in 512 KiB up to 256.
-/// The cost is address space, not memory: the publisher's data segment is sized for every
+/// catches up instead of losing samples: 32 samples, or as many as fit in 2 MiB up to 4096
+/// (a recorder taking 500,000 small samples a second can be off the CPU for 8 ms). The cost
+/// is address space, not memory: the publisher's data segment is sized for every
 /// subscriber's full queue but its pages are only touched by samples actually in flight.
 pub const fn max_buffer<T>() -> usize {
-    const QUEUE_BYTES: usize = 512 * 1024;
+    const QUEUE_BYTES: usize = 2 * 1024 * 1024;
     const SHALLOWEST: usize = 32;
-    const DEEPEST: usize = 256;
+    const DEEPEST: usize = 4096;
     let fit = QUEUE_BYTES / (size_of::<T>() + size_of::<SampleHeader>());
     if fit < SHALLOWEST {
         SHALLOWEST

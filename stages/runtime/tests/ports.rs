@@ -290,17 +290,17 @@ fn a_recycled_loan_keeps_the_bulk_cells_and_resets_the_small_fields() {
 
 #[test]
 fn a_tool_queues_every_small_sample_a_stage_keeps_its_last_eight() {
-    // (the queue depth is the bytes budget over the chunk, within 32..=256)
+    // (the queue depth is the bytes budget over the chunk, within 32..=4096)
     let chunk = |payload: usize| payload + std::mem::size_of::<sarex_ipc_types::SampleHeader>();
-    assert_eq!(sarex_stage_runtime::max_buffer::<RobotPose>(), 256);
+    assert_eq!(sarex_stage_runtime::max_buffer::<RobotPose>(), 4096);
     assert_eq!(
         sarex_stage_runtime::max_buffer::<Detections>(),
-        (512 * 1024 / chunk(std::mem::size_of::<Detections>())).min(256)
+        (2 * 1024 * 1024 / chunk(std::mem::size_of::<Detections>())).min(4096)
     );
     assert_eq!(sarex_stage_runtime::max_buffer::<[u8; 200_000]>(), 32);
     assert_eq!(
         sarex_stage_runtime::max_buffer::<[u8; 8192]>(),
-        512 * 1024 / chunk(8192)
+        2 * 1024 * 1024 / chunk(8192)
     );
 
     let prefix = prefix("q");
