@@ -581,6 +581,9 @@ pub struct BenchArgs {
     /// `hop`: only these payload sizes in bytes (of 64, 4096, 65536, 1048576, 4194304).
     #[arg(long, value_delimiter = ',')]
     pub sizes: Vec<usize>,
+    /// `hop`: runs of the whole two-process suite (the verdict asks the targets of each).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
     /// `hop`: only these modes.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub modes: Vec<HopMode>,

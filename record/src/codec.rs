@@ -7,9 +7,12 @@
 //! field by field, in order; the same text goes into the MCAP schema (see [`Recordable::LAYOUT`]),
 //! so a reader in another language can decode a recording without this crate.
 //!
-//! Decoding checks every length against the payload's capacity before writing anything, so a
-//! corrupt message gives a [`CodecError`], never an out-of-bounds write; the caller then runs
-//! the payload's own [`Validate`] as it would for a live sample.
+//! Decoding checks every length against the payload's capacity before writing to it, so a
+//! corrupt message gives a [`CodecError`], never an out-of-bounds write (the payload may then
+//! be partly written: a loaned sample that is dropped); the caller then runs the payload's own
+//! [`Validate`] as it would for a live sample. The payloads with bulk arrays are encoded and
+//! decoded an array at a time, in one copy each, rather than element by element through serde;
+//! the bytes are the same (tests compare the two ways).
 
 use std::borrow::Cow;
 use std::fmt::Debug;
@@ -94,6 +97,14 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
     fn fill(&mut self, wire: Self::Wire<'_>) -> Result<(), CodecError>;
     /// The owned wire form as a [`Decoded`].
     fn decoded(wire: Self::Wire<'static>) -> Decoded;
+    /// Decodes the encoding of a payload (what [`encode_payload`](Recordable::encode_payload)
+    /// writes, the whole of `bytes`) into `self`, checked as [`fill`](Recordable::fill)
+    /// checks it. The payloads with bulk arrays read each array straight into place, one copy,
+    /// with no wire form in between; on an error `self` may be partly written (a loaned sample
+    /// that is then dropped, as every caller does).
+    fn decode_payload(&mut self, bytes: &[u8]) -> Result<(), CodecError> {
+        self.fill(decode_wire::<Self::Wire<'static>>(bytes)?)
+    }
     /// Appends the encoding of [`wire`](Recordable::wire) to `out`. The payloads with bulk
     /// arrays write each array in one copy instead of element by element through serde: the
     /// same bytes (a test compares them with bincode's), at memory speed.
@@ -163,10 +174,14 @@ fn encode_header(header: &SampleHeader, out: &mut Vec<u8>) {
 /// little-endian bytes and a slice as its length (u64) followed by its elements, so a slice
 /// of numbers is, on a little-endian machine, its own memory.
 mod bulk {
+    use super::CodecError;
+
     /// A number as bincode writes it.
     pub trait Number: bytemuck::Pod {
         /// Appends the little-endian bytes.
         fn put(self, out: &mut Vec<u8>);
+        /// The number whose little-endian bytes `self`'s memory holds.
+        fn swap_from_le(self) -> Self;
     }
 
     macro_rules! number {
@@ -175,10 +190,91 @@ mod bulk {
                 fn put(self, out: &mut Vec<u8>) {
                     out.extend_from_slice(&self.to_le_bytes());
                 }
+                fn swap_from_le(self) -> Self {
+                    <$t>::from_le_bytes(self.to_ne_bytes())
+                }
             }
         )*};
     }
     number!(u8, u16, u32, f32, u64);
+
+    /// Reads an encoding front to back.
+    pub struct Reader<'a> {
+        bytes: &'a [u8],
+    }
+
+    impl<'a> Reader<'a> {
+        pub fn new(bytes: &'a [u8]) -> Reader<'a> {
+            Reader { bytes }
+        }
+
+        /// The next `n` bytes.
+        fn take(&mut self, n: usize) -> Result<&'a [u8], CodecError> {
+            if n > self.bytes.len() {
+                return Err(CodecError::Decode(bincode::error::DecodeError::UnexpectedEnd {
+                    additional: n - self.bytes.len(),
+                }));
+            }
+            let (taken, rest) = self.bytes.split_at(n);
+            self.bytes = rest;
+            Ok(taken)
+        }
+
+        /// The next number.
+        pub fn number<T: Number>(&mut self) -> Result<T, CodecError> {
+            let mut value = T::zeroed();
+            bytemuck::bytes_of_mut(&mut value).copy_from_slice(self.take(size_of::<T>())?);
+            Ok(T::swap_from_le(value))
+        }
+
+        /// A value through bincode (a small struct of fixed size).
+        pub fn value<T: serde::de::DeserializeOwned>(&mut self) -> Result<T, CodecError> {
+            let (value, used): (T, usize) =
+                bincode::serde::decode_from_slice(self.bytes, super::decode_config())?;
+            self.bytes = &self.bytes[used..];
+            Ok(value)
+        }
+
+        /// A slice's length, then its elements into the front of `into`; returns the length.
+        /// A length beyond `into` is a [`CodecError::Length`] of `field`, one beyond the bytes
+        /// left a decoding error, both before anything is written.
+        pub fn slice_into<T: Number>(
+            &mut self,
+            field: &'static str,
+            into: &mut [T],
+        ) -> Result<usize, CodecError> {
+            let len = usize::try_from(self.number::<u64>()?).unwrap_or(usize::MAX);
+            if len > into.len() {
+                return Err(CodecError::Length {
+                    field,
+                    len,
+                    capacity: into.len(),
+                });
+            }
+            self.elements_into(&mut into[..len])?;
+            Ok(len)
+        }
+
+        /// Elements (no length) into all of `into`.
+        pub fn elements_into<T: Number>(&mut self, into: &mut [T]) -> Result<(), CodecError> {
+            let bytes = self.take(size_of_val(into))?;
+            bytemuck::cast_slice_mut::<T, u8>(into).copy_from_slice(bytes);
+            if !cfg!(target_endian = "little") {
+                for x in into.iter_mut() {
+                    *x = T::swap_from_le(*x);
+                }
+            }
+            Ok(())
+        }
+
+        /// The end: no bytes may be left.
+        pub fn finish(self) -> Result<(), CodecError> {
+            match self.bytes.len() {
+                0 => Ok(()),
+                extra => Err(CodecError::Trailing(extra)),
+            }
+        }
+    }
 
     /// Appends a slice: its length, then its elements.
     pub fn slice<T: Number>(out: &mut Vec<u8>, items: &[T]) {
@@ -217,7 +313,7 @@ fn decode_wire<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, CodecError> {
 /// Decodes a message of type `P` into `payload` (e.g. a loaned sample) and returns its header.
 pub fn decode_into<P: Recordable>(bytes: &[u8], payload: &mut P) -> Result<SampleHeader, CodecError> {
     let (header, rest) = split_header(bytes)?;
-    payload.fill(decode_wire::<P::Wire<'static>>(rest)?)?;
+    payload.decode_payload(rest)?;
     Ok(header)
 }
 
@@ -408,6 +504,19 @@ impl Recordable for DepthFrame {
         Ok(())
     }
 
+    fn decode_payload(&mut self, bytes: &[u8]) -> Result<(), CodecError> {
+        let mut r = bulk::Reader::new(bytes);
+        let intrinsics: CameraIntrinsics = r.value()?;
+        let pose: RobotPose = r.value()?;
+        let n = pixels(intrinsics.width, intrinsics.height).min(MAX_PIXELS);
+        let len = r.slice_into("depth_mm", &mut self.depth_mm)?;
+        expect_len("depth_mm", len, n)?;
+        r.finish()?;
+        self.intrinsics = intrinsics;
+        self.pose = pose;
+        Ok(())
+    }
+
     fn fill(&mut self, wire: DepthWire<'_>) -> Result<(), CodecError> {
         let n = pixels(wire.intrinsics.width, wire.intrinsics.height);
         expect_len("depth_mm", wire.depth_mm.len(), n.min(MAX_PIXELS))?;
@@ -465,6 +574,19 @@ impl Recordable for SegmentationFrame {
         }
         bulk::slice(out, &w.class_id);
         bulk::slice(out, &w.confidence);
+        Ok(())
+    }
+
+    fn decode_payload(&mut self, bytes: &[u8]) -> Result<(), CodecError> {
+        let mut r = bulk::Reader::new(bytes);
+        let (width, height, num_classes) = (r.number()?, r.number()?, r.number()?);
+        let n = pixels(width, height).min(MAX_PIXELS);
+        let len = r.slice_into("class_id", &mut self.class_id)?;
+        expect_len("class_id", len, n)?;
+        let len = r.slice_into("confidence", &mut self.confidence)?;
+        expect_len("confidence", len, n)?;
+        r.finish()?;
+        (self.width, self.height, self.num_classes) = (width, height, num_classes);
         Ok(())
     }
 
@@ -872,6 +994,51 @@ impl Recordable for BasisMaps {
         Ok(())
     }
 
+    fn decode_payload(&mut self, bytes: &[u8]) -> Result<(), CodecError> {
+        let mut r = bulk::Reader::new(bytes);
+        let (width, height): (u32, u32) = (r.number()?, r.number()?);
+        let (num_values, num_costmaps): (u16, u16) = (r.number()?, r.number()?);
+        let episode_done: u32 = r.number()?;
+        let targets = r.slice_into("targets", &mut self.targets)?;
+        let num_explore: u16 = r.number()?;
+        let cells = pixels(width, height);
+        let rows = usize::from(num_values) + usize::from(num_explore) + usize::from(num_costmaps);
+        if cells > MAX_MAP_CELLS
+            || rows > MAX_BASIS
+            || usize::from(num_values) > MAX_TARGETS
+            || usize::from(num_explore) > MAX_EXPLORE
+        {
+            return Err(CodecError::Length {
+                field: "features",
+                len: rows * cells,
+                capacity: MAX_BASIS * MAX_MAP_CELLS,
+            });
+        }
+        expect_len("targets", targets, usize::from(num_values))?;
+        let absent = r.slice_into("absent", &mut self.absent)?;
+        let in_house = r.slice_into("in_house", &mut self.in_house)?;
+        expect_len("in_house", in_house, usize::from(num_values))?;
+        let blocked = r.slice_into("blocked", &mut self.blocked)?;
+        expect_len("blocked", blocked, cells)?;
+        let looked = r.slice_into("looked", &mut self.looked)?;
+        expect_len("looked", looked, cells)?;
+        let features = usize::try_from(r.number::<u64>()?).unwrap_or(usize::MAX);
+        expect_len("features", features, rows * cells)?;
+        // rows one after the other at the used width; each goes to its own row of the payload
+        for row in &mut self.features[..rows] {
+            r.elements_into(&mut row[..cells])?;
+        }
+        r.finish()?;
+        self.width = width;
+        self.height = height;
+        self.num_values = num_values;
+        self.num_costmaps = num_costmaps;
+        self.num_explore = num_explore;
+        self.num_absent = absent as u16;
+        self.episode_done = episode_done;
+        Ok(())
+    }
+
     fn fill(&mut self, w: BasisWire<'_>) -> Result<(), CodecError> {
         let cells = pixels(w.width, w.height);
         let rows = usize::from(w.num_values) + usize::from(w.num_explore) + usize::from(w.num_costmaps);
@@ -985,6 +1152,19 @@ impl Recordable for ValueGrid {
         w.height.put(out);
         bulk::slice(out, &w.values);
         bulk::slice(out, &w.policy);
+        Ok(())
+    }
+
+    fn decode_payload(&mut self, bytes: &[u8]) -> Result<(), CodecError> {
+        let mut r = bulk::Reader::new(bytes);
+        let (width, height) = (r.number()?, r.number()?);
+        let n = pixels(width, height).min(MAX_MAP_CELLS);
+        let len = r.slice_into("values", &mut self.values)?;
+        expect_len("values", len, n)?;
+        let len = r.slice_into("policy", &mut self.policy)?;
+        expect_len("policy", len, n)?;
+        r.finish()?;
+        (self.width, self.height) = (width, height);
         Ok(())
     }
 
@@ -1217,6 +1397,111 @@ mod tests {
             assert_eq!(basis.len(), usize::from(rows));
             bulk_is_bincode(&*basis);
         }
+    }
+
+    /// The payload `bytes` decode to by `decode_payload` and by serde's wire form and `fill`,
+    /// each as its encoding (or refused): the two ways must agree on every input.
+    fn both_decodings<P: Recordable>(bytes: &[u8]) -> (Result<Vec<u8>, String>, Result<Vec<u8>, String>) {
+        let encoded = |p: &P| {
+            let mut out = Vec::new();
+            p.encode_payload(&mut out).unwrap();
+            out
+        };
+        // (which check fails first may differ: serde reads the whole wire form before `fill`
+        // compares lengths, the bulk decoding stops at the first length that is wrong)
+        let kind = |_: CodecError| "refused".to_owned();
+        let mut bulk = boxed_default::<P>();
+        let bulk = bulk.decode_payload(bytes).map(|()| encoded(&bulk)).map_err(kind);
+        let mut serde = boxed_default::<P>();
+        let serde = decode_wire::<P::Wire<'static>>(bytes)
+            .and_then(|w| serde.fill(w))
+            .map(|()| encoded(&serde))
+            .map_err(kind);
+        (bulk, serde)
+    }
+
+    /// `bytes` cut short and with bytes changed, at many places: the two decodings agree on
+    /// each; the message itself decodes to itself.
+    fn bulk_decodes_as_serde_does<P: Recordable>(p: &P) {
+        let mut bytes = Vec::new();
+        p.encode_payload(&mut bytes).unwrap();
+        let (bulk, serde) = both_decodings::<P>(&bytes);
+        assert_eq!(bulk.as_ref(), Ok(&bytes), "{}", P::TYPE_NAME);
+        assert_eq!(bulk, serde);
+        let mut cuts: Vec<usize> = (0..bytes.len().min(120)).collect();
+        cuts.extend([bytes.len() / 2, bytes.len() - 1]);
+        for cut in cuts {
+            let (bulk, serde) = both_decodings::<P>(&bytes[..cut]);
+            assert!(bulk.is_err(), "{}: cut at {cut} decoded", P::TYPE_NAME);
+            assert_eq!(bulk, serde, "{}: cut at {cut}", P::TYPE_NAME);
+        }
+        let mut long = bytes.clone();
+        long.push(7);
+        assert!(matches!(
+            boxed_default::<P>().decode_payload(&long),
+            Err(CodecError::Trailing(1))
+        ));
+        assert!(both_decodings::<P>(&long).1.is_err());
+        // every byte of the size fields and lengths at the front, set to a few values
+        for at in 0..bytes.len().min(96) {
+            for value in [0u8, 1, 2, 9, 0x7f, 0xff] {
+                let mut changed = bytes.clone();
+                changed[at] = value;
+                let (bulk, serde) = both_decodings::<P>(&changed);
+                assert_eq!(bulk, serde, "{}: byte {at} set to {value}", P::TYPE_NAME);
+            }
+        }
+    }
+
+    #[test]
+    fn the_bulk_decodings_agree_with_serde_on_good_and_damaged_messages() {
+        let mut d = boxed_default::<DepthFrame>();
+        (d.intrinsics.width, d.intrinsics.height) = (9, 5);
+        for (i, v) in d.depth_mm.iter_mut().take(45).enumerate() {
+            *v = noise(i) as u16;
+        }
+        bulk_decodes_as_serde_does(&*d);
+
+        let mut s = boxed_default::<SegmentationFrame>();
+        (s.width, s.height, s.num_classes) = (7, 3, 12);
+        for i in 0..21 {
+            s.class_id[i] = noise(i) as u16;
+            s.confidence[i] = noise(i + 1) as u8;
+        }
+        bulk_decodes_as_serde_does(&*s);
+
+        let mut g = boxed_default::<ValueGrid>();
+        (g.width, g.height) = (6, 4);
+        for i in 0..24 {
+            g.values[i] = f32::from_bits(noise(i) as u32 & 0x3fff_ffff);
+            g.policy[i] = noise(i) as u8 & 3;
+        }
+        bulk_decodes_as_serde_does(&*g);
+
+        let mut basis = boxed_default::<BasisMaps>();
+        (basis.width, basis.height) = (5, 3);
+        (basis.num_values, basis.num_explore, basis.num_costmaps) = (2, 1, 1);
+        basis.targets[..2].copy_from_slice(&[4, 9]);
+        basis.in_house[..2].copy_from_slice(&[0.5, 0.25]);
+        basis.num_absent = 1;
+        basis.absent[0] = 3;
+        for (r, row) in basis.features.iter_mut().take(4).enumerate() {
+            for (c, v) in row.iter_mut().take(15).enumerate() {
+                *v = f32::from_bits(noise(r * 15 + c) as u32 & 0x3fff_ffff);
+            }
+        }
+        basis.blocked[..15].copy_from_slice(&[0, 1, 0].repeat(5));
+        basis.looked[..15].copy_from_slice(&[1, 1, 0].repeat(5));
+        bulk_decodes_as_serde_does(&*basis);
+        // a `looked` array one entry short, its length saying so (the rest consistent)
+        let mut bytes = Vec::new();
+        basis.encode_payload(&mut bytes).unwrap();
+        let looked_at = bytes.len() - (8 + 4 * 4 * 15) - 15 - 8;
+        assert_eq!(bytes[looked_at..looked_at + 8], 15u64.to_le_bytes());
+        bytes[looked_at..looked_at + 8].copy_from_slice(&14u64.to_le_bytes());
+        bytes.remove(looked_at + 8);
+        let (bulk, serde) = both_decodings::<BasisMaps>(&bytes);
+        assert!(bulk.is_err() && serde.is_err(), "{bulk:?} {serde:?}");
     }
 
     #[test]

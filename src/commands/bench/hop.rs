@@ -26,6 +26,7 @@ mod ipc;
 #[cfg(feature = "zenoh")]
 mod link;
 mod local;
+mod modes;
 mod uds;
 
 use std::io::BufRead;
@@ -138,7 +139,15 @@ impl Recorder {
     fn one_way_us(&self, q: f64) -> f64 {
         self.histogram.value_at_quantile(q) as f64 / 2e3
     }
+
+    /// The modes of the round trips ([`modes::modes`]).
+    fn modes(&self) -> modes::Modes {
+        modes::modes(&self.histogram)
+    }
 }
+
+/// One-way microseconds per round-trip nanosecond, for [`modes::Modes::describe`].
+const ROUND_TRIP_NS_PER_ONE_WAY_US: f64 = 2e3;
 
 /// How many round trips one measurement makes: warm-up, then timed.
 #[derive(Debug, Clone, Copy)]
@@ -357,6 +366,8 @@ struct Ratio {
 
 #[derive(Debug, serde::Serialize)]
 struct Row {
+    /// Which run of the suite (from 1).
+    run: usize,
     size: usize,
     mode: &'static str,
     bare: Latency,
@@ -364,6 +375,20 @@ struct Row {
     /// Median over the interleaved block pairs of sarex/bare.
     sarex_over_bare_paired: Ratio,
     uds: Latency,
+    /// Event-driven rows: how the round trips fall into the VM's two wake-up modes.
+    bare_wakeups: Option<modes::Modes>,
+    sarex_wakeups: Option<modes::Modes>,
+}
+
+/// What issue 15 asks of a sarex hop against bare iceoryx2, as paired ratios in every run.
+const TARGET_P50: f64 = 1.2;
+const TARGET_P99: f64 = 1.5;
+
+/// One row of one run, with its pooled round trips (for the modes over all runs).
+struct Measured {
+    row: Row,
+    bare: Recorder,
+    sarex: Recorder,
 }
 
 /// In how many alternating blocks the bare and the sarex hop of a row are measured, so that
@@ -539,8 +564,40 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         local.sarex_ns - local.bare_sarex_settings_ns
     );
 
+    let runs = if quick { 1 } else { args.runs.max(1) };
+    let mut all: Vec<Vec<Measured>> = Vec::new();
+    for run in 1..=runs {
+        all.push(suite_run(run, runs, &sizes, &modes, quick, &prefix, &dir)?);
+    }
+    print_verdict(&all);
+    drop(resources);
+    let left = sarex_stage_runtime::prefixed_entries(&prefix);
+    if !left.is_empty() {
+        println!(
+            "\nwarning: {} entries with prefix {prefix} could not be removed",
+            left.len()
+        );
+    }
+    if json {
+        let rows: Vec<&Row> = all.iter().flatten().map(|m| &m.row).collect();
+        let doc = serde_json::json!({ "stamping_ns": stamping, "local_hop_ns": local, "hop": rows, "prefix": prefix });
+        println!("{doc}");
+    }
+    Ok(())
+}
+
+/// One run of the two-process suite: a row per size and mode, printed as it is measured.
+fn suite_run(
+    run: usize,
+    runs: usize,
+    sizes: &[usize],
+    modes: &[HopMode],
+    quick: bool,
+    prefix: &str,
+    dir: &std::path::Path,
+) -> anyhow::Result<Vec<Measured>> {
     println!(
-        "\n## One hop between two processes: one-way latency = round trip / 2, p50 / p99 (µs){}\n",
+        "\n## One hop between two processes, run {run} of {runs}: one-way latency = round trip / 2, p50 / p99 (µs){}\n",
         if quick {
             " — QUICK: too few round trips to mean anything"
         } else {
@@ -548,15 +605,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
     );
     println!(
-        "| size | mode | bare iceoryx2 p50 / p99 | sarex hop p50 / p99 | sarex/bare p50 / p99 | sarex/bare paired p50 / p99 | UDS+bincode p50 / p99 | UDS/sarex p50 / p99 | round trips (ipc / uds) |"
+        "| size | mode | bare iceoryx2 p50 / p99 | sarex hop p50 / p99 | sarex/bare p50 / p99 | sarex/bare paired p50 / p99 | UDS+bincode p50 / p99 | UDS/sarex p50 / p99 | round trips (ipc / uds) | wake-up modes, bare / sarex (share at µs) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
-    let mut rows = Vec::new();
-    for &size in &sizes {
-        for &mode in &modes {
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut measured = Vec::new();
+    for &size in sizes {
+        for &mode in modes {
             let setup = |transport| Setup {
-                prefix: &prefix,
-                dir: &dir,
+                prefix,
+                dir,
                 mode,
                 rounds: Rounds::choose(transport, mode, size, quick),
             };
@@ -567,8 +624,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             let us = |l: Latency| format!("{:.2} / {:.2}", l.p50_us, l.p99_us);
             let ratio =
                 |a: Latency, b: Latency| format!("{:.2}× / {:.2}×", a.p50_us / b.p50_us, a.p99_us / b.p99_us);
+            let event = mode == HopMode::Event;
+            let wakeups = |r: &Recorder| event.then(|| r.modes());
+            let (bare_wakeups, sarex_wakeups) = (wakeups(&hop.bare), wakeups(&hop.sarex));
             println!(
-                "| {} | {} | {} | {} | {} | {:.2}× / {:.2}× | {} | {} | {} / {} |",
+                "| {} | {} | {} | {} | {} | {:.2}× / {:.2}× | {} | {} | {} / {} | {} |",
                 size_name(size),
                 mode_name(mode),
                 us(bare),
@@ -580,14 +640,22 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 ratio(uds, sarex),
                 setup(HopTransport::Sarex).rounds.timed,
                 setup(HopTransport::Uds).rounds.timed,
+                describe_wakeups(bare_wakeups, sarex_wakeups),
             );
-            rows.push(Row {
-                size,
-                mode: mode_name(mode),
-                bare,
-                sarex,
-                sarex_over_bare_paired: paired,
-                uds,
+            measured.push(Measured {
+                row: Row {
+                    run,
+                    size,
+                    mode: mode_name(mode),
+                    bare,
+                    sarex,
+                    sarex_over_bare_paired: paired,
+                    uds,
+                    bare_wakeups,
+                    sarex_wakeups,
+                },
+                bare: hop.bare,
+                sarex: hop.sarex,
             });
         }
     }
@@ -597,19 +665,67 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         blocks(HopMode::Busy),
         blocks(HopMode::Event)
     );
-    drop(resources);
-    let left = sarex_stage_runtime::prefixed_entries(&prefix);
-    if !left.is_empty() {
+    Ok(measured)
+}
+
+/// `"70 % at 6.5, 30 % at 41.2 / one, at 30.1"`, or `—` for a busy-polling row.
+fn describe_wakeups(bare: Option<modes::Modes>, sarex: Option<modes::Modes>) -> String {
+    match (bare, sarex) {
+        (Some(b), Some(x)) => format!(
+            "{} / {}",
+            b.describe(ROUND_TRIP_NS_PER_ONE_WAY_US),
+            x.describe(ROUND_TRIP_NS_PER_ONE_WAY_US)
+        ),
+        _ => "—".to_owned(),
+    }
+}
+
+/// The verdict table: per size and mode, each run's paired ratios, whether the targets held
+/// in every run, and the wake-up modes of all runs' round trips together.
+fn print_verdict(all: &[Vec<Measured>]) {
+    let runs = all.len();
+    println!(
+        "\n## Verdict over {runs} run{}: sarex/bare paired ratio, p50 ≤ {TARGET_P50}× and p99 ≤ {TARGET_P99}× in every run\n",
+        if runs == 1 { "" } else { "s" }
+    );
+    println!(
+        "| size | mode | paired p50, each run | paired p99, each run | verdict | wake-up modes over all runs, bare / sarex (share at µs) |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let Some(first) = all.first() else { return };
+    for (i, m) in first.iter().enumerate() {
+        let same: Vec<&Measured> = all.iter().filter_map(|run| run.get(i)).collect();
+        let each = |q: fn(&Ratio) -> f64| {
+            same.iter()
+                .map(|m| format!("{:.2}×", q(&m.row.sarex_over_bare_paired)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let held = same.iter().all(|m| {
+            let r = m.row.sarex_over_bare_paired;
+            r.p50 <= TARGET_P50 && r.p99 <= TARGET_P99
+        });
+        let pooled = |pick: fn(&Measured) -> &Recorder| {
+            let mut pooled = Recorder::new(0);
+            for m in &same {
+                pooled.merge(pick(m));
+            }
+            pooled.modes()
+        };
+        let wakeups = if m.row.mode == mode_name(HopMode::Event) {
+            describe_wakeups(Some(pooled(|m| &m.bare)), Some(pooled(|m| &m.sarex)))
+        } else {
+            "—".to_owned()
+        };
         println!(
-            "\nwarning: {} entries with prefix {prefix} could not be removed",
-            left.len()
+            "| {} | {} | {} | {} | {} | {wakeups} |",
+            size_name(m.row.size),
+            m.row.mode,
+            each(|r| r.p50),
+            each(|r| r.p99),
+            if held { "holds" } else { "**misses**" },
         );
     }
-    if json {
-        let doc = serde_json::json!({ "stamping_ns": stamping, "local_hop_ns": local, "hop": rows, "prefix": prefix });
-        println!("{doc}");
-    }
-    Ok(())
 }
 
 fn size_name(size: usize) -> String {
