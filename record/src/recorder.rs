@@ -206,8 +206,8 @@ const BATCH_BYTES: usize = 4 << 20;
 /// rather than waiting, and a small sample costs it no wake-up of its own.
 const BATCH_MESSAGES: usize = 4096;
 const BATCH_AGE: Duration = Duration::from_millis(1);
-/// Batches the tap thread may queue for the writer before it blocks (at most about 256 MiB
-/// of small samples' batches; a megabyte sample makes a batch of its own).
+/// Batches the tap thread may queue for the writer before it blocks: at most about 256 MiB
+/// waiting (64 batches of 4 MiB, each plus the sample that filled it).
 const BACKLOG: usize = 64;
 /// Emptied batches kept for reuse.
 const SPARE: usize = 8;
