@@ -246,7 +246,9 @@ pub struct MapBasis {
     /// ones too (a table's top, where a look across it sees).
     support: Vec<bool>,
     distance: Vec<f64>,
-    clearances: Basis,
+    /// The normalised clearances, one row per radius, as the payload holds them (f32): copied
+    /// into every frame's basis as they are.
+    clearances: Vec<Vec<f32>>,
 }
 
 impl MapBasis {
@@ -263,7 +265,11 @@ impl MapBasis {
         let distance = costmap::distance_transform(w, h, &occupied, f64::from(map.resolution_m))
             .map_err(|e| stage(&e))?;
         let clearances = Basis::build(w, h, Vec::new(), &distance, &params.radii_m, &free, params.r_min)
-            .map_err(|e| stage(&e))?;
+            .map_err(|e| stage(&e))?
+            .features
+            .iter()
+            .map(|row| row.iter().map(|&v| v as f32).collect())
+            .collect();
         Ok(MapBasis {
             key: map_key(map),
             free,
@@ -581,7 +587,7 @@ impl ValueMapper {
             }
         }
         let (w, h) = (map.width as usize, map.height as usize);
-        let mut basis = Basis::build(
+        let basis = Basis::build(
             w,
             h,
             named,
@@ -591,11 +597,15 @@ impl ValueMapper {
             self.params.r_min,
         )
         .map_err(|e| RuntimeError::Stage(e.to_string()))?;
-        basis.names.extend(map_basis.clearances.names.iter().cloned());
-        basis
-            .features
-            .extend(map_basis.clearances.features.iter().cloned());
-        fill_basis(out, &basis, &targets, usize::from(explore), map, done)?;
+        fill_basis(
+            out,
+            &basis,
+            &targets,
+            usize::from(explore),
+            &map_basis.clearances,
+            map,
+            done,
+        )?;
         for (k, &(_, p)) in self.in_house.iter().enumerate() {
             out.in_house[k] = p as f32;
         }
@@ -693,25 +703,27 @@ impl ValueMapper {
     }
 }
 
-/// Writes `basis` (K value maps, `explore` exploration functions, then the clearances) into
-/// the payload.
+/// Writes `basis` (K value maps, `explore` exploration functions) and then the map's
+/// `clearances` (f32 rows of the basis's size, [`MapBasis`]) into the payload.
 pub fn fill_basis(
     out: &mut BasisMaps,
     basis: &Basis,
     targets: &[usize],
     explore: usize,
+    clearances: &[Vec<f32>],
     map: &OccupancyMap,
     done: bool,
 ) -> Result<(), CapacityError> {
     validate_capacity("value maps", targets.len(), MAX_TARGETS)?;
     validate_capacity("exploration functions", explore, MAX_EXPLORE)?;
-    validate_capacity("costmaps", basis.len() - targets.len() - explore, MAX_COSTMAPS)?;
+    validate_capacity("basis functions", basis.len(), targets.len() + explore)?;
+    validate_capacity("costmaps", clearances.len(), MAX_COSTMAPS)?;
     let cells = basis.width * basis.height;
     out.width = basis.width as u32;
     out.height = basis.height as u32;
     out.num_values = targets.len() as u16;
     out.num_explore = explore as u16;
-    out.num_costmaps = (basis.len() - targets.len() - explore) as u16;
+    out.num_costmaps = clearances.len() as u16;
     out.episode_done = u32::from(done);
     out.targets = [0; MAX_TARGETS];
     out.in_house = [1.0; MAX_TARGETS];
@@ -726,6 +738,9 @@ pub fn fill_basis(
         for (o, &v) in row[..cells].iter_mut().zip(feature) {
             *o = v as f32;
         }
+    }
+    for (row, clearance) in out.features[targets.len() + explore..].iter_mut().zip(clearances) {
+        row[..cells].copy_from_slice(&clearance[..cells]);
     }
     Ok(())
 }
