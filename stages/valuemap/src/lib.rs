@@ -515,14 +515,17 @@ impl ValueMapper {
     ) -> Result<Vec<usize>, RuntimeError> {
         self.prepare_map(map)?;
         let mut targets = self.open(state);
-        let mut maps = self.value_maps(state, map, &targets)?;
+        self.update_value_maps(state, map, &targets)?;
+        // (the cached maps, borrowed: with the belief only read, without it copied once)
+        let cached = self.values.as_ref().map_or(&[][..], |(_, maps)| maps.as_slice());
+        let maps: Vec<Vec<f64>>;
         let mut in_house = vec![1.0; targets.len()];
         if self.params.belief {
             let (Some(map_basis), Some(looks)) = (self.map_basis.as_ref(), self.looks.as_ref()) else {
                 return Err(RuntimeError::Stage("no map".into()));
             };
             let mut kept = (Vec::new(), Vec::new(), Vec::new());
-            for (&t, values) in targets.iter().zip(&maps) {
+            for (&t, values) in targets.iter().zip(cached) {
                 let p = self.detector.codes(&self.model.objects[t]);
                 let miss = match self.misses.iter().position(|(class, _)| *class == t) {
                     Some(i) => {
@@ -555,6 +558,8 @@ impl ValueMapper {
                 }
             }
             (targets, maps, in_house) = kept;
+        } else {
+            maps = cached.to_vec();
         }
         self.in_house = targets.iter().copied().zip(in_house.iter().copied()).collect();
         let done = state.targets_len > 0 && self.open(state).is_empty();
@@ -641,19 +646,17 @@ impl ValueMapper {
         open_targets(state, &absent, self.params.targets)
     }
 
-    /// V_i of `targets` (eq. 3.5, planar), rebuilt only when the targets, the detections or
-    /// the map changed.
-    fn value_maps(
+    /// Makes `self.values` V_i of `targets` (eq. 3.5, planar), rebuilt only when the targets,
+    /// the detections or the map changed.
+    fn update_value_maps(
         &mut self,
         state: &SemanticState,
         map: &OccupancyMap,
         targets: &[usize],
-    ) -> Result<Vec<Vec<f64>>, RuntimeError> {
+    ) -> Result<(), RuntimeError> {
         let key = BasisKey::new(state, map, targets);
-        if let Some((k, maps)) = &self.values
-            && *k == key
-        {
-            return Ok(maps.clone());
+        if self.values.as_ref().is_some_and(|(k, _)| *k == key) {
+            return Ok(());
         }
         let grid = GridSpec {
             width: map.width as usize,
@@ -682,8 +685,8 @@ impl ValueMapper {
         }
         self.terms.next_generation();
         self.rebuilt += 1;
-        self.values = Some((key, maps.clone()));
-        Ok(maps)
+        self.values = Some((key, maps));
+        Ok(())
     }
 
     /// What the summary reports: the targets declared absent, and each open target's
