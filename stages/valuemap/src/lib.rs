@@ -743,6 +743,8 @@ pub fn fill_basis(
         }
     }
     for (row, clearance) in out.features[targets.len() + explore..].iter_mut().zip(clearances) {
+        // (made for the same map; a shorter row would be a map changed without a new basis)
+        validate_capacity("clearance cells", cells, clearance.len())?;
         row[..cells].copy_from_slice(&clearance[..cells]);
     }
     Ok(())
