@@ -996,11 +996,7 @@ impl SpatialModel {
                 }
             }
         };
-        if terms.is_parallel_worthwhile(cells) {
-            values.par_chunks_mut(w).enumerate().for_each(fill_row);
-        } else {
-            values.chunks_mut(w).enumerate().for_each(fill_row);
-        }
+        terms.fill_rows(&mut values, w, cells, fill_row);
         Ok(values)
     }
 
@@ -1083,11 +1079,7 @@ impl SpatialModel {
                 term.add_row(row, confidence, out);
             }
         };
-        if terms.is_parallel_worthwhile(cells) {
-            values.par_chunks_mut(w).enumerate().for_each(fill_row);
-        } else {
-            values.chunks_mut(w).enumerate().for_each(fill_row);
-        }
+        terms.fill_rows(&mut values, w, cells, fill_row);
         Ok(values)
     }
 }
@@ -1321,6 +1313,22 @@ impl ValueTerms {
 
     fn is_parallel_worthwhile(&self, points: usize) -> bool {
         points.saturating_mul(self.terms.len()) >= PARALLEL_MIN_WORK
+    }
+
+    /// Calls `fill_row` with each row of `values` (rows of `width` cells, `cells` in all): on
+    /// the rayon pool when the work is worth it, else in order on this thread.
+    fn fill_rows(
+        &self,
+        values: &mut [f64],
+        width: usize,
+        cells: usize,
+        fill_row: impl Fn((usize, &mut [f64])) + Sync + Send,
+    ) {
+        if self.is_parallel_worthwhile(cells) {
+            values.par_chunks_mut(width).enumerate().for_each(fill_row);
+        } else {
+            values.chunks_mut(width).enumerate().for_each(fill_row);
+        }
     }
 
     fn eval(&self, point: &[f64; 3]) -> f64 {

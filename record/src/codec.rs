@@ -255,6 +255,18 @@ mod bulk {
             Ok(len)
         }
 
+        /// [`Reader::slice_into`] of a slice that must have `len` entries (else a
+        /// [`CodecError::Length`] of `field`).
+        pub fn slice_of_len_into<T: Number>(
+            &mut self,
+            field: &'static str,
+            len: usize,
+            into: &mut [T],
+        ) -> Result<(), CodecError> {
+            let got = self.slice_into(field, into)?;
+            super::expect_len(field, got, len)
+        }
+
         /// Elements (no length) into all of `into`.
         pub fn elements_into<T: Number>(&mut self, into: &mut [T]) -> Result<(), CodecError> {
             let bytes = self.take(size_of_val(into))?;
@@ -509,8 +521,7 @@ impl Recordable for DepthFrame {
         let intrinsics: CameraIntrinsics = r.value()?;
         let pose: RobotPose = r.value()?;
         let n = pixels(intrinsics.width, intrinsics.height).min(MAX_PIXELS);
-        let len = r.slice_into("depth_mm", &mut self.depth_mm)?;
-        expect_len("depth_mm", len, n)?;
+        r.slice_of_len_into("depth_mm", n, &mut self.depth_mm)?;
         r.finish()?;
         self.intrinsics = intrinsics;
         self.pose = pose;
@@ -581,10 +592,8 @@ impl Recordable for SegmentationFrame {
         let mut r = bulk::Reader::new(bytes);
         let (width, height, num_classes) = (r.number()?, r.number()?, r.number()?);
         let n = pixels(width, height).min(MAX_PIXELS);
-        let len = r.slice_into("class_id", &mut self.class_id)?;
-        expect_len("class_id", len, n)?;
-        let len = r.slice_into("confidence", &mut self.confidence)?;
-        expect_len("confidence", len, n)?;
+        r.slice_of_len_into("class_id", n, &mut self.class_id)?;
+        r.slice_of_len_into("confidence", n, &mut self.confidence)?;
         r.finish()?;
         (self.width, self.height, self.num_classes) = (width, height, num_classes);
         Ok(())
@@ -1016,12 +1025,9 @@ impl Recordable for BasisMaps {
         }
         expect_len("targets", targets, usize::from(num_values))?;
         let absent = r.slice_into("absent", &mut self.absent)?;
-        let in_house = r.slice_into("in_house", &mut self.in_house)?;
-        expect_len("in_house", in_house, usize::from(num_values))?;
-        let blocked = r.slice_into("blocked", &mut self.blocked)?;
-        expect_len("blocked", blocked, cells)?;
-        let looked = r.slice_into("looked", &mut self.looked)?;
-        expect_len("looked", looked, cells)?;
+        r.slice_of_len_into("in_house", usize::from(num_values), &mut self.in_house)?;
+        r.slice_of_len_into("blocked", cells, &mut self.blocked)?;
+        r.slice_of_len_into("looked", cells, &mut self.looked)?;
         let features = usize::try_from(r.number::<u64>()?).unwrap_or(usize::MAX);
         expect_len("features", features, rows * cells)?;
         // rows one after the other at the used width; each goes to its own row of the payload
@@ -1159,10 +1165,8 @@ impl Recordable for ValueGrid {
         let mut r = bulk::Reader::new(bytes);
         let (width, height) = (r.number()?, r.number()?);
         let n = pixels(width, height).min(MAX_MAP_CELLS);
-        let len = r.slice_into("values", &mut self.values)?;
-        expect_len("values", len, n)?;
-        let len = r.slice_into("policy", &mut self.policy)?;
-        expect_len("policy", len, n)?;
+        r.slice_of_len_into("values", n, &mut self.values)?;
+        r.slice_of_len_into("policy", n, &mut self.policy)?;
         r.finish()?;
         (self.width, self.height) = (width, height);
         Ok(())

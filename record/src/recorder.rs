@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use sarex_stage_runtime::RuntimeError;
 
 use crate::foxglove::{FoxgloveChannels, FoxgloveError};
-use crate::tap::{TapError, Taps};
+use crate::tap::{TapError, Tapped, Taps};
 use crate::write::{Compression, Provenance, RecordingWriter, Topic, WriteError, clock_offset_ns};
 
 /// What to record, and where.
@@ -228,7 +228,7 @@ struct Batcher {
 }
 
 impl Batcher {
-    fn take(&mut self, s: &crate::tap::Tapped<'_>) {
+    fn take(&mut self, s: &Tapped<'_>) {
         let start = self.batch.data.len();
         if s.encode(&mut self.batch.data).is_err() {
             self.batch.data.truncate(start);
@@ -270,7 +270,7 @@ impl Batcher {
 }
 
 /// What the tap thread counted: lost and unencodable samples per topic, the deepest backlog.
-type Tapped = (Vec<u64>, Vec<u64>, usize);
+type TapCounts = (Vec<u64>, Vec<u64>, usize);
 /// What the writer thread wrote per topic: messages, bytes, samples that did not convert to
 /// Foxglove messages.
 type Written = (u64, u64, u64);
@@ -325,7 +325,7 @@ fn write_batches(
 pub struct Recorder {
     stop: Arc<AtomicBool>,
     messages: Arc<AtomicU64>,
-    tap: JoinHandle<Result<Tapped, RecordError>>,
+    tap: JoinHandle<Result<TapCounts, RecordError>>,
     writer: JoinHandle<Result<Vec<Written>, WriteError>>,
     path: PathBuf,
     topics: Vec<Topic>,

@@ -80,15 +80,12 @@ struct Case {
     /// Samples of an unpaced attempt (about 2 s at the target rate; a paced one
     /// publishes about 2 s worth, at least 300).
     count: usize,
-    /// The recorded encoding of each variant (header and payload), for the writer-alone
-    /// baselines and the size.
-    encoded: Vec<Vec<u8>>,
+    /// The recorded encoding of each variant (header and payload): what the publisher
+    /// decodes its payloads from, what the writer-alone baselines write, and the size.
+    encoded: Arc<Vec<Vec<u8>>>,
     /// The publisher thread's body (see [`publish_with`]).
-    publish: PublishFn,
+    publish: fn(&Publish) -> anyhow::Result<()>,
 }
-
-/// A publisher thread's body, for one payload type and its content.
-type PublishFn = Arc<dyn Fn(&Publish) -> anyhow::Result<()> + Send + Sync>;
 
 impl Case {
     fn new<P: Recordable>(label: &'static str, count: usize, make: fn(&mut P, usize)) -> Case {
@@ -105,8 +102,8 @@ impl Case {
             label,
             type_name: P::TYPE_NAME,
             count,
-            encoded,
-            publish: Arc::new(move |job: &Publish| publish_with::<P>(job, make)),
+            encoded: Arc::new(encoded),
+            publish: publish_with::<P>,
         }
     }
 
@@ -119,6 +116,8 @@ impl Case {
 /// What a publisher thread is told: publish `count` samples on `bench.<output>` of
 /// `prefix`, paced at `rate` Hz (None: as fast as it can), once `go` arrives.
 struct Publish {
+    /// The encodings of the payloads to cycle through.
+    variants: Arc<Vec<Vec<u8>>>,
     prefix: String,
     run_dir: PathBuf,
     output: String,
@@ -128,18 +127,21 @@ struct Publish {
     go: crossbeam_channel::Receiver<()>,
 }
 
-/// The publisher: a runtime (node) and an output of `P`, as a stage has. Its [`VARIANTS`]
-/// payloads are made before it reports ready, so that what it does per sample is what any
-/// publisher of that content must: loan (recycled, for the megabyte payloads), copy the used
-/// part in, send and notify. The recorder, not the making of content, is what is measured.
-fn publish_with<P: Recordable>(job: &Publish, make: fn(&mut P, usize)) -> anyhow::Result<()> {
-    let variants: Vec<Box<P>> = (0..VARIANTS)
-        .map(|v| {
+/// The publisher: a runtime (node) and an output of `P`, as a stage has. Its payloads are
+/// decoded from the case's encodings before it reports ready, so that what it does per sample
+/// is what any publisher of that content must: loan (recycled, for the megabyte payloads),
+/// copy the used part in, send and notify. The recorder, not the making of content, is what
+/// is measured.
+fn publish_with<P: Recordable>(job: &Publish) -> anyhow::Result<()> {
+    let variants = job
+        .variants
+        .iter()
+        .map(|bytes| {
             let mut payload = sarex_ipc_types::boxed_default::<P>();
-            make(&mut payload, v);
-            payload
+            codec::decode_into(bytes, &mut *payload)?;
+            Ok(payload)
         })
-        .collect();
+        .collect::<Result<Vec<Box<P>>, codec::CodecError>>()?;
     let config = StageConfig::new("bench", 0, &job.prefix, job.run_dir.clone());
     let mut rt = Runtime::new(config)?;
     let mut out = Output::<P>::create(&mut rt, &job.output)?;
@@ -155,7 +157,7 @@ fn publish_with<P: Recordable>(job: &Publish, make: fn(&mut P, usize)) -> anyhow
         }
         let stamp = Stamp::origin(i as u64, monotonic_ns());
         let mut loaned = P::loan_to_fill(&out)?;
-        loaned.payload_mut().fill(variants[i % VARIANTS].wire())?;
+        loaned.payload_mut().fill(variants[i % variants.len()].wire())?;
         out.send(&mut rt, &stamp, loaned)?;
     }
     Ok(())
@@ -295,6 +297,7 @@ fn attempt(
     let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
     let (go_tx, go_rx) = crossbeam_channel::bounded(1);
     let job = Publish {
+        variants: case.encoded.clone(),
         prefix: prefix.to_owned(),
         run_dir: dir.to_owned(),
         output: output.clone(),
@@ -303,7 +306,7 @@ fn attempt(
         ready: ready_tx,
         go: go_rx,
     };
-    let publish = case.publish.clone();
+    let publish = case.publish;
     let publisher = std::thread::Builder::new()
         .name("bench-publisher".into())
         .spawn(move || publish(&job))?;
