@@ -35,7 +35,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
+use crossbeam_channel::{Receiver, Sender, unbounded};
 use sarex_pipeline::launch::{HostLink, LinkEvent, LinkReport, RunManifest};
 use sarex_pipeline::{Host, Pipeline};
 use zenoh::Wait;
@@ -43,13 +43,11 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
 use crate::counters::{Direction, TopicCounters};
-use crate::relay::{Inbound, run_inbound, run_outbound};
+use crate::relay::{Inbound, run_outbound, run_stats_out};
 
 /// The lease Zenoh announces for this host's links: a host whose link goes quiet for this long
 /// is gone (a process that dies closes its connections at once).
 pub const LEASE: Duration = Duration::from_millis(1000);
-/// How long the inbound queue holds samples before the Zenoh side waits (backpressure).
-const INBOUND_QUEUE: usize = 256;
 
 /// A topic carried over the link, as this host sees it.
 #[derive(Debug, Clone)]
@@ -390,26 +388,23 @@ impl ZenohLink {
             .map_err(zerr("end subscriber"))?;
         self.held.push(Box::new(end));
 
-        // Received topics: queued for the inbound thread, which republishes them here.
-        let (tx, rx) = bounded::<Inbound>(INBOUND_QUEUE);
+        // Received topics: republished here by the callback that delivers them.
+        let node = sarex_stage_runtime::relay_node(&run.prefix, "sarex-link-in")
+            .map_err(|e| format!("link: no iceoryx2 node for the received topics: {e}"))?;
+        let node = Arc::new(node);
+        let first_in = self.outbound.len();
         for (index, topic) in self.inbound.iter().enumerate() {
-            let tx = tx.clone();
+            let inbound = Inbound::open(&node, topic.clone(), first_in + index, &self.shared);
             let subscriber = session
                 .declare_subscriber(topic.key.clone())
                 .callback(move |sample| {
                     let received_ns = sarex_stage_runtime::monotonic_ns();
-                    let bytes = sample.payload().to_bytes().into_owned();
-                    let _ = tx.send(Inbound {
-                        topic: index,
-                        bytes,
-                        received_ns,
-                    });
+                    inbound.take(&sample.payload().to_bytes(), received_ns);
                 })
                 .wait()
                 .map_err(zerr(&format!("subscriber of `{}`", topic.topic)))?;
             self.held.push(Box::new(subscriber));
         }
-        drop(tx);
         // Sent topics: one publisher each.
         let mut publishers = Vec::new();
         for topic in &self.outbound {
@@ -439,12 +434,10 @@ impl ZenohLink {
         );
         let prefix = run.prefix.clone();
         let shared = self.shared.clone();
-        let inbound = self.inbound.clone();
-        let first_in = self.outbound.len();
         self.threads.push(
             std::thread::Builder::new()
-                .name("link-in".into())
-                .spawn(move || run_inbound(&prefix, &inbound, first_in, stats_out, &rx, &shared))
+                .name("link-stats".into())
+                .spawn(move || run_stats_out(&prefix, stats_out, &shared))
                 .map_err(spawn_error)?,
         );
         Ok(())

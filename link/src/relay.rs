@@ -1,18 +1,19 @@
-//! The link's two threads. `link-out` taps this host's topics that other hosts take and puts
-//! each sample on Zenoh; `link-in` republishes what arrives from other hosts into this host's
-//! iceoryx2 topics, and forwards this host's stages' stats (every 100 ms).
+//! The link's two directions. The `link-out` thread taps this host's topics that other hosts
+//! take and puts each sample on Zenoh; what arrives from other hosts is republished into this
+//! host's iceoryx2 topics by the Zenoh callback that delivers it ([`Inbound`]: thread-safe
+//! relays, no thread in between); the `link-stats` thread forwards this host's stages' stats
+//! (every 100 ms).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use sarex_ipc_types::{SampleHeader, StageStats};
 use sarex_record::codec::{self, PayloadVisitor, Recordable, visit_type};
 use sarex_record::write::Topic;
-use sarex_stage_runtime::{Relay, RuntimeError, monotonic_ns, run_node};
+use sarex_stage_runtime::{Relay, RelayService, RuntimeError, monotonic_ns, run_node};
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
@@ -24,18 +25,11 @@ const TICK: Duration = Duration::from_millis(10);
 const SETTLE: Duration = Duration::from_millis(100);
 /// How often the stages' stats are forwarded.
 const STATS_PERIOD: Duration = Duration::from_millis(100);
+/// How often `link-stats` looks whether the link stops.
+const STOP_POLL: Duration = Duration::from_millis(10);
 
 /// A topic to send: its index among the link's topics, the topic, its Zenoh publisher.
 pub(crate) type Sent = (usize, (LinkTopic, Publisher<'static>));
-
-/// A sample received from another host.
-pub(crate) struct Inbound {
-    /// Index among the received topics.
-    pub(crate) topic: usize,
-    pub(crate) bytes: Vec<u8>,
-    /// When it arrived (monotonic ns).
-    pub(crate) received_ns: u64,
-}
 
 fn say(shared: &Shared, note: String) {
     let _ = shared.events.send(sarex_pipeline::launch::LinkEvent::Note(note));
@@ -124,18 +118,21 @@ impl<P: Recordable> Republish for Typed<P> {
 }
 
 struct OpenRelay<'a> {
-    node: &'a Node<ipc::Service>,
+    node: &'a Node<RelayService>,
     topic: &'a str,
 }
 
 impl PayloadVisitor for OpenRelay<'_> {
-    type Output = Result<Box<dyn Republish>, RuntimeError>;
+    type Output = Result<Box<dyn Republish + Send + Sync>, RuntimeError>;
     fn visit<P: Recordable>(self) -> Self::Output {
         Ok(Box::new(Typed(Relay::<P>::open(self.node, self.topic)?)))
     }
 }
 
-fn open_relay(node: &Node<ipc::Service>, topic: &LinkTopic) -> Result<Box<dyn Republish>, String> {
+fn open_relay(
+    node: &Node<RelayService>,
+    topic: &LinkTopic,
+) -> Result<Box<dyn Republish + Send + Sync>, String> {
     if topic.stats {
         let stage = topic.topic.trim_end_matches(".stats");
         let relay = Relay::open_stats(node, stage).map_err(|e| e.to_string())?;
@@ -173,33 +170,105 @@ fn stats_subscriber(
         .map_err(|e| format!("{topic}: {e:?}"))
 }
 
-/// `link-in`: every sample received from another host into its topic here; this host's
-/// stages' stats out every [`STATS_PERIOD`].
-pub(crate) fn run_inbound(
-    prefix: &str,
-    received: &[LinkTopic],
-    first_in: usize,
-    stats: Vec<Sent>,
-    rx: &Receiver<Inbound>,
-    shared: &Arc<Shared>,
-) {
-    let node = match run_node(prefix, "sarex-link-in") {
-        Ok(node) => node,
-        Err(e) => return say(shared, format!("link: no iceoryx2 node: {e}")),
-    };
-    let mut relays: Vec<Option<Box<dyn Republish>>> = Vec::with_capacity(received.len());
-    for topic in received {
-        match open_relay(&node, topic) {
-            Ok(relay) => relays.push(Some(relay)),
+/// A topic received from another host, republished here from the Zenoh callback that
+/// delivers each sample: the relay's ports are thread-safe, so no thread (and no wake-up of
+/// one) stands between Zenoh and this host's subscribers.
+pub(crate) struct Inbound {
+    topic: LinkTopic,
+    /// Index among the link's topics (its counters).
+    index: usize,
+    /// None when its publisher could not be opened here (said once, at the start).
+    relay: Option<Box<dyn Republish + Send + Sync>>,
+    shared: Arc<Shared>,
+    /// Holds the relay's node (declared last: dropped after the relay).
+    _node: Arc<Node<RelayService>>,
+}
+
+impl Inbound {
+    pub(crate) fn open(
+        node: &Arc<Node<RelayService>>,
+        topic: LinkTopic,
+        index: usize,
+        shared: &Arc<Shared>,
+    ) -> Inbound {
+        let relay = match open_relay(node, &topic) {
+            Ok(relay) => Some(relay),
             Err(e) => {
                 say(
                     shared,
                     format!("link: cannot publish `{}` here: {e}", topic.topic),
                 );
-                relays.push(None);
+                None
+            }
+        };
+        Inbound {
+            topic,
+            index,
+            relay,
+            shared: shared.clone(),
+            _node: node.clone(),
+        }
+    }
+
+    /// Republishes one sample (link header, then the recorded encoding) that arrived at
+    /// `received_ns`, and counts it.
+    pub(crate) fn take(&self, bytes: &[u8], received_ns: u64) {
+        let (topic, shared) = (&self.topic, &*self.shared);
+        let Some((link, encoded)) = LinkHeader::split(bytes) else {
+            let mut counters = shared.counters.lock().unwrap_or_else(|e| e.into_inner());
+            counters[self.index].malformed += 1;
+            return;
+        };
+        let offset = clock::offset_of(shared, &topic.peer);
+        let outcome = match &self.relay {
+            Some(relay) => relay.republish(encoded, offset),
+            None => Err("no publisher here".into()),
+        };
+        let republished_ns = monotonic_ns();
+        let mut counters = shared.counters.lock().unwrap_or_else(|e| e.into_inner());
+        let c = &mut counters[self.index];
+        c.take_sequence(link.sequence);
+        c.lost_before_link = link.lost_before;
+        match outcome {
+            Ok(header) => {
+                c.samples += 1;
+                c.bytes += encoded.len() as u64;
+                if !topic.stats
+                    && let Some(hop) = header.trace().last()
+                {
+                    c.take_latency(
+                        republished_ns.saturating_sub(hop.publish_ns),
+                        received_ns.saturating_sub(hop.publish_ns),
+                    );
+                }
+            }
+            Err(e) => {
+                c.malformed += 1;
+                let first = c.malformed == 1;
+                drop(counters);
+                if first {
+                    say(
+                        shared,
+                        format!(
+                            "link: `{}` from `{}`: dropped a malformed sample: {e}",
+                            topic.topic, topic.peer
+                        ),
+                    );
+                }
             }
         }
     }
+}
+
+/// `link-stats`: this host's stages' stats out every [`STATS_PERIOD`], until the link stops.
+pub(crate) fn run_stats_out(prefix: &str, stats: Vec<Sent>, shared: &Arc<Shared>) {
+    if stats.is_empty() {
+        return;
+    }
+    let node = match run_node(prefix, "sarex-link-stats") {
+        Ok(node) => node,
+        Err(e) => return say(shared, format!("link: no iceoryx2 node: {e}")),
+    };
     let mut stats_out: Vec<StatsOut> = Vec::new();
     for (index, (topic, publisher)) in stats {
         match stats_subscriber(&node, &topic.topic) {
@@ -213,73 +282,12 @@ pub(crate) fn run_inbound(
         }
     }
     let mut next_stats = Instant::now();
-    loop {
-        match rx.recv_timeout(STATS_PERIOD / 2) {
-            Ok(item) => republish(item, received, &relays, first_in, shared),
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
-        }
+    while !shared.stop.load(Ordering::SeqCst) {
         if Instant::now() >= next_stats {
             next_stats = Instant::now() + STATS_PERIOD;
             forward_stats(&mut stats_out, shared);
         }
-        if shared.stop.load(Ordering::SeqCst) && rx.is_empty() {
-            break;
-        }
-    }
-}
-
-fn republish(
-    item: Inbound,
-    received: &[LinkTopic],
-    relays: &[Option<Box<dyn Republish>>],
-    first_in: usize,
-    shared: &Shared,
-) {
-    let topic = &received[item.topic];
-    let index = first_in + item.topic;
-    let Some((link, encoded)) = LinkHeader::split(&item.bytes) else {
-        let mut counters = shared.counters.lock().unwrap_or_else(|e| e.into_inner());
-        counters[index].malformed += 1;
-        return;
-    };
-    let offset = clock::offset_of(shared, &topic.peer);
-    let outcome = match &relays[item.topic] {
-        Some(relay) => relay.republish(encoded, offset),
-        None => Err("no publisher here".into()),
-    };
-    let republished_ns = monotonic_ns();
-    let mut counters = shared.counters.lock().unwrap_or_else(|e| e.into_inner());
-    let c = &mut counters[index];
-    c.take_sequence(link.sequence);
-    c.lost_before_link = link.lost_before;
-    match outcome {
-        Ok(header) => {
-            c.samples += 1;
-            c.bytes += encoded.len() as u64;
-            if !topic.stats
-                && let Some(hop) = header.trace().last()
-            {
-                c.take_latency(
-                    republished_ns.saturating_sub(hop.publish_ns),
-                    item.received_ns.saturating_sub(hop.publish_ns),
-                );
-            }
-        }
-        Err(e) => {
-            c.malformed += 1;
-            let first = c.malformed == 1;
-            drop(counters);
-            if first {
-                say(
-                    shared,
-                    format!(
-                        "link: `{}` from `{}`: dropped a malformed sample: {e}",
-                        topic.topic, topic.peer
-                    ),
-                );
-            }
-        }
+        std::thread::sleep(STOP_POLL);
     }
 }
 

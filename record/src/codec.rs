@@ -24,7 +24,7 @@ use sarex_ipc_types::{
     SegmentationFrame, SemanticState, StageStats, TargetEstimate, TargetEstimates, TruthFurniture,
     TruthObject, Validate, ValueGrid, WorldTruth, type_names,
 };
-use sarex_stage_runtime::{Loaned, Output, Relay, RuntimeError};
+use sarex_stage_runtime::{Loaned, Output, Relay, RelayService, RuntimeError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -122,7 +122,7 @@ pub trait Recordable: Debug + ZeroCopySend + PlacementDefault + Validate + 'stat
         output.loan()
     }
     /// [`loan_to_fill`](Recordable::loan_to_fill) from a [`Relay`].
-    fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self>, RuntimeError>
+    fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self, RelayService>, RuntimeError>
     where
         Self: Sized,
     {
@@ -136,7 +136,7 @@ macro_rules! recycled_loan_to_fill {
         fn loan_to_fill(output: &Output<Self>) -> Result<Loaned<Self>, RuntimeError> {
             output.loan_recycled()
         }
-        fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self>, RuntimeError> {
+        fn relay_loan(relay: &Relay<Self>) -> Result<Loaned<Self, RelayService>, RuntimeError> {
             relay.loan_recycled()
         }
     };

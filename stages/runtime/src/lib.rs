@@ -36,8 +36,8 @@ mod stats;
 pub use cleanup::{SHM_DIR, iceoryx_root, prefixed_entries, remove_prefixed_entries, restrict_shm, walk};
 pub use config::{ConfigError, InputSource, StageConfig};
 pub use ports::{
-    Input, Loaned, Output, Received, Relay, Stamp, TopicServices, max_buffer, pubsub_service, subscribe,
-    topic_services,
+    Input, Loaned, Output, Received, Relay, RelayService, Stamp, TopicServices, max_buffer, pubsub_service,
+    relay_node, subscribe, topic_services,
 };
 pub use runtime::{Flow, Runtime, RuntimeError, monotonic_ns, resume_path, run_node, summary_path};
 pub use stats::Counters;

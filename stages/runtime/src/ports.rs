@@ -54,6 +54,16 @@ pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, SampleHeader>,
     RuntimeError,
 > {
+    pubsub_service_of(node, name)
+}
+
+/// [`pubsub_service`] for a node of any service variant (the link's relays are thread-safe:
+/// `ipc_threadsafe` ports on the same shared memory as everyone's `ipc` ones).
+fn pubsub_service_of<S: Service, T: Debug + ZeroCopySend + 'static>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, SampleHeader>, RuntimeError>
+{
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .user_header::<SampleHeader>()
@@ -67,10 +77,10 @@ pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
         .map_err(ipc(name))
 }
 
-fn event(
-    node: &Node<ipc::Service>,
+fn event<S: Service>(
+    node: &Node<S>,
     name: &str,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, RuntimeError> {
     let name = format!("{name}.event");
     node.service_builder(&service_name(&name)?)
         .event()
@@ -315,12 +325,12 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
     }
 }
 
-/// A loaned, not yet sent sample of an [`Output`].
-pub struct Loaned<T: Debug + ZeroCopySend + 'static> {
-    sample: iceoryx2::sample_mut::SampleMut<ipc::Service, T, SampleHeader>,
+/// A loaned, not yet sent sample of an [`Output`] (or, thread-safe, of a [`Relay`]).
+pub struct Loaned<T: Debug + ZeroCopySend + 'static, S: Service = ipc::Service> {
+    sample: iceoryx2::sample_mut::SampleMut<S, T, SampleHeader>,
 }
 
-impl<T: Debug + ZeroCopySend + 'static> Loaned<T> {
+impl<T: Debug + ZeroCopySend + 'static, S: Service> Loaned<T, S> {
     /// The payload, in shared memory.
     pub fn payload_mut(&mut self) -> &mut T {
         self.sample.payload_mut()
@@ -465,19 +475,30 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
     }
 }
 
+/// The iceoryx2 service variant of a [`Relay`]: the same shared memory, services and
+/// events as every stage's `ipc` ports, with ports that may be used from any thread (a
+/// Zenoh callback republishes a sample on the thread it arrived on).
+pub type RelayService = ipc_threadsafe::Service;
+
+/// An iceoryx2 node whose ports may be used from any thread ([`RelayService`]), in the run
+/// whose prefix is `prefix`: what a [`Relay`] is opened from.
+pub fn relay_node(prefix: &str, name: &str) -> Result<Node<RelayService>, RuntimeError> {
+    crate::runtime::node_of(prefix, name)
+}
+
 /// A publisher of samples whose header is already written: what carries a topic published
 /// elsewhere (on another host) into this run, so its subscribers see the sample exactly as
-/// its stage sent it — sequence, frame, origin and trace.
+/// its stage sent it — sequence, frame, origin and trace. Thread-safe ([`RelayService`]).
 pub struct Relay<T: Debug + ZeroCopySend + 'static> {
-    publisher: Publisher<ipc::Service, T, SampleHeader>,
+    publisher: Publisher<RelayService, T, SampleHeader>,
     /// None for a topic without an event service (a stage's stats).
-    notifier: Option<Notifier<ipc::Service>>,
+    notifier: Option<Notifier<RelayService>>,
 }
 
 impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Relay<T> {
     /// A relay into data topic `service` (`stage.output`), with the settings every side uses.
-    pub fn open(node: &Node<ipc::Service>, service: &str) -> Result<Relay<T>, RuntimeError> {
-        let publisher = pubsub_service::<T>(node, service)?
+    pub fn open(node: &Node<RelayService>, service: &str) -> Result<Relay<T>, RuntimeError> {
+        let publisher = pubsub_service_of::<_, T>(node, service)?
             .publisher_builder()
             .create()
             .map_err(ipc(service))?;
@@ -492,14 +513,14 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Relay<T> {
     }
 
     /// A sample zeroed in place, to fill.
-    pub fn loan(&self) -> Result<Loaned<T>, RuntimeError> {
+    pub fn loan(&self) -> Result<Loaned<T, RelayService>, RuntimeError> {
         Ok(Loaned {
             sample: loan_default(&self.publisher).map_err(ipc("loan"))?,
         })
     }
 
     /// A sample whose bulk arrays are left as they are ([`Output::loan_recycled`]).
-    pub fn loan_recycled(&self) -> Result<Loaned<T>, RuntimeError>
+    pub fn loan_recycled(&self) -> Result<Loaned<T, RelayService>, RuntimeError>
     where
         T: Recyclable,
     {
@@ -509,7 +530,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Relay<T> {
     }
 
     /// Sends `loaned` with `header` as it is, and wakes the subscribers.
-    pub fn send(&self, header: &SampleHeader, loaned: Loaned<T>) -> Result<(), RuntimeError> {
+    pub fn send(&self, header: &SampleHeader, loaned: Loaned<T, RelayService>) -> Result<(), RuntimeError> {
         let mut sample = loaned.sample;
         *sample.user_header_mut() = *header;
         sample.send().map_err(ipc("send"))?;
@@ -523,7 +544,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Relay<T> {
 impl Relay<sarex_ipc_types::StageStats> {
     /// A relay into stage `stage`'s stats topic (default settings, no event service: as the
     /// stage's runtime and the launcher open it).
-    pub fn open_stats(node: &Node<ipc::Service>, stage: &str) -> Result<Self, RuntimeError> {
+    pub fn open_stats(node: &Node<RelayService>, stage: &str) -> Result<Self, RuntimeError> {
         let name = format!("{stage}.stats");
         let publisher = node
             .service_builder(&service_name(&name)?)

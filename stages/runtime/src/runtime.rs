@@ -25,6 +25,14 @@ pub fn monotonic_ns() -> u64 {
 /// attaching to a running pipeline (recorder, profiler), talks through. SIGINT and SIGTERM
 /// are recorded as termination requests (`Node::wait` returns an error after one).
 pub fn run_node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, RuntimeError> {
+    node_of(prefix, name)
+}
+
+/// [`run_node`] for any service variant.
+pub(crate) fn node_of<S: iceoryx2::service::Service>(
+    prefix: &str,
+    name: &str,
+) -> Result<Node<S>, RuntimeError> {
     let mut ice = Config::default();
     ice.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("run prefix"))?;
     let node_name = NodeName::new(name).map_err(ipc("node name"))?;
@@ -32,7 +40,7 @@ pub fn run_node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, RuntimeE
         .name(&node_name)
         .config(&ice)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<ipc::Service>()
+        .create::<S>()
         .map_err(ipc("create node"))
 }
 

@@ -213,7 +213,7 @@ pub fn run(args: &BenchArgs, sizes: &[usize]) -> anyhow::Result<()> {
         rows.push(row);
     }
     println!(
-        "\nboth hops of a row are the same samples: the taker reads each from this host's prefix (local) and from its own, where the link republished it (bridged); the bridged p50 split: from the send to Zenoh's delivery on the taking host (the tap, the encoding, Zenoh), to the link's republication there (its thread's wake-up, the decoding, the validation), to the taker's receive (the receiving link's own histograms, every sample)"
+        "\nboth hops of a row are the same samples: the taker reads each from this host's prefix (local) and from its own, where the link republished it (bridged); the bridged p50 split: from the send to Zenoh's delivery on the taking host (the tap, the encoding, Zenoh), to the link's republication there (the decoding, the validation and the send, in the Zenoh callback that delivered it), to the taker's receive (the receiving link's own histograms, every sample)"
     );
     if args.json {
         println!(
