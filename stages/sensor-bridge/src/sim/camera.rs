@@ -584,7 +584,7 @@ impl SimWorld {
             } else {
                 best
             };
-            *depth = (d * 1000.0).round().clamp(1.0, f64::from(u16::MAX)) as u16;
+            *depth = round_in_range((d * 1000.0).clamp(1.0, f64::from(u16::MAX))) as u16;
             if label == NO_CLASS {
                 (*class, *conf) = (NO_CLASS, 0);
                 continue;
@@ -599,9 +599,18 @@ impl SimWorld {
                 c += noise.confidence_jitter * (2.0 * rng.random::<f64>() - 1.0);
             }
             *class = label;
-            *conf = (c.clamp(0.0, 1.0) * 255.0).round().max(1.0) as u8;
+            *conf = round_in_range(c.clamp(0.0, 1.0) * 255.0).max(1.0) as u8;
         }
     }
+}
+
+/// `x.round()` (half away from zero) for 0 ≤ x < 2⁵², without the call to libm's `round`
+/// that `f64::round` makes on x86-64's baseline instruction set (a tenth of the render's time
+/// at two per pixel): the integer part by conversion, exact in that range, and the fraction
+/// `x − t`, exact too.
+pub(super) fn round_in_range(x: f64) -> f64 {
+    let t = x as u64 as f64;
+    if x - t >= 0.5 { t + 1.0 } else { t }
 }
 
 /// Tasks of at least this many image rows (a row is a few microseconds).

@@ -999,3 +999,29 @@ fn render_timing() {
         }
     }
 }
+
+/// The render's rounding is `f64::round` on its range: every half, its neighbours one ulp
+/// either side, and a million random values in [0, 2¹⁶], compared with the library's.
+#[test]
+fn the_render_rounds_as_f64_round_does() {
+    let round = super::camera::round_in_range;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut checked = 0;
+    for i in 0..=2 * 65_536u32 {
+        let half = f64::from(i) * 0.5;
+        for x in [half, half.next_down(), half.next_up()] {
+            if x >= 0.0 {
+                assert_eq!(round(x).to_bits(), x.round().to_bits(), "{x:e}");
+                checked += 1;
+            }
+        }
+    }
+    for _ in 0..1_000_000 {
+        let x: f64 = rng.random::<f64>() * 65_536.0;
+        assert_eq!(round(x).to_bits(), x.round().to_bits(), "{x:e}");
+    }
+    for x in [0.0, 0.49999999999999994, 2f64.powi(52) - 0.5, 2f64.powi(52) - 1.0] {
+        assert_eq!(round(x).to_bits(), x.round().to_bits(), "{x:e}");
+    }
+    assert!(checked > 390_000);
+}
