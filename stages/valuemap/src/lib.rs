@@ -219,19 +219,20 @@ pub fn open_targets(state: &SemanticState, absent: &[usize], k: usize) -> Vec<us
 pub struct BasisKey {
     targets: Vec<usize>,
     detections: Vec<(usize, [u64; 3], u64)>,
-    map: (u32, u32, u32, u64),
+    map: MapKey,
 }
 
 impl BasisKey {
-    /// The key of the value maps of `targets` for `state` over `map`.
-    pub fn new(state: &SemanticState, map: &OccupancyMap, targets: &[usize]) -> BasisKey {
+    /// The key of the value maps of `targets` for `state` over the map whose key is `map`
+    /// ([`map_key`]).
+    pub fn new(state: &SemanticState, map: MapKey, targets: &[usize]) -> BasisKey {
         BasisKey {
             targets: targets.to_vec(),
             detections: detections(state)
                 .iter()
                 .map(|d| (d.class, d.position.map(f64::to_bits), d.confidence.to_bits()))
                 .collect(),
-            map: map_key(map),
+            map,
         }
     }
 }
@@ -240,7 +241,7 @@ impl BasisKey {
 /// clearances. The simulator's map is static, so this is built once per map.
 #[derive(Debug, Clone)]
 pub struct MapBasis {
-    key: (u32, u32, u32, u64),
+    key: MapKey,
     free: Vec<bool>,
     /// Where a target can be: the free cells, and with `view_surface_m` > 0 the occupied
     /// ones too (a table's top, where a look across it sees).
@@ -285,13 +286,33 @@ impl MapBasis {
     }
 }
 
-/// Size, resolution and an FNV-1a checksum of the cells: cheap next to building a basis, and
-/// any change shows.
-fn map_key(map: &OccupancyMap) -> (u32, u32, u32, u64) {
-    let cells = &map.cells[..(map.width * map.height) as usize];
-    let checksum = cells.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &c| {
-        (h ^ u64::from(c)).wrapping_mul(0x100_0000_01b3)
+/// The key of a map: its size, resolution and a checksum of its cells.
+pub type MapKey = (u32, u32, u32, u64);
+
+/// Size, resolution and a checksum of the cells: FNV-1a's xor and multiply over eight cells
+/// at a time in four independent lanes, then the lanes and the tail one cell at a time. Any
+/// single changed cell changes it (xor and multiplying by an odd number are both one-to-one),
+/// and it runs at memory speed: a byte at a time, one multiply waiting on the last, it was
+/// about 10 % of the value map's time at 512², each of the three times a frame computed it
+/// (perf).
+pub fn map_key(map: &OccupancyMap) -> MapKey {
+    const PRIME: u64 = 0x100_0000_01b3;
+    let cells = &map.cells[..(map.width as usize * map.height as usize).min(map.cells.len())];
+    let mut lanes = [0xcbf2_9ce4_8422_2325_u64; 4];
+    let blocks = cells.chunks_exact(32);
+    let tail = blocks.remainder();
+    for block in blocks {
+        for (lane, word) in lanes.iter_mut().zip(block.chunks_exact(8)) {
+            let word = u64::from_le_bytes(word.try_into().unwrap_or([0; 8]));
+            *lane = (*lane ^ word).wrapping_mul(PRIME);
+        }
+    }
+    let mixed = lanes.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, &lane| {
+        (h ^ lane).wrapping_mul(PRIME)
     });
+    let checksum = tail
+        .iter()
+        .fold(mixed, |h, &c| (h ^ u64::from(c)).wrapping_mul(PRIME));
     (map.width, map.height, map.resolution_m.to_bits(), checksum)
 }
 
@@ -425,8 +446,11 @@ impl ValueMapper {
         self.last_look
     }
 
-    fn prepare_map(&mut self, map: &OccupancyMap) -> Result<(), RuntimeError> {
-        if self.map_basis.as_ref().is_none_or(|m| !m.is_for(map)) {
+    /// Makes the map's part of the basis (and the looks and visible sets sized for it) unless
+    /// it is there; the map's key.
+    fn prepare_map(&mut self, map: &OccupancyMap) -> Result<MapKey, RuntimeError> {
+        let key = map_key(map);
+        if self.map_basis.as_ref().is_none_or(|m| m.key != key) {
             let cells = (map.width * map.height) as usize;
             if self.looks.as_ref().is_none_or(|l| l.cells() != cells) {
                 self.looks = Some(Looks::with_bins(cells, self.params.look_bins()));
@@ -445,7 +469,7 @@ impl ValueMapper {
             }
             self.map_basis = Some(map_basis);
         }
-        Ok(())
+        Ok(key)
     }
 
     /// One look: the free cells `depth` saw count against every target not yet detected.
@@ -513,9 +537,9 @@ impl ValueMapper {
         map: &OccupancyMap,
         out: &mut BasisMaps,
     ) -> Result<Vec<usize>, RuntimeError> {
-        self.prepare_map(map)?;
+        let map_key = self.prepare_map(map)?;
         let mut targets = self.open(state);
-        self.update_value_maps(state, map, &targets)?;
+        self.update_value_maps(state, map, map_key, &targets)?;
         // (the cached maps, borrowed: with the belief only read, without it copied once)
         let cached = self.values.as_ref().map_or(&[][..], |(_, maps)| maps.as_slice());
         let maps: Vec<Vec<f64>>;
@@ -652,9 +676,10 @@ impl ValueMapper {
         &mut self,
         state: &SemanticState,
         map: &OccupancyMap,
+        map_key: MapKey,
         targets: &[usize],
     ) -> Result<(), RuntimeError> {
-        let key = BasisKey::new(state, map, targets);
+        let key = BasisKey::new(state, map_key, targets);
         if self.values.as_ref().is_some_and(|(k, _)| *k == key) {
             return Ok(());
         }
@@ -909,5 +934,38 @@ mod tests {
         assert_eq!(pick(9), Some(6), "its own is late: the newest older");
         assert_eq!(pick(2), Some(4), "all kept are newer: the oldest");
         assert_eq!(frame_or_nearest(&VecDeque::<u64>::new(), |&f| f, 3), None);
+    }
+
+    /// Any one cell changed to any other value changes a map's key, in the lanes and in the
+    /// tail (a 37 × 29 map: 1073 cells, 33 blocks of 32 and a tail of 17); the same cells give
+    /// the same key, and the size and resolution count.
+    #[test]
+    fn any_changed_cell_changes_the_map_key() {
+        let mut map = sarex_ipc_types::boxed_default::<OccupancyMap>();
+        (map.width, map.height, map.resolution_m) = (37, 29, 0.125);
+        for (i, c) in map.cells[..37 * 29].iter_mut().enumerate() {
+            *c = if i % 7 == 0 { CELL_OCCUPIED } else { CELL_FREE };
+        }
+        let key = map_key(&map);
+        let mut same = sarex_ipc_types::boxed_default::<OccupancyMap>();
+        (same.width, same.height, same.resolution_m) = (37, 29, 0.125);
+        same.cells[..37 * 29].copy_from_slice(&map.cells[..37 * 29]);
+        assert_eq!(map_key(&same), key);
+        for cell in 0..37 * 29 {
+            let was = map.cells[cell];
+            for value in [CELL_FREE, CELL_OCCUPIED, 1, 255] {
+                map.cells[cell] = value;
+                assert_eq!(map_key(&map) == key, value == was, "cell {cell} set to {value}");
+            }
+            map.cells[cell] = was;
+        }
+        // (cells past the map's size are not part of it)
+        map.cells[37 * 29] = CELL_OCCUPIED;
+        assert_eq!(map_key(&map), key);
+        map.width = 29;
+        map.height = 37;
+        assert_ne!(map_key(&map), key);
+        (map.width, map.height, map.resolution_m) = (37, 29, 0.25);
+        assert_ne!(map_key(&map), key);
     }
 }
