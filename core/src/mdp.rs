@@ -737,16 +737,17 @@ impl Stencil {
     }
 }
 
-/// Index of the first maximum (exact comparisons; ties go to the lowest index).
+/// Index of the first maximum (exact comparisons; ties go to the lowest index), with
+/// selects rather than branches, so that row loops vectorise.
 #[inline(always)]
 fn argmax(q: [f64; 4]) -> i8 {
-    let mut best = 0;
-    for a in 1..NUM_ACTIONS {
-        if q[a] > q[best] {
-            best = a;
-        }
+    let (mut best, mut top) = (0i8, q[0]);
+    for (a, &qa) in q.iter().enumerate().skip(1) {
+        let better = qa > top;
+        best = if better { a as i8 } else { best };
+        top = if better { qa } else { top };
     }
-    best as i8
+    best
 }
 
 /// The smallest and largest change over a sweep: min and max of `next − prev` over the free
@@ -1416,14 +1417,47 @@ fn fill_greedy(mdp: &GridMdp, reward: &[f64], values: &[f64], policy: &mut [i8],
     let (w, h) = (mdp.width, mdp.height);
     let k = mdp.coefficients();
     let row_policy = |row: usize, out: &mut [i8]| {
-        let base = row * w;
-        let rows = row_neighbourhood(values, w, h, row);
-        out.fill(-1);
-        for_each_free_cell(rows, &mdp.mask[base..base + w], |c, n| {
-            out[c] = argmax(k.q(reward[base + c], n));
-        });
+        let span = row * w..(row + 1) * w;
+        greedy_row(
+            k,
+            row_neighbourhood(values, w, h, row),
+            &reward[span.clone()],
+            &mdp.mask[span],
+            out,
+        );
     };
     for_each_row(policy, w, h, parallel, &row_policy);
+}
+
+/// One row of [`fill_greedy`]: the arg-max of the four Q values per free cell ([`argmax`]),
+/// −1 elsewhere. The two edge cells take the scalar path; the others run as slices with
+/// selects, so the loop vectorises like [`bellman_cols`].
+fn greedy_row(k: Stencil, [up, cur, down]: [&[f64]; 3], reward: &[f64], mask: &[u8], out: &mut [i8]) {
+    let w = cur.len();
+    let cell = |m: u8, r: f64, c: f64, u: f64, d: f64, l: f64, rt: f64| -> i8 {
+        let best = argmax(k.q(r, resolve(m, c, u, d, l, rt)));
+        if m & FREE != 0 { best } else { -1 }
+    };
+    let edge = |c: usize| {
+        let left = if c > 0 { cur[c - 1] } else { cur[c] };
+        let right = if c + 1 < w { cur[c + 1] } else { cur[c] };
+        cell(mask[c], reward[c], cur[c], up[c], down[c], left, right)
+    };
+    if w == 0 {
+        return;
+    }
+    out[0] = edge(0);
+    if w > 1 {
+        out[w - 1] = edge(w - 1);
+    }
+    if w < 3 {
+        return;
+    }
+    let (left, centre, right) = (&cur[..w - 2], &cur[1..w - 1], &cur[2..]);
+    let (up, down, reward, mask) = (&up[1..w - 1], &down[1..w - 1], &reward[1..w - 1], &mask[1..w - 1]);
+    for (i, o) in out[1..w - 1].iter_mut().enumerate() {
+        *o = cell(mask[i], reward[i], centre[i], up[i], down[i], left[i], right[i]);
+    }
 }
 
 /// The four action values Q(s, a) = R(s) + gamma · Σ_s' P(s' | s, a) · V(s') of one state.
