@@ -159,8 +159,17 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
             line.ends_with(&subscribed).then_some(())
         });
     }
-    // Both subscriptions hold: play (what Enter does at a paused start).
+    // Both subscriptions hold: play (what Enter does at a paused start), once the source is
+    // up and paused (the launcher starts it last; on a loaded machine after the viewers).
     let pause = run_dir.join("sensor.paused");
+    let waiting = std::time::Instant::now();
+    while !pause.exists() {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(60),
+            "the replay never paused"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     std::fs::remove_file(&pause).unwrap();
     // Once the map has arrived, pause again, and let a second viewer subscribe to it: the map
     // is latched, so that viewer is sent it although it was published before it connected.

@@ -96,6 +96,28 @@ fn finite(field: &'static str, values: impl IntoIterator<Item = f64>) -> Result<
     }
 }
 
+/// [`finite`] for the f32 arrays of the megabyte payloads, at memory speed: a value is finite
+/// unless its exponent bits are all ones, and each block of [`FINITE_BLOCK`] values is counted
+/// whole (a loop that vectorises, where stopping at the first bad value does not), so a bad
+/// one still ends the check within a block.
+fn finite_f32(field: &'static str, values: &[f32]) -> Result<(), PayloadError> {
+    const EXPONENT: u32 = 0x7f80_0000;
+    let bad = |block: &[f32]| {
+        block
+            .iter()
+            .filter(|v| v.to_bits() & EXPONENT == EXPONENT)
+            .count()
+    };
+    if values.chunks(FINITE_BLOCK).all(|block| bad(block) == 0) {
+        Ok(())
+    } else {
+        Err(PayloadError::NonFinite { field })
+    }
+}
+
+/// Values [`finite_f32`] counts at a time.
+const FINITE_BLOCK: usize = 4096;
+
 impl Validate for RobotPose {
     fn validate(&self) -> Result<(), PayloadError> {
         finite("pose", [self.x_m, self.y_m, self.yaw_rad, self.camera_height_m])
@@ -411,12 +433,9 @@ impl Validate for BasisMaps {
         capacity("num_absent", usize::from(self.num_absent), MAX_TARGETS)?;
         capacity("basis", self.len(), MAX_BASIS)?;
         let cells = self.cells();
-        finite(
-            "features",
-            self.features[..self.len()]
-                .iter()
-                .flat_map(|f| f[..cells].iter().map(|&v| f64::from(v))),
-        )
+        self.features[..self.len()]
+            .iter()
+            .try_for_each(|f| finite_f32("features", &f[..cells]))
     }
 }
 
@@ -457,7 +476,7 @@ impl Validate for ValueGrid {
         capacity("width", self.width as usize, MAX_MAP_SIDE)?;
         capacity("height", self.height as usize, MAX_MAP_SIDE)?;
         let cells = self.cells();
-        finite("values", self.values[..cells].iter().map(|&v| f64::from(v)))?;
+        finite_f32("values", &self.values[..cells])?;
         if self.policy[..cells].iter().any(|&a| a > 3 && a != NO_ACTION) {
             return Err(PayloadError::Invalid {
                 field: "policy",
@@ -483,6 +502,53 @@ impl Validate for StageStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bulk check says what `f32::is_finite` says of every value: every exponent (with
+    /// sign, zero and non-zero mantissas) alone, and each special value at the edges of the
+    /// blocks of a longer array of finite ones.
+    #[test]
+    fn the_bulk_finite_check_agrees_with_is_finite() {
+        for exponent in 0..256u32 {
+            for mantissa in [0, 1, 0x40_0000, 0x7f_ffff, 0x12_3456] {
+                for sign in [0, 1u32 << 31] {
+                    let v = f32::from_bits(sign | exponent << 23 | mantissa);
+                    assert_eq!(finite_f32("v", &[v]).is_ok(), v.is_finite(), "{:#x}", v.to_bits());
+                }
+            }
+        }
+        let n = 2 * FINITE_BLOCK + 3;
+        let mut values: Vec<f32> = (0..n).map(|i| i as f32 * 0.37 - 900.0).collect();
+        assert!(finite_f32("v", &values).is_ok());
+        assert!(finite_f32("v", &[]).is_ok());
+        let edges = [
+            0,
+            1,
+            FINITE_BLOCK - 1,
+            FINITE_BLOCK,
+            FINITE_BLOCK + 1,
+            2 * FINITE_BLOCK,
+            n - 1,
+        ];
+        for at in edges {
+            for special in [
+                f32::NAN,
+                -f32::NAN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::MAX,
+                -0.0,
+                f32::MIN_POSITIVE / 4.0,
+            ] {
+                let was = std::mem::replace(&mut values[at], special);
+                assert_eq!(
+                    finite_f32("v", &values).is_ok(),
+                    special.is_finite(),
+                    "{special} at {at}"
+                );
+                values[at] = was;
+            }
+        }
+    }
 
     /// Found by the payload fuzz target: a map of cells of `f32::MIN_POSITIVE` metres
     /// validated, and the value map, working per metre of view, allocated 23 GB on it. The
