@@ -460,17 +460,22 @@ pub fn normalise(values: &mut [f64], free: &[bool], r_min: f64) -> Result<(), No
     if !(r_min.is_finite() && r_min >= 0.0) {
         return Err(NormaliseError::InvalidRMin { r_min });
     }
-    let mut lo = f64::INFINITY;
-    let mut hi = f64::NEG_INFINITY;
-    for (cell, (&v, &f)) in values.iter().zip(free).enumerate() {
-        if f {
-            if !v.is_finite() {
-                return Err(NormaliseError::NonFiniteValue { cell, value: v });
+    let (lo, hi) = match free_bounds(values, free) {
+        Some(bounds) => bounds,
+        None => {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for (cell, (&v, &f)) in values.iter().zip(free).enumerate() {
+                if f {
+                    if !v.is_finite() {
+                        return Err(NormaliseError::NonFiniteValue { cell, value: v });
+                    }
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
             }
-            lo = lo.min(v);
-            hi = hi.max(v);
+            (lo, hi)
         }
-    }
+    };
     // Halve everything if the span overflows (values of opposite sign near f64::MAX).
     let scale = if (hi - lo).is_finite() { 1.0 } else { 0.5 };
     let span = hi * scale - lo * scale;
@@ -483,6 +488,43 @@ pub fn normalise(values: &mut [f64], free: &[bool], r_min: f64) -> Result<(), No
         };
     }
     Ok(())
+}
+
+/// The smallest and largest of `values` over the free cells, in four lanes with selects (a
+/// loop that vectorises: one free cell at a time, with a test that can return, it was most
+/// of [`normalise`]'s time at 512²). The same bounds as one `f64::min`/`max` at a time —
+/// the minimum of a set is the same whatever the order, except for the sign of a zero — so
+/// `None` sends [`normalise`] to that loop when a bound is zero and some free value is −0.0,
+/// and when a free value is not finite (the loop says which).
+fn free_bounds(values: &[f64], free: &[bool]) -> Option<(f64, f64)> {
+    const LANES: usize = 4;
+    let (mut lo, mut hi) = ([f64::INFINITY; LANES], [f64::NEG_INFINITY; LANES]);
+    let (mut bad, mut negative_zero) = (false, false);
+    let mut take = |lane: usize, v: f64, f: bool| {
+        bad |= f & !v.is_finite();
+        negative_zero |= f & (v.to_bits() == (-0.0f64).to_bits());
+        let low = if f { v } else { f64::INFINITY };
+        let high = if f { v } else { f64::NEG_INFINITY };
+        lo[lane] = if low < lo[lane] { low } else { lo[lane] };
+        hi[lane] = if high > hi[lane] { high } else { hi[lane] };
+    };
+    let (chunks, flags) = (values.chunks_exact(LANES), free.chunks_exact(LANES));
+    let (tail, tail_flags) = (chunks.remainder(), flags.remainder());
+    for (v, f) in chunks.zip(flags) {
+        for lane in 0..LANES {
+            take(lane, v[lane], f[lane]);
+        }
+    }
+    for (&v, &f) in tail.iter().zip(tail_flags) {
+        take(0, v, f);
+    }
+    let lo = lo
+        .into_iter()
+        .fold(f64::INFINITY, |a, b| if b < a { b } else { a });
+    let hi = hi
+        .into_iter()
+        .fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a });
+    (!bad && !(negative_zero && (lo == 0.0 || hi == 0.0))).then_some((lo, hi))
 }
 
 /// The basis functions phi(s) of the decision stage and the linear reward (method.md §3).
@@ -869,6 +911,68 @@ mod tests {
             costmap(&[f64::NAN], 0.5),
             Err(CostmapError::InvalidDistance { cell: 0, .. })
         ));
+    }
+
+    #[test]
+    fn the_lane_bounds_are_the_serial_bounds() {
+        let serial = |values: &[f64], free: &[bool]| {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for (&v, &f) in values.iter().zip(free) {
+                if f {
+                    if !v.is_finite() {
+                        return None;
+                    }
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+            Some((lo.to_bits(), hi.to_bits()))
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let specials = [
+            0.0,
+            -0.0,
+            1.5,
+            -2.25,
+            f64::INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+            -7.0,
+        ];
+        for case in 0..4000 {
+            let n = if case % 10 == 0 {
+                rng.random_range(100..600)
+            } else {
+                rng.random_range(0..14)
+            };
+            let plain = case % 3 == 0;
+            let values: Vec<f64> = (0..n)
+                .map(|_| {
+                    if !plain && rng.random::<f64>() < 0.2 {
+                        specials[rng.random_range(0..specials.len())]
+                    } else {
+                        rng.random_range(-3.0..3.0)
+                    }
+                })
+                .collect();
+            let free: Vec<bool> = (0..n).map(|_| rng.random::<f64>() < 0.8).collect();
+            match free_bounds(&values, &free) {
+                Some((lo, hi)) => assert_eq!(
+                    Some((lo.to_bits(), hi.to_bits())),
+                    serial(&values, &free),
+                    "{values:?} {free:?}"
+                ),
+                None => {
+                    let negative_zero = values
+                        .iter()
+                        .zip(&free)
+                        .any(|(v, &f)| f && v.to_bits() == (-0.0f64).to_bits());
+                    let non_finite = values.iter().zip(&free).any(|(v, &f)| f && !v.is_finite());
+                    assert!(non_finite || negative_zero, "{values:?} {free:?}");
+                    assert!(!plain, "finite values without −0 take the lanes");
+                }
+            }
+        }
     }
 
     #[test]
