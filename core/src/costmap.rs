@@ -479,13 +479,16 @@ pub fn normalise(values: &mut [f64], free: &[bool], r_min: f64) -> Result<(), No
     // Halve everything if the span overflows (values of opposite sign near f64::MAX).
     let scale = if (hi - lo).is_finite() { 1.0 } else { 0.5 };
     let span = hi * scale - lo * scale;
-    for (v, &f) in values.iter_mut().zip(free) {
-        *v = if f && span > 0.0 {
-            let t = (*v * scale - lo * scale) / span;
-            t - (1.0 - t) * r_min
-        } else {
-            0.0
-        };
+    if span > 0.0 {
+        // (every cell computed, the blocked ones then set to 0: a select, so the loop vectorises)
+        let low = lo * scale;
+        for (v, &f) in values.iter_mut().zip(free) {
+            let t = (*v * scale - low) / span;
+            let x = t - (1.0 - t) * r_min;
+            *v = if f { x } else { 0.0 };
+        }
+    } else {
+        values.fill(0.0);
     }
     Ok(())
 }
