@@ -279,11 +279,6 @@ impl MapBasis {
             clearances,
         })
     }
-
-    /// Whether this was built from `map`.
-    pub fn is_for(&self, map: &OccupancyMap) -> bool {
-        self.key == map_key(map)
-    }
 }
 
 /// The key of a map: its size, resolution and a checksum of its cells.
