@@ -319,13 +319,16 @@ pub enum VisitationError {
 /// from that cell lands on a free cell of the map, and bit 4 if the cell itself is free. This
 /// mask is the whole transition model: the intended move of action `a` from s happens with
 /// probability 1 − slip and each perpendicular move ([`Action::perpendicular`]) with slip / 2;
-/// an invalid move leaves the robot at s.
+/// an invalid move leaves the robot at s. Beside it, one f64 per cell for the sweeps' change
+/// range (see [`change_range`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridMdp {
     width: usize,
     height: usize,
     blocked: Vec<bool>,
     mask: Vec<u8>,
+    /// −0.0 at a free cell, +∞ at a blocked one.
+    pad: Vec<f64>,
     num_free: usize,
     gamma: f64,
     slip: f64,
@@ -408,11 +411,16 @@ impl GridMdp {
             }
         }
         let num_free = blocked.iter().filter(|&&b| !b).count();
+        let pad = blocked
+            .iter()
+            .map(|&b| if b { f64::INFINITY } else { -0.0 })
+            .collect();
         Ok(GridMdp {
             width,
             height,
             blocked,
             mask,
+            pad,
             num_free,
             gamma,
             slip,
@@ -801,34 +809,38 @@ fn fmin(a: f64, b: f64) -> f64 {
     if a < b { a } else { b }
 }
 
-/// The [`Change`] from `prev` to `next` over the cells whose `mask` has [`FREE`], with eight
-/// independent accumulators so that the reduction vectorises.
-fn change_range(next: &[f64], prev: &[f64], mask: &[u8]) -> Change {
+/// The [`Change`] from `prev` to `next` over the free cells, given the MDP's `pad` (−0.0 at a
+/// free cell, +∞ at a blocked one): min(d + pad) and max(−(pad − d)) are exactly min and max
+/// of d = next − prev over the free cells (d + (−0.0) and −(−0.0 − d) are d, signed zeros
+/// included; a blocked cell gives +∞ and −∞), with no mask to widen per value. Eight
+/// independent accumulators, so that the reduction vectorises.
+fn change_range(next: &[f64], prev: &[f64], pad: &[f64]) -> Change {
     const LANES: usize = 8;
     let mut lo = [f64::INFINITY; LANES];
     let mut hi = [f64::NEG_INFINITY; LANES];
-    let (cn, cp, cm) = (
+    let (cn, cp, cq) = (
         next.chunks_exact(LANES),
         prev.chunks_exact(LANES),
-        mask.chunks_exact(LANES),
+        pad.chunks_exact(LANES),
     );
-    let (rn, rp, rm) = (cn.remainder(), cp.remainder(), cm.remainder());
-    for ((n, p), m) in cn.zip(cp).zip(cm) {
+    let (rn, rp, rq) = (cn.remainder(), cp.remainder(), cq.remainder());
+    for ((n, p), q) in cn.zip(cp).zip(cq) {
         for i in 0..LANES {
             let d = n[i] - p[i];
-            let free = m[i] & FREE != 0;
-            lo[i] = fmin(lo[i], if free { d } else { f64::INFINITY });
-            hi[i] = fmax(hi[i], if free { d } else { f64::NEG_INFINITY });
+            lo[i] = fmin(lo[i], d + q[i]);
+            hi[i] = fmax(hi[i], -(q[i] - d));
         }
     }
     let mut change = Change {
         lo: lo.iter().copied().fold(f64::INFINITY, fmin),
         hi: hi.iter().copied().fold(f64::NEG_INFINITY, fmax),
     };
-    for ((n, p), m) in rn.iter().zip(rp).zip(rm) {
-        if m & FREE != 0 {
-            change = change.merge(Change { lo: n - p, hi: n - p });
-        }
+    for ((n, p), q) in rn.iter().zip(rp).zip(rq) {
+        let d = n - p;
+        change = change.merge(Change {
+            lo: d + q,
+            hi: -(q - d),
+        });
     }
     change
 }
@@ -872,7 +884,7 @@ where
             let row = first_row + i;
             let rows = row_neighbourhood(prev, w, h, row);
             kernel(row, rows, out);
-            change = change.merge(change_range(out, rows[1], &mdp.mask[row * w..(row + 1) * w]));
+            change = change.merge(change_range(out, rows[1], &mdp.pad[row * w..(row + 1) * w]));
         }
         change
     };
@@ -1108,7 +1120,8 @@ impl ValueIteration {
     /// O(cells) per sweep, and from V = 0 at most about
     /// log(epsilon (1 − gamma) / (2 gamma max|R|)) / log gamma sweeps (the change shrinks by
     /// gamma per sweep). Memory: two value buffers and the policy, besides the reward and the
-    /// MDP's byte mask: O(cells), 17 bytes per cell of working memory (e.g. 18 MB at 1024²).
+    /// MDP's byte mask and f64 pad: O(cells), 25 bytes per cell of working memory (e.g. 26 MB at
+    /// 1024²).
     ///
     /// # Errors
     /// [`SolveError`] for a reward or warm start of the wrong length or with a non-finite free
