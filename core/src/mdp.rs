@@ -585,7 +585,8 @@ pub enum Order {
     /// and so on while any cell changes that much; then a Jacobi sweep of every cell takes the
     /// stopping test, so the guarantees are the Jacobi ones. After a small change of the reward
     /// (a look changes a few hundred cells) the sweeps between the tests touch a few hundred
-    /// cells, not the whole grid. On one thread: the rows depend on each other.
+    /// cells, not the whole grid. The in-place sweeps run on one thread (the rows depend on
+    /// each other), the Jacobi sweeps on the threads [`ValueIteration::threads`] allows.
     Changed,
 }
 
@@ -1182,6 +1183,25 @@ impl ValueIteration {
         reward: &[f64],
         warm_start: Option<&[f64]>,
     ) -> Result<Values, SolveError> {
+        self.solve_values_reusing(mdp, reward, warm_start.map(<[f64]>::to_vec), Vec::new())
+            .map(|(values, _)| values)
+    }
+
+    /// [`ValueIteration::solve_values`] in buffers the caller keeps: the warm start is taken
+    /// by value and becomes [`Values::values`], and `spare` (any length, any content) is the
+    /// sweeps' second buffer, handed back for the next solve. A stage that solves every frame
+    /// then allocates nothing per solve (at 512², two 2 MB buffers it would otherwise fault
+    /// in each time). The results are `solve_values`'s, bit for bit.
+    ///
+    /// # Errors
+    /// As [`ValueIteration::solve`].
+    pub fn solve_values_reusing(
+        &self,
+        mdp: &GridMdp,
+        reward: &[f64],
+        warm_start: Option<Vec<f64>>,
+        spare: Vec<f64>,
+    ) -> Result<(Values, Vec<f64>), SolveError> {
         let cells = mdp.num_cells();
         check_reward(mdp, reward)?;
         if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
@@ -1189,23 +1209,10 @@ impl ValueIteration {
                 epsilon: self.epsilon,
             });
         }
-        let mut values = vec![0.0; cells];
-        if let Some(start) = warm_start {
-            if start.len() != cells {
-                return Err(SolveError::WarmStartLengthMismatch {
-                    expected: cells,
-                    actual: start.len(),
-                });
-            }
-            for (cell, ((v, &x), &b)) in values.iter_mut().zip(start).zip(&mdp.blocked).enumerate() {
-                if !b {
-                    if !x.is_finite() {
-                        return Err(SolveError::NonFiniteWarmStart { cell, value: x });
-                    }
-                    *v = x;
-                }
-            }
-        }
+        let values = match warm_start {
+            Some(start) => checked_start(mdp, start)?,
+            None => vec![0.0; cells],
+        };
         let parallel = self.threads.parallel(cells);
         let k = mdp.coefficients();
         let w = mdp.width;
@@ -1214,25 +1221,41 @@ impl ValueIteration {
             bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
         };
         let schedule = self.schedule(parallel);
-        let (values, iterations, converged, backups) = match self.order {
+        let (values, spare, iterations, converged, backups) = match self.order {
             Order::Jacobi => {
-                let (values, iterations, converged) = iterate(mdp, values, schedule, &kernel);
-                (
-                    values,
-                    iterations,
-                    converged,
-                    (NUM_ACTIONS * mdp.num_free) as u64 * iterations as u64,
-                )
+                let (values, spare, iterations, converged) = iterate(mdp, values, spare, schedule, &kernel);
+                let backups = (NUM_ACTIONS * mdp.num_free) as u64 * iterations as u64;
+                (values, spare, iterations, converged, backups)
             }
-            Order::Changed => iterate_changed(mdp, values, schedule, reward),
+            Order::Changed => iterate_changed(mdp, values, spare, schedule, reward),
         };
-        Ok(Values {
+        let solved = Values {
             values,
             iterations,
             converged,
             backups,
-        })
+        };
+        Ok((solved, spare))
     }
+}
+
+/// A warm start made ready: one entry per cell, finite at the free cells, 0 at the blocked
+/// ones.
+fn checked_start(mdp: &GridMdp, mut start: Vec<f64>) -> Result<Vec<f64>, SolveError> {
+    if start.len() != mdp.num_cells() {
+        return Err(SolveError::WarmStartLengthMismatch {
+            expected: mdp.num_cells(),
+            actual: start.len(),
+        });
+    }
+    for (cell, (v, &b)) in start.iter_mut().zip(&mdp.blocked).enumerate() {
+        if b {
+            *v = 0.0;
+        } else if !v.is_finite() {
+            return Err(SolveError::NonFiniteWarmStart { cell, value: *v });
+        }
+    }
+    Ok(start)
 }
 
 /// How [`iterate`] runs: the test, the limit, the threads.
@@ -1280,14 +1303,21 @@ impl Schedule {
     }
 }
 
-/// Runs Jacobi sweeps of `kernel` from `values` until the stopping test or the sweep limit;
-/// returns (values, sweeps, converged).
-fn iterate<K>(mdp: &GridMdp, mut values: Vec<f64>, schedule: Schedule, kernel: &K) -> (Vec<f64>, usize, bool)
+/// Runs Jacobi sweeps of `kernel` from `values` until the stopping test or the sweep limit,
+/// with `next` (any content) as the second buffer; returns (values, the other buffer, sweeps,
+/// converged).
+fn iterate<K>(
+    mdp: &GridMdp,
+    mut values: Vec<f64>,
+    mut next: Vec<f64>,
+    schedule: Schedule,
+    kernel: &K,
+) -> (Vec<f64>, Vec<f64>, usize, bool)
 where
     K: Fn(usize, [&[f64]; 3], &mut [f64]) + Sync,
 {
     let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
-    let mut next = vec![0.0; values.len()];
+    next.resize(values.len(), 0.0); // (every entry is written before it is read)
     let mut iterations = 0;
     while iterations < schedule.max_iterations {
         let change = sweep(mdp, &values, &mut next, schedule.parallel, kernel);
@@ -1295,10 +1325,10 @@ where
         iterations += 1;
         if schedule.passes(change, threshold) {
             schedule.finish(mdp, &mut values, change);
-            return (values, iterations, true);
+            return (values, next, iterations, true);
         }
     }
-    (values, iterations, false)
+    (values, next, iterations, false)
 }
 
 /// The columns of each row a [`Order::Changed`] sweep updates: one range per row (empty when
@@ -1357,13 +1387,16 @@ impl Changed {
 }
 
 /// Value iteration with [`Order::Changed`]: Jacobi sweeps for the stopping test, and between
-/// them in-place sweeps of the cells whose inputs changed by more than the threshold. Returns (values, sweeps, converged, backups).
+/// them in-place sweeps of the cells whose inputs changed by more than the threshold, with
+/// `next` (any content) as the Jacobi sweeps' second buffer. Returns (values, the other
+/// buffer, sweeps, converged, backups).
 fn iterate_changed(
     mdp: &GridMdp,
     mut values: Vec<f64>,
+    mut next: Vec<f64>,
     schedule: Schedule,
     reward: &[f64],
-) -> (Vec<f64>, usize, bool, u64) {
+) -> (Vec<f64>, Vec<f64>, usize, bool, u64) {
     let (w, h) = (mdp.width, mdp.height);
     let k = mdp.coefficients();
     let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
@@ -1372,7 +1405,7 @@ fn iterate_changed(
         let span = row * w..(row + 1) * w;
         bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
     };
-    let mut next = vec![0.0; values.len()];
+    next.resize(values.len(), 0.0); // (every entry is written before it is read)
     let mut changed = Changed::new(w, h);
     let mut old_changed = Changed::new(w, h);
     let mut scratch = vec![0.0; w];
@@ -1380,13 +1413,13 @@ fn iterate_changed(
     let mut backups = 0u64;
     while iterations < schedule.max_iterations {
         // The test: a Jacobi sweep of every cell.
-        let change = sweep(mdp, &values, &mut next, false, &kernel);
+        let change = sweep(mdp, &values, &mut next, schedule.parallel, &kernel);
         iterations += 1;
         backups += (NUM_ACTIONS * mdp.num_free) as u64;
         if schedule.passes(change, threshold) {
             std::mem::swap(&mut values, &mut next);
             schedule.finish(mdp, &mut values, change);
-            return (values, iterations, true, backups);
+            return (values, next, iterations, true, backups);
         }
         for row in 0..h {
             let span = row * w..(row + 1) * w;
@@ -1422,7 +1455,7 @@ fn iterate_changed(
             backups += (NUM_ACTIONS * updated) as u64;
         }
     }
-    (values, iterations, false, backups)
+    (values, next, iterations, false, backups)
 }
 
 /// Writes the greedy policy of `values` into `policy` (−1 at blocked cells).
@@ -1616,7 +1649,7 @@ pub fn evaluate_policy(
         });
     };
     let schedule = Schedule::jacobi(epsilon, max_iterations, Threads::Auto.parallel(cells));
-    let (values, iterations, converged) = iterate(mdp, vec![0.0; cells], schedule, &kernel);
+    let (values, _, iterations, converged) = iterate(mdp, vec![0.0; cells], Vec::new(), schedule, &kernel);
     Ok(PolicyValues {
         values,
         iterations,
@@ -1696,9 +1729,10 @@ pub fn soft_value_iteration(
             out[c] = log_sum_exp(k.q(reward[base + c], n));
         });
     };
-    let (values, iterations, converged) = iterate(
+    let (values, _, iterations, converged) = iterate(
         mdp,
         vec![0.0; cells],
+        Vec::new(),
         Schedule::jacobi(epsilon, max_iterations, parallel),
         &kernel,
     );
@@ -2382,30 +2416,97 @@ mod tests {
         let blocked = random_grid(&mut rng, w, h, 0.2);
         let reward = random_reward(&mut rng, w * h);
         let mdp = GridMdp::new(w, h, blocked, 0.95, 0.2).unwrap();
-        let base = ValueIteration {
-            epsilon: 1e-2,
-            max_iterations: 10_000,
-            threads: Threads::Single,
-            ..ValueIteration::default()
-        };
-        let one = base.solve(&mdp, &reward, None).unwrap();
+        // (a warm start after a change of the reward at a few cells, as a decision's)
+        let mut changed = reward.clone();
+        for cell in (0..w * h).step_by(997) {
+            changed[cell] += 0.5;
+        }
         let pool = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
-        let par = pool.install(|| {
-            ValueIteration {
-                threads: Threads::Rayon,
-                ..base
+        for order in [Order::Jacobi, Order::Changed] {
+            for stopping in [Stopping::Sup, Stopping::Span] {
+                let base = ValueIteration {
+                    epsilon: 1e-2,
+                    max_iterations: 10_000,
+                    threads: Threads::Single,
+                    stopping,
+                    order,
+                };
+                let par = ValueIteration {
+                    threads: Threads::Rayon,
+                    ..base
+                };
+                let one = base.solve(&mdp, &reward, None).unwrap();
+                let many = pool.install(|| par.solve(&mdp, &reward, None).unwrap());
+                let one_warm = base.solve(&mdp, &changed, Some(&one.values)).unwrap();
+                let many_warm = pool.install(|| par.solve(&mdp, &changed, Some(&many.values)).unwrap());
+                for (a, b) in [(&one, &many), (&one_warm, &many_warm)] {
+                    assert_eq!(a.iterations, b.iterations, "{order:?} {stopping:?}");
+                    assert!(
+                        a.values
+                            .iter()
+                            .zip(&b.values)
+                            .all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "{order:?} {stopping:?}"
+                    );
+                    assert_eq!(a.policy, b.policy, "{order:?} {stopping:?}");
+                }
             }
-            .solve(&mdp, &reward, None)
-            .unwrap()
-        });
-        assert_eq!(one.iterations, par.iterations);
-        assert!(
-            one.values
-                .iter()
-                .zip(&par.values)
-                .all(|(a, b)| a.to_bits() == b.to_bits())
+        }
+    }
+
+    #[test]
+    fn solving_in_reused_buffers_gives_the_fresh_solves_bits() {
+        // Buffers with another grid's length and leftover values, a warm start with values
+        // at blocked cells: the solve must not read any of it.
+        let mut rng = ChaCha8Rng::seed_from_u64(301);
+        let (w, h) = (40, 30);
+        let blocked = random_grid(&mut rng, w, h, 0.2);
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        for order in [Order::Jacobi, Order::Changed] {
+            let vi = ValueIteration {
+                epsilon: 1e-3,
+                stopping: Stopping::Span,
+                order,
+                ..ValueIteration::default()
+            };
+            let mut spare: Vec<f64> = (0..3 * w * h).map(|i| i as f64 * 1e3).collect();
+            let mut kept: Option<Vec<f64>> = None;
+            let mut fresh_warm: Option<Vec<f64>> = None;
+            for step in 0..4 {
+                let reward = random_reward(&mut rng, w * h);
+                let fresh = vi.solve_values(&mdp, &reward, fresh_warm.as_deref()).unwrap();
+                let start = kept.take().map(|mut v| {
+                    for (x, &b) in v.iter_mut().zip(mdp.blocked()) {
+                        if b {
+                            *x = 1e6; // (ignored: blocked)
+                        }
+                    }
+                    v
+                });
+                let (reused, back) = vi.solve_values_reusing(&mdp, &reward, start, spare).unwrap();
+                assert_eq!(reused.iterations, fresh.iterations, "{order:?}, step {step}");
+                assert!(
+                    reused
+                        .values
+                        .iter()
+                        .zip(&fresh.values)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{order:?}, step {step}"
+                );
+                spare = back;
+                kept = Some(reused.values);
+                fresh_warm = Some(fresh.values);
+            }
+        }
+        let vi = ValueIteration::default();
+        let short = vi.solve_values_reusing(&mdp, &vec![0.0; w * h], Some(vec![0.0; 5]), Vec::new());
+        assert_eq!(
+            short.err(),
+            Some(SolveError::WarmStartLengthMismatch {
+                expected: w * h,
+                actual: 5
+            })
         );
-        assert_eq!(one.policy, par.policy);
     }
 
     #[test]

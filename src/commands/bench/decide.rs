@@ -3,12 +3,14 @@
 //! stage structs) gives the sequence of decision problems — each frame's reward R = ωᵀφ, the
 //! map and the robot's cell — and each solver variant then solves that same sequence, each
 //! warm-started from its own previous solution, as the stage does. The baseline is Jacobi
-//! sweeps with the sup-norm test (the solver before issue 15, pymdptoolbox's rule).
+//! sweeps with the sup-norm test (the solver before issue 15, pymdptoolbox's rule). A solve is
+//! timed as the stage's decision: the values, then the action at the robot's cell (the grid's
+//! greedy policy, derived after the action, is not counted).
 
 use std::path::Path;
 use std::time::Instant;
 
-use sarex_core::mdp::{GridMdp, Order, Stopping, Threads, ValueIteration};
+use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, q_values};
 use sarex_eval::episode::{self, Setup};
 use sarex_policy_stage::Policy;
 
@@ -60,7 +62,7 @@ struct Outcome {
     /// Backups over those of a sweep of every cell.
     work: Vec<f64>,
     millis: Vec<f64>,
-    actions: Vec<i8>,
+    actions: Vec<Action>,
 }
 
 /// `sarex bench decide [--map 128,256] [--quick]`.
@@ -171,13 +173,17 @@ fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome>
     let mut last: Option<Vec<f64>> = None;
     for p in problems {
         let started = Instant::now();
-        let solution = solver.solve(&p.mdp, &p.reward, last.as_deref())?;
+        let solution = solver.solve_values(&p.mdp, &p.reward, last.as_deref())?;
+        let q = q_values(&p.mdp, &p.reward, &solution.values, p.cell)
+            .ok_or_else(|| anyhow::anyhow!("the robot's cell {} is blocked", p.cell))?;
+        let best = (0..NUM_ACTIONS).fold(0, |best, a| if q[a] > q[best] { a } else { best });
+        let action = Action::ALL[best];
         outcome.millis.push(started.elapsed().as_secs_f64() * 1e3);
         outcome.sweeps.push(solution.iterations as f64);
         outcome
             .work
             .push(solution.backups as f64 / (4 * p.mdp.num_free()).max(1) as f64);
-        outcome.actions.push(solution.policy[p.cell]);
+        outcome.actions.push(action);
         last = Some(solution.values);
     }
     Ok(outcome)

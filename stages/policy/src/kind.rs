@@ -19,6 +19,9 @@ pub const ACTION: OutputPort<ActionCommand> = OutputPort::new("action");
 /// V and the greedy policy over the grid (recorded, not consumed).
 pub const VALUES: OutputPort<ValueGrid> = OutputPort::new("values");
 
+/// The most threads `solve_threads` may ask for.
+pub const MAX_SOLVE_THREADS: i64 = 64;
+
 /// The methods that need no learned weights.
 pub const WITHOUT_WEIGHTS: &[&str] = &["greedy", "frontier", "random", "oracle"];
 
@@ -47,6 +50,7 @@ pub const KIND: KindSpec = KindSpec {
         param("epsilon", float(POSITIVE)),
         param("stopping", ParamType::Enum(&["sup", "span"])),
         param("order", ParamType::Enum(&["jacobi", "changed"])),
+        param("solve_threads", int(1, MAX_SOLVE_THREADS)),
         param("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("world_height", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("resolution_m", float(CELL_SIDE_M)),

@@ -30,7 +30,8 @@ use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::{
-    Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, greedy_policy, q_values,
+    AUTO_PARALLEL_MIN_CELLS, Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration,
+    greedy_policy, q_values,
 };
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
@@ -87,8 +88,13 @@ pub struct Params {
     /// give an epsilon-optimal policy.
     pub stopping: Stopping,
     /// Which cells value iteration sweeps: `jacobi` (every cell, every sweep) or `changed`
-    /// (between full sweeps, only the cells whose inputs changed; one thread).
+    /// (between full sweeps, only the cells whose inputs changed, on one thread).
     pub order: Order,
+    /// Threads for value iteration's full (Jacobi) sweeps and the grid's greedy policy, on a
+    /// pool of the stage's own, on maps of at least
+    /// [`AUTO_PARALLEL_MIN_CELLS`](sarex_core::mdp::AUTO_PARALLEL_MIN_CELLS) cells (smaller
+    /// ones stay on one thread). The decisions and values do not depend on the number.
+    pub solve_threads: usize,
     /// `oracle`: the sensor's world width (cells).
     pub world_width: usize,
     /// `oracle`: the sensor's world height (cells).
@@ -109,6 +115,7 @@ impl Default for Params {
             epsilon: 0.01,
             stopping: Stopping::Span,
             order: Order::Changed,
+            solve_threads: 2,
             world_width: 64,
             world_height: 64,
             resolution_m: 0.125,
@@ -192,6 +199,14 @@ pub struct Policy {
     /// The oracle's viewpoint states it stood in without detecting the target (a viewpoint
     /// from which the detector missed is not tried again).
     tried: std::collections::HashSet<(usize, u8)>,
+    /// `solve_threads`, and their pool once a map large enough has been seen.
+    solve_threads: usize,
+    pool: Option<rayon::ThreadPool>,
+    /// Buffers kept between decisions (megabytes at 512², which allocated anew each frame
+    /// were page faults each frame): the reward's, when no [`Solved`] holds it, and the
+    /// solver's second value buffer.
+    reward_buffer: Vec<f64>,
+    spare_values: Vec<f64>,
 }
 
 /// What the oracle knows: where each object of the world is.
@@ -320,6 +335,10 @@ impl Policy {
             truth: None,
             heading: 0,
             tried: std::collections::HashSet::new(),
+            solve_threads: params.solve_threads.max(1),
+            pool: None,
+            reward_buffer: Vec::new(),
+            spare_values: Vec::new(),
         })
     }
 
@@ -335,14 +354,39 @@ impl Policy {
         if let (Some(solved), Some(mdp)) = (self.last.as_mut(), self.mdp.as_ref())
             && let Some(reward) = solved.reward.take()
         {
-            solved.policy = greedy_policy(mdp, &reward, &solved.values).unwrap_or_default();
+            let values = &solved.values;
+            solved.policy = on_pool(solve_pool(&self.pool, mdp), || {
+                greedy_policy(mdp, &reward, values)
+            })
+            .unwrap_or_default();
+            self.reward_buffer = reward;
         }
         self.last.as_ref()
+    }
+
+    /// Builds the solver's thread pool the first time a map is large enough to use it.
+    fn prepare_pool(&mut self, cells: usize) -> Result<(), String> {
+        if self.pool.is_none() && self.solve_threads > 1 && cells >= AUTO_PARALLEL_MIN_CELLS {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(self.solve_threads)
+                .thread_name(|i| format!("solve-{i}"))
+                .build()
+                .map_err(|e| format!("solve threads: {e}"))?;
+            self.pool = Some(pool);
+        }
+        Ok(())
     }
 
     /// R = ωᵀφ over the basis's cells (eq. 4.3–4.4): the learned methods' reward, 0 everywhere
     /// for the others.
     pub fn reward(&self, basis: &BasisMaps) -> Vec<f64> {
+        let mut reward = Vec::new();
+        self.fill_reward(basis, &mut reward);
+        reward
+    }
+
+    /// [`Policy::reward`] into `reward` (resized to the basis's cells).
+    fn fill_reward(&self, basis: &BasisMaps, reward: &mut Vec<f64>) {
         let cells = basis.width as usize * basis.height as usize;
         let weights = self
             .weights
@@ -355,13 +399,13 @@ impl Policy {
                 )
             })
             .unwrap_or_default();
-        let mut reward = vec![0.0; cells];
+        reward.clear();
+        reward.resize(cells, 0.0);
         for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
             for (r, &f) in reward.iter_mut().zip(&feature[..cells]) {
                 *r += wk * f64::from(f);
             }
         }
-        reward
     }
 
     /// Decides the action at `cell` given the basis.
@@ -386,6 +430,7 @@ impl Policy {
             let blocked = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
             self.mdp = Some(GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?);
         }
+        self.prepare_pool(cells)?;
         let mdp = self.mdp.take().ok_or("no MDP")?;
         let decision = self.decide_on(&mdp, basis, cell);
         self.mdp = Some(mdp);
@@ -419,16 +464,22 @@ impl Policy {
             }
             Method::Lfd | Method::Projection | Method::Maxent => {}
         }
-        let reward = self.reward(basis);
-        let warm = self
-            .last
-            .as_ref()
+        // (the last decision's buffers are this one's: its reward's, its values as the warm
+        // start)
+        let mut reward = (self.last.as_mut())
+            .and_then(|s| s.reward.take())
+            .unwrap_or_else(|| std::mem::take(&mut self.reward_buffer));
+        self.fill_reward(basis, &mut reward);
+        let warm = (self.last.take())
             .filter(|s| s.width == basis.width && s.height == basis.height)
-            .map(|s| s.values.as_slice());
-        let solution = self
-            .solver
-            .solve_values(mdp, &reward, warm)
-            .map_err(|e| e.to_string())?;
+            .map(|s| s.values);
+        let spare = std::mem::take(&mut self.spare_values);
+        let solver = &self.solver;
+        let (solution, spare) = on_pool(solve_pool(&self.pool, mdp), || {
+            solver.solve_values_reusing(mdp, &reward, warm, spare)
+        })
+        .map_err(|e| e.to_string())?;
+        self.spare_values = spare;
         // (the greedy action of the robot's cell alone: the grid's policy is derived after
         // the action has gone out, by `last_solution`)
         let action = q_values(mdp, &reward, &solution.values, cell)
@@ -573,6 +624,21 @@ impl Policy {
             // (every viewpoint left tried or out of reach: look around as frontier does)
             None => self.frontier(mdp, basis, cell).map(Decision::plain),
         }
+    }
+}
+
+/// The pool a solve on `mdp` runs on: the stage's own when the map is large enough for
+/// [`Threads::Auto`] to split the sweeps.
+fn solve_pool<'a>(pool: &'a Option<rayon::ThreadPool>, mdp: &GridMdp) -> Option<&'a rayon::ThreadPool> {
+    pool.as_ref()
+        .filter(|_| mdp.num_cells() >= AUTO_PARALLEL_MIN_CELLS)
+}
+
+/// Runs `f` on `pool` (its rayon calls then use the pool's threads), or here without one.
+fn on_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(pool) => pool.install(f),
+        None => f(),
     }
 }
 
@@ -771,13 +837,22 @@ mod tests {
     /// that solve's.
     #[test]
     fn a_learned_decision_takes_the_full_solves_action_and_policy() {
-        let (w, h) = (24usize, 18usize);
+        // On a small map, and on one large enough for two solve threads; the grid's policy
+        // not asked for at every frame (the stage skips it when the episode stops).
+        for (w, h, solve_threads) in [(24usize, 18usize, 1usize), (200, 170, 2)] {
+            assert_eq!(w * h >= AUTO_PARALLEL_MIN_CELLS, solve_threads > 1);
+            decisions_match_full_solves(w, h, solve_threads);
+        }
+    }
+
+    fn decisions_match_full_solves(w: usize, h: usize, solve_threads: usize) {
         let weights =
             Weights::from_json(r#"{"names":["value_a","explore","clearance_0.2m"],"weights":[0.7,0.4,0.1]}"#)
                 .unwrap();
         let params = Params {
             order: Order::Changed,
             stopping: Stopping::Span,
+            solve_threads,
             ..Params::default()
         };
         let mut policy = Policy::new(&params, Some(weights), 0).unwrap();
@@ -810,10 +885,13 @@ mod tests {
             let full = reference
                 .solve(&mdp, &policy.reward(&basis), warm.as_deref())
                 .unwrap();
-            assert_eq!(decision.action.index() as i8, full.policy[cell], "frame {frame}");
-            let solved = policy.last_solution().unwrap();
-            assert_eq!(solved.policy, full.policy, "frame {frame}");
-            assert_eq!(solved.values, full.values, "frame {frame}");
+            let at = format!("{w} x {h}, frame {frame}");
+            assert_eq!(decision.action.index() as i8, full.policy[cell], "{at}");
+            if frame % 3 != 2 {
+                let solved = policy.last_solution().unwrap();
+                assert_eq!(solved.policy, full.policy, "{at}");
+                assert_eq!(solved.values, full.values, "{at}");
+            }
             warm = Some(full.values);
         }
     }
