@@ -83,9 +83,10 @@ pub struct Params {
     pub slip: f64,
     /// Value-iteration accuracy epsilon.
     pub epsilon: f64,
-    /// Value iteration's stopping test: `span` (the change's spread, after a small change of
-    /// the reward the fewer sweeps) or `sup` (its largest magnitude, pymdptoolbox's). Both
-    /// give an epsilon-optimal policy.
+    /// Value iteration's stopping test: `sup` (the change's largest magnitude, pymdptoolbox's;
+    /// the default) or `span` (its spread: after a small change of the reward the fewer
+    /// sweeps, but with the changed-cells order a longer tail on large maps: `sarex bench
+    /// decide`). Both give an epsilon-optimal policy.
     pub stopping: Stopping,
     /// Which cells value iteration sweeps: `jacobi` (every cell, every sweep) or `changed`
     /// (between full sweeps, only the cells whose inputs changed, on one thread).
@@ -113,7 +114,7 @@ impl Default for Params {
             gamma: 0.95,
             slip: 0.1,
             epsilon: 0.01,
-            stopping: Stopping::Span,
+            stopping: Stopping::Sup,
             order: Order::Changed,
             solve_threads: 2,
             world_width: 64,
