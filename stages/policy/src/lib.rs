@@ -191,8 +191,10 @@ pub struct Policy {
     slip: f64,
     solver: ValueIteration,
     last: Option<Solved>,
-    /// The last decision's MDP, used again while the map is the same.
+    /// The last decision's MDP, used again while the map is the same, and the basis's
+    /// `blocked` bytes it was built from (compared as bytes: a memcmp, not a loop per cell).
     mdp: Option<GridMdp>,
+    mdp_blocked: Vec<u8>,
     rng: ChaCha8Rng,
     truth: Option<Truth>,
     /// The robot's heading (action index) at the last step.
@@ -332,6 +334,7 @@ impl Policy {
             },
             last: None,
             mdp: None,
+            mdp_blocked: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             truth: None,
             heading: 0,
@@ -402,9 +405,16 @@ impl Policy {
             .unwrap_or_default();
         reward.clear();
         reward.resize(cells, 0.0);
-        for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
-            for (r, &f) in reward.iter_mut().zip(&feature[..cells]) {
-                *r += wk * f64::from(f);
+        // A block of the reward at a time, every feature added to it in order (each cell's sum
+        // is the same, term by term; the block stays in L1 rather than 2 MB at 512² being
+        // read and written once per feature).
+        const BLOCK: usize = 2048;
+        for (start, out) in (0..cells).step_by(BLOCK).zip(reward.chunks_mut(BLOCK)) {
+            let end = start + out.len();
+            for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
+                for (r, &f) in out.iter_mut().zip(&feature[start..end]) {
+                    *r += wk * f64::from(f);
+                }
             }
         }
     }
@@ -419,17 +429,16 @@ impl Policy {
         if basis.blocked[cell] != 0 {
             return Err(format!("robot cell {cell} is blocked"));
         }
-        let same_map = self.mdp.as_ref().is_some_and(|m| {
-            m.width() == w
-                && m.height() == h
-                && m.blocked()
-                    .iter()
-                    .zip(&basis.blocked[..cells])
-                    .all(|(&a, &b)| a == (b != 0))
-        });
+        let same_map = self
+            .mdp
+            .as_ref()
+            .is_some_and(|m| m.width() == w && m.height() == h)
+            && self.mdp_blocked[..] == basis.blocked[..cells];
         if !same_map {
             let blocked = basis.blocked[..cells].iter().map(|&b| b != 0).collect();
             self.mdp = Some(GridMdp::new(w, h, blocked, self.gamma, self.slip).map_err(|e| e.to_string())?);
+            self.mdp_blocked.clear();
+            self.mdp_blocked.extend_from_slice(&basis.blocked[..cells]);
         }
         self.prepare_pool(cells)?;
         let mdp = self.mdp.take().ok_or("no MDP")?;
@@ -894,6 +903,32 @@ mod tests {
                 assert_eq!(solved.values, full.values, "{at}");
             }
             warm = Some(full.values);
+        }
+    }
+
+    #[test]
+    fn the_reward_is_the_weighted_sum_of_the_features_at_every_cell() {
+        // 61 × 47 cells: not a whole number of the reward's blocks.
+        let (w, h) = (61usize, 47usize);
+        let weights = Weights::from_json(
+            r#"{"names":["value_a","value_b","explore","clearance_0.2m"],"weights":[0.7,-0.3,0.4,0.1]}"#,
+        )
+        .unwrap();
+        let policy = Policy::new(&Params::default(), Some(weights), 0).unwrap();
+        let mut basis = sarex_ipc_types::boxed_default::<BasisMaps>();
+        (basis.width, basis.height) = (w as u32, h as u32);
+        (basis.num_values, basis.num_explore, basis.num_costmaps) = (2, 1, 1);
+        for s in 0..w * h {
+            for k in 0..4 {
+                basis.features[k][s] = ((s * 7 + k * 13) % 101) as f32 / 100.0;
+            }
+        }
+        let reward = policy.reward(&basis);
+        assert_eq!(reward.len(), w * h);
+        for (s, &r) in reward.iter().enumerate() {
+            let f = |k: usize| f64::from(basis.features[k][s]);
+            let expected = 0.7 * f(0) + -0.3 * f(1) + 0.4 * f(2) + 0.1 * f(3);
+            assert!((r - expected).abs() < 1e-12, "cell {s}: {r} against {expected}");
         }
     }
 
