@@ -1239,6 +1239,63 @@ impl ValueIteration {
     }
 }
 
+/// How much [`coarse_start`] coarsens the grid: blocks of `COARSE_FACTOR` × `COARSE_FACTOR`
+/// cells.
+pub const COARSE_FACTOR: usize = 4;
+
+/// A warm start for a solve that has none: the values of the same problem on a grid
+/// coarsened into blocks of [`COARSE_FACTOR`]² cells, each cell given its block's value.
+///
+/// A coarse cell is free when at least half its block is; its reward is the mean reward of
+/// the block's free cells times (1 − gamma^f) / (1 − gamma), its discount gamma^f (one
+/// coarse move stands for f moves), the slip the same, so a reward that is the same
+/// everywhere gives exactly R / (1 − gamma), as on the fine grid. The coarse problem is
+/// solved by `solver` from 0 (f² times fewer cells, and f times fewer moves to carry a value
+/// across the map). A fine cell whose block is blocked on the coarse grid starts from its
+/// block's mean reward / (1 − gamma). The start is only a start: the fine solve's stopping
+/// test gives its guarantees whatever it is. (0 everywhere if gamma^f underflows.)
+///
+/// # Errors
+/// As [`ValueIteration::solve`] (the reward is checked against `mdp`).
+pub fn coarse_start(mdp: &GridMdp, reward: &[f64], solver: &ValueIteration) -> Result<Vec<f64>, SolveError> {
+    check_reward(mdp, reward)?;
+    let f = COARSE_FACTOR;
+    let (w, h) = (mdp.width, mdp.height);
+    let cw = w.div_ceil(f);
+    let block = |s: usize| (s / w / f) * cw + (s % w) / f;
+    let mut sum = vec![0.0; cw * h.div_ceil(f)];
+    let mut free = vec![0usize; sum.len()];
+    for s in (0..w * h).filter(|&s| !mdp.blocked[s]) {
+        sum[block(s)] += reward[s];
+        free[block(s)] += 1;
+    }
+    let mean: Vec<f64> = sum
+        .iter()
+        .zip(&free)
+        .map(|(&r, &n)| r / n.max(1) as f64)
+        .collect();
+    let gamma = mdp.gamma;
+    let coarse_gamma = gamma.powi(f as i32);
+    let scale = (1.0 - coarse_gamma) / (1.0 - gamma);
+    let coarse_blocked = free.iter().map(|&n| 2 * n < f * f).collect();
+    let coarse_reward: Vec<f64> = mean.iter().map(|&r| r * scale).collect();
+    let Ok(coarse) = GridMdp::new(cw, h.div_ceil(f), coarse_blocked, coarse_gamma, mdp.slip) else {
+        // (gamma^f underflowed to 0: the values are the rewards, a start no better than 0)
+        return Ok(vec![0.0; w * h]);
+    };
+    let solved = solver.solve_values(&coarse, &coarse_reward, None)?;
+    let mut start = vec![0.0; w * h];
+    for s in (0..w * h).filter(|&s| !mdp.blocked[s]) {
+        let c = block(s);
+        start[s] = if coarse.blocked[c] {
+            mean[c] / (1.0 - gamma)
+        } else {
+            solved.values[c]
+        };
+    }
+    Ok(start)
+}
+
 /// A warm start made ready: one entry per cell, finite at the free cells, 0 at the blocked
 /// ones.
 fn checked_start(mdp: &GridMdp, mut start: Vec<f64>) -> Result<Vec<f64>, SolveError> {
@@ -2451,6 +2508,58 @@ mod tests {
                     assert_eq!(a.policy, b.policy, "{order:?} {stopping:?}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_coarse_start_of_a_uniform_reward_is_its_exact_value() {
+        // V* = r / (1 − gamma) everywhere; 37 × 23 leaves partial blocks at two edges (their
+        // coarse cells blocked: under half free), which start from the same value.
+        let (w, h, r, gamma) = (37, 23, 0.7, 0.9);
+        let mdp = GridMdp::new(w, h, vec![false; w * h], gamma, 0.1).unwrap();
+        let vi = ValueIteration {
+            epsilon: 1e-9,
+            ..ValueIteration::default()
+        };
+        let start = coarse_start(&mdp, &vec![r; w * h], &vi).unwrap();
+        for (s, v) in start.iter().enumerate() {
+            assert!((v - r / (1.0 - gamma)).abs() < 1e-8, "cell {s}: {v}");
+        }
+    }
+
+    #[test]
+    fn a_solve_from_the_coarse_start_is_as_good_and_needs_fewer_backups() {
+        let mut rng = ChaCha8Rng::seed_from_u64(302);
+        let (w, h) = (160, 120);
+        let blocked = random_grid(&mut rng, w, h, 0.1);
+        // (a smooth reward, as the basis maps are, and a little noise)
+        let reward: Vec<f64> = (0..w * h)
+            .map(|s| {
+                let (r, c) = ((s / w) as f64, (s % w) as f64);
+                (-((r - 90.0).powi(2) + (c - 30.0).powi(2)) / 800.0).exp() + 0.05 * rng.random::<f64>()
+            })
+            .collect();
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        for order in [Order::Jacobi, Order::Changed] {
+            let vi = ValueIteration {
+                epsilon: 1e-3,
+                order,
+                ..ValueIteration::default()
+            };
+            let cold = vi.solve_values(&mdp, &reward, None).unwrap();
+            let start = coarse_start(&mdp, &reward, &vi).unwrap();
+            let warm = vi.solve_values(&mdp, &reward, Some(&start)).unwrap();
+            assert!(cold.converged && warm.converged);
+            // (both within epsilon / 2 of V*)
+            for (a, b) in cold.values.iter().zip(&warm.values) {
+                assert!((a - b).abs() <= vi.epsilon, "{order:?}: {a} against {b}");
+            }
+            assert!(
+                warm.backups < cold.backups,
+                "{order:?}: {} backups from the coarse start, {} from 0",
+                warm.backups,
+                cold.backups
+            );
         }
     }
 

@@ -10,9 +10,11 @@
 use std::path::Path;
 use std::time::Instant;
 
-use sarex_core::mdp::{Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, q_values};
+use sarex_core::mdp::{
+    Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, coarse_start, q_values,
+};
 use sarex_eval::episode::{self, Setup};
-use sarex_policy_stage::Policy;
+use sarex_policy_stage::{COARSE_START_MIN_CELLS, Policy};
 
 /// Steps of the episode (`--quick`: [`QUICK_STEPS`]).
 const STEPS: u64 = 300;
@@ -31,28 +33,41 @@ struct Variant {
     name: &'static str,
     stopping: Stopping,
     order: Order,
+    /// A solve without a warm start (the first) starts from [`coarse_start`] on maps of
+    /// [`COARSE_START_MIN_CELLS`] and more, as the stage's.
+    coarse: bool,
 }
 
-const VARIANTS: [Variant; 4] = [
+const VARIANTS: [Variant; 5] = [
     Variant {
         name: "Jacobi, sup-norm test (baseline)",
         stopping: Stopping::Sup,
         order: Order::Jacobi,
+        coarse: false,
     },
     Variant {
         name: "Jacobi, span test",
         stopping: Stopping::Span,
         order: Order::Jacobi,
+        coarse: false,
     },
     Variant {
         name: "changed cells, sup-norm test",
         stopping: Stopping::Sup,
         order: Order::Changed,
+        coarse: false,
     },
     Variant {
         name: "changed cells, span test",
         stopping: Stopping::Span,
         order: Order::Changed,
+        coarse: false,
+    },
+    Variant {
+        name: "changed cells, sup-norm test, coarse first start (the stage's default)",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        coarse: true,
     },
 ];
 
@@ -173,7 +188,13 @@ fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome>
     let mut last: Option<Vec<f64>> = None;
     for p in problems {
         let started = Instant::now();
-        let solution = solver.solve_values(&p.mdp, &p.reward, last.as_deref())?;
+        let start = match last.take() {
+            None if variant.coarse && p.mdp.num_cells() >= COARSE_START_MIN_CELLS => {
+                Some(coarse_start(&p.mdp, &p.reward, &solver)?)
+            }
+            start => start,
+        };
+        let solution = solver.solve_values(&p.mdp, &p.reward, start.as_deref())?;
         let q = q_values(&p.mdp, &p.reward, &solution.values, p.cell)
             .ok_or_else(|| anyhow::anyhow!("the robot's cell {} is blocked", p.cell))?;
         let best = (0..NUM_ACTIONS).fold(0, |best, a| if q[a] > q[best] { a } else { best });

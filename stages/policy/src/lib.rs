@@ -31,7 +31,7 @@ use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::{
     AUTO_PARALLEL_MIN_CELLS, Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration,
-    greedy_policy, q_values,
+    coarse_start, greedy_policy, q_values,
 };
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
@@ -181,6 +181,11 @@ impl Weights {
         out
     }
 }
+
+/// The smallest map whose first solve (no warm start) starts from a coarse grid's values
+/// ([`coarse_start`]) rather than from 0: at 512² that halves the first decision's sweeps
+/// (`sarex bench decide`); on smaller maps a cold solve takes a few milliseconds.
+pub const COARSE_START_MIN_CELLS: usize = 1 << 15;
 
 /// The decision maker (the stage's algorithm, without IPC).
 #[derive(Debug)]
@@ -486,6 +491,12 @@ impl Policy {
         let spare = std::mem::take(&mut self.spare_values);
         let solver = &self.solver;
         let (solution, spare) = on_pool(solve_pool(&self.pool, mdp), || {
+            let warm = match warm {
+                None if mdp.num_cells() >= COARSE_START_MIN_CELLS => {
+                    Some(coarse_start(mdp, &reward, solver)?)
+                }
+                warm => warm,
+            };
             solver.solve_values_reusing(mdp, &reward, warm, spare)
         })
         .map_err(|e| e.to_string())?;
@@ -892,9 +903,11 @@ mod tests {
             let decision = policy.decide(&basis, cell).unwrap();
             let blocked = basis.blocked[..w * h].iter().map(|&b| b != 0).collect();
             let mdp = GridMdp::new(w, h, blocked, params.gamma, params.slip).unwrap();
-            let full = reference
-                .solve(&mdp, &policy.reward(&basis), warm.as_deref())
-                .unwrap();
+            let reward = policy.reward(&basis);
+            let start = (warm.clone()).or_else(|| {
+                (w * h >= COARSE_START_MIN_CELLS).then(|| coarse_start(&mdp, &reward, &reference).unwrap())
+            });
+            let full = reference.solve(&mdp, &reward, start.as_deref()).unwrap();
             let at = format!("{w} x {h}, frame {frame}");
             assert_eq!(decision.action.index() as i8, full.policy[cell], "{at}");
             if frame % 3 != 2 {
