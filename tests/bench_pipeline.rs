@@ -222,7 +222,8 @@ fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
 fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let out = sarex_ok(["bench", "decide", "--quick", "--map", "64"]);
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 64² | ")).collect();
-    assert_eq!(rows.len(), 4, "a row per variant in:\n{out}");
+    assert_eq!(rows.len(), 5, "a row per variant in:\n{out}");
+    assert!(rows[4].contains("coarse first start"), "{}", rows[4]);
     assert!(
         rows[0].contains("(baseline)") && rows[0].contains("| 1.00×, 1.00× |"),
         "{}",
