@@ -1590,6 +1590,13 @@ pub fn q_values(mdp: &GridMdp, reward: &[f64], values: &[f64], s: usize) -> Opti
     Some(mdp.coefficients().q(reward[s], neighbour_values(mdp, values, s)))
 }
 
+/// The greedy action of free cell `s` under `values`: the arg-max of [`q_values`], ties to
+/// the lowest action index (as [`greedy_policy`] and [`ValueIteration::solve`]'s policy).
+/// `None` where `q_values` gives none.
+pub fn greedy_action(mdp: &GridMdp, reward: &[f64], values: &[f64], s: usize) -> Option<Action> {
+    q_values(mdp, reward, values, s).map(|q| Action::ALL[argmax(q) as usize])
+}
+
 /// The resolved (up, down, left, right) values of a free cell.
 fn neighbour_values(mdp: &GridMdp, values: &[f64], s: usize) -> [f64; 4] {
     let c = values[s];
@@ -2466,6 +2473,11 @@ mod tests {
         assert_eq!(warm.policy, cold.policy);
     }
 
+    /// Whether two value arrays are the same bit for bit.
+    fn same_bits(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
     #[test]
     fn parallel_and_single_are_bitwise_identical() {
         let mut rng = ChaCha8Rng::seed_from_u64(300);
@@ -2498,13 +2510,7 @@ mod tests {
                 let many_warm = pool.install(|| par.solve(&mdp, &changed, Some(&many.values)).unwrap());
                 for (a, b) in [(&one, &many), (&one_warm, &many_warm)] {
                     assert_eq!(a.iterations, b.iterations, "{order:?} {stopping:?}");
-                    assert!(
-                        a.values
-                            .iter()
-                            .zip(&b.values)
-                            .all(|(x, y)| x.to_bits() == y.to_bits()),
-                        "{order:?} {stopping:?}"
-                    );
+                    assert!(same_bits(&a.values, &b.values), "{order:?} {stopping:?}");
                     assert_eq!(a.policy, b.policy, "{order:?} {stopping:?}");
                 }
             }
@@ -2594,14 +2600,7 @@ mod tests {
                 });
                 let (reused, back) = vi.solve_values_reusing(&mdp, &reward, start, spare).unwrap();
                 assert_eq!(reused.iterations, fresh.iterations, "{order:?}, step {step}");
-                assert!(
-                    reused
-                        .values
-                        .iter()
-                        .zip(&fresh.values)
-                        .all(|(a, b)| a.to_bits() == b.to_bits()),
-                    "{order:?}, step {step}"
-                );
+                assert!(same_bits(&reused.values, &fresh.values), "{order:?}, step {step}");
                 spare = back;
                 kept = Some(reused.values);
                 fresh_warm = Some(fresh.values);

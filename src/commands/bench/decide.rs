@@ -10,11 +10,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use sarex_core::mdp::{
-    Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration, coarse_start, q_values,
-};
+use sarex_core::mdp::{Action, GridMdp, Order, Stopping, Threads, ValueIteration, greedy_action};
 use sarex_eval::episode::{self, Setup};
-use sarex_policy_stage::{COARSE_START_MIN_CELLS, Policy};
+use sarex_policy_stage::{Policy, first_start};
 
 /// Steps of the episode (`--quick`: [`QUICK_STEPS`]).
 const STEPS: u64 = 300;
@@ -33,8 +31,7 @@ struct Variant {
     name: &'static str,
     stopping: Stopping,
     order: Order,
-    /// A solve without a warm start (the first) starts from [`coarse_start`] on maps of
-    /// [`COARSE_START_MIN_CELLS`] and more, as the stage's.
+    /// A solve without a warm start (the first) starts as the stage's does ([`first_start`]).
     coarse: bool,
 }
 
@@ -189,16 +186,12 @@ fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome>
     for p in problems {
         let started = Instant::now();
         let start = match last.take() {
-            None if variant.coarse && p.mdp.num_cells() >= COARSE_START_MIN_CELLS => {
-                Some(coarse_start(&p.mdp, &p.reward, &solver)?)
-            }
+            None if variant.coarse => first_start(&p.mdp, &p.reward, &solver)?,
             start => start,
         };
         let solution = solver.solve_values(&p.mdp, &p.reward, start.as_deref())?;
-        let q = q_values(&p.mdp, &p.reward, &solution.values, p.cell)
+        let action = greedy_action(&p.mdp, &p.reward, &solution.values, p.cell)
             .ok_or_else(|| anyhow::anyhow!("the robot's cell {} is blocked", p.cell))?;
-        let best = (0..NUM_ACTIONS).fold(0, |best, a| if q[a] > q[best] { a } else { best });
-        let action = Action::ALL[best];
         outcome.millis.push(started.elapsed().as_secs_f64() * 1e3);
         outcome.sweeps.push(solution.iterations as f64);
         outcome

@@ -30,8 +30,8 @@ use rand_chacha::ChaCha8Rng;
 use sarex_core::generate::vocabulary::Vocabulary;
 use sarex_core::generate::world::{World, WorldSpec};
 use sarex_core::mdp::{
-    AUTO_PARALLEL_MIN_CELLS, Action, GridMdp, NUM_ACTIONS, Order, Stopping, Threads, ValueIteration,
-    coarse_start, greedy_policy, q_values,
+    AUTO_PARALLEL_MIN_CELLS, Action, GridMdp, NUM_ACTIONS, Order, SolveError, Stopping, Threads,
+    ValueIteration, coarse_start, greedy_action, greedy_policy,
 };
 use sarex_core::search::metrics;
 use sarex_core::search::visibility::{self, GridGeometry, ViewModel};
@@ -186,6 +186,23 @@ impl Weights {
 /// ([`coarse_start`]) rather than from 0: at 512² that halves the first decision's sweeps
 /// (`sarex bench decide`); on smaller maps a cold solve takes a few milliseconds.
 pub const COARSE_START_MIN_CELLS: usize = 1 << 15;
+
+/// The start of a solve that has no warm start, as the stage makes it: [`coarse_start`] on
+/// maps of [`COARSE_START_MIN_CELLS`] and more, `None` (from 0) below.
+///
+/// # Errors
+/// As [`coarse_start`].
+pub fn first_start(
+    mdp: &GridMdp,
+    reward: &[f64],
+    solver: &ValueIteration,
+) -> Result<Option<Vec<f64>>, SolveError> {
+    if mdp.num_cells() >= COARSE_START_MIN_CELLS {
+        coarse_start(mdp, reward, solver).map(Some)
+    } else {
+        Ok(None)
+    }
+}
 
 /// The decision maker (the stage's algorithm, without IPC).
 #[derive(Debug)]
@@ -492,9 +509,7 @@ impl Policy {
         let solver = &self.solver;
         let (solution, spare) = on_pool(solve_pool(&self.pool, mdp), || {
             let warm = match warm {
-                None if mdp.num_cells() >= COARSE_START_MIN_CELLS => {
-                    Some(coarse_start(mdp, &reward, solver)?)
-                }
+                None => first_start(mdp, &reward, solver)?,
                 warm => warm,
             };
             solver.solve_values_reusing(mdp, &reward, warm, spare)
@@ -503,12 +518,7 @@ impl Policy {
         self.spare_values = spare;
         // (the greedy action of the robot's cell alone: the grid's policy is derived after
         // the action has gone out, by `last_solution`)
-        let action = q_values(mdp, &reward, &solution.values, cell)
-            .map(|q| {
-                let best = (0..NUM_ACTIONS).fold(0, |best, a| if q[a] > q[best] { a } else { best });
-                Action::ALL[best]
-            })
-            .unwrap_or(Action::Forward);
+        let action = greedy_action(mdp, &reward, &solution.values, cell).unwrap_or(Action::Forward);
         let decision = Decision {
             action,
             expected_value: solution.values[cell],
