@@ -131,6 +131,8 @@ fn bench_pipeline_by_map_prints_a_row_per_size() {
             "{row}"
         );
         assert!(row["valuemap_processing_ms"]["p50"].as_f64().is_some(), "{row}");
+        let (cut, decisions) = (row["decisions_cut"].as_u64(), row["decisions"].as_u64());
+        assert!(decisions.is_some_and(|d| d > 0) && cut <= decisions, "{row}");
         let prefix = row["prefix"].as_str().expect("a prefix");
         let left = sarex_stage_runtime::prefixed_entries(prefix);
         assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
@@ -216,14 +218,18 @@ fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
 }
 
 /// `sarex bench decide --quick`: a row per solver variant on the map asked for, the baseline
-/// at 1.00× and agreeing with itself, every variant deciding every step; a side out of range
-/// is refused by name.
+/// at 1.00× and agreeing with itself, every variant deciding every step, decisions cut only
+/// where there is a budget; a side out of range is refused by name.
 #[test]
 fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let out = sarex_ok(["bench", "decide", "--quick", "--map", "64"]);
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 64² | ")).collect();
-    assert_eq!(rows.len(), 5, "a row per variant in:\n{out}");
+    assert_eq!(rows.len(), 7, "a row per variant in:\n{out}");
     assert!(rows[4].contains("coarse first start"), "{}", rows[4]);
+    assert!(
+        rows[5].contains("4 ms budget") && rows[6].contains("2 ms budget"),
+        "{out}"
+    );
     assert!(
         rows[0].contains("(baseline)") && rows[0].contains("| 1.00×, 1.00× |"),
         "{}",
@@ -233,7 +239,9 @@ fn bench_decide_quick_solves_one_episode_with_every_variant() {
         let cells: Vec<&str> = row.split('|').map(str::trim).collect();
         let decisions: usize = cells[3].parse().expect("decisions");
         assert!(decisions > 0, "{row}");
-        let agree = cells[8];
+        let cut: usize = cells[4].parse().expect("decisions cut");
+        assert!(cut <= decisions && (row.contains("budget") || cut == 0), "{row}");
+        let agree = cells[9];
         assert!(agree.ends_with(&format!("of {decisions}")), "{row}");
     }
     let err = crate::common::sarex_err(["bench", "decide", "--quick", "--map", "3"]);

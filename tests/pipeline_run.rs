@@ -295,6 +295,38 @@ fn the_swapped_policy_pipelines_run_side_by_side_without_interfering() {
     }
 }
 
+/// `--set policy.budget_ms=…` on the realtime file: with a budget no solve can keep, the
+/// run's report says how many decisions were cut at it, the policy's summary counts them
+/// among its decisions, and the run ends cleanly.
+#[test]
+fn a_policy_budget_too_small_for_any_solve_is_reported_with_the_decisions_it_cut() {
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    let mut command = run_command(&pipeline("realtime.toml"), &run_dir);
+    command.args(["--max-steps", "30", "--set", "policy.budget_ms=0.0001"]);
+    command.args([
+        "--set",
+        "sensor.world_width=64",
+        "--set",
+        "sensor.world_height=64",
+    ]);
+    let child = command.spawn().unwrap();
+    let pid = child.id();
+    let out = wait_bounded(child, Duration::from_secs(120));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let policy = summary(&run_dir, "policy");
+    let (cut, decisions) = (policy["decisions_cut"].as_u64(), policy["decisions"].as_u64());
+    assert!(cut.is_some_and(|c| c > 0) && cut <= decisions, "{policy}");
+    let line = format!(
+        "decisions cut at the 0.0001 ms budget: {} of {}",
+        cut.unwrap(),
+        decisions.unwrap()
+    );
+    assert!(stdout.contains(&line), "no `{line}` in:\n{stdout}");
+    assert_clean(&run_dir, pid);
+}
+
 #[test]
 fn a_stage_swapped_for_its_own_binary_runs_the_same_episode() {
     // `binary = ...` runs an executable instead of the built-in stage: here the policy

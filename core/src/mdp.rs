@@ -23,6 +23,8 @@
 //!   propagating the state distribution (no Monte Carlo);
 //! * [`q_values`], [`greedy_policy`]: one-state and whole-grid read-outs of a value function.
 
+use std::time::Instant;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -1054,12 +1056,13 @@ impl From<RewardIssue> for EvaluateError {
 }
 
 impl ValueIteration {
-    fn schedule(&self, parallel: bool) -> Schedule {
+    fn schedule(&self, parallel: bool, deadline: Option<Instant>) -> Schedule {
         Schedule {
             epsilon: self.epsilon,
             stopping: self.stopping,
             max_iterations: self.max_iterations,
             parallel,
+            deadline,
         }
     }
 
@@ -1202,6 +1205,26 @@ impl ValueIteration {
         warm_start: Option<Vec<f64>>,
         spare: Vec<f64>,
     ) -> Result<(Values, Vec<f64>), SolveError> {
+        self.solve_values_until(mdp, reward, warm_start, spare, None)
+    }
+
+    /// [`ValueIteration::solve_values_reusing`] that also stops at `deadline`: once it has
+    /// passed, the solve returns after the sweep under way with the values reached
+    /// ([`Values::converged`] false unless that sweep met the test). At least one sweep is
+    /// done. The values are an iterate, not a guarantee: a warm start from them goes on where
+    /// this solve stopped, and a solve that meets the test before the deadline is
+    /// `solve_values_reusing`'s, bit for bit.
+    ///
+    /// # Errors
+    /// As [`ValueIteration::solve`].
+    pub fn solve_values_until(
+        &self,
+        mdp: &GridMdp,
+        reward: &[f64],
+        warm_start: Option<Vec<f64>>,
+        spare: Vec<f64>,
+        deadline: Option<Instant>,
+    ) -> Result<(Values, Vec<f64>), SolveError> {
         let cells = mdp.num_cells();
         check_reward(mdp, reward)?;
         if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
@@ -1220,7 +1243,7 @@ impl ValueIteration {
             let span = row * w..(row + 1) * w;
             bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
         };
-        let schedule = self.schedule(parallel);
+        let schedule = self.schedule(parallel, deadline);
         let (values, spare, iterations, converged, backups) = match self.order {
             Order::Jacobi => {
                 let (values, spare, iterations, converged) = iterate(mdp, values, spare, schedule, &kernel);
@@ -1322,6 +1345,8 @@ struct Schedule {
     stopping: Stopping,
     max_iterations: usize,
     parallel: bool,
+    /// When to stop whether or not the test is met.
+    deadline: Option<Instant>,
 }
 
 impl Schedule {
@@ -1332,11 +1357,17 @@ impl Schedule {
             stopping: Stopping::Sup,
             max_iterations,
             parallel,
+            deadline: None,
         }
     }
 }
 
 impl Schedule {
+    /// Whether another sweep may start: below the sweep limit and before the deadline.
+    fn may_sweep(&self, iterations: usize) -> bool {
+        iterations < self.max_iterations && self.deadline.is_none_or(|d| Instant::now() < d)
+    }
+
     /// Whether a Jacobi sweep's change passes the stopping test.
     fn passes(&self, change: Change, threshold: f64) -> bool {
         match self.stopping {
@@ -1376,7 +1407,7 @@ where
     let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
     next.resize(values.len(), 0.0); // (every entry is written before it is read)
     let mut iterations = 0;
-    while iterations < schedule.max_iterations {
+    while iterations < schedule.max_iterations && (iterations == 0 || schedule.may_sweep(iterations)) {
         let change = sweep(mdp, &values, &mut next, schedule.parallel, kernel);
         std::mem::swap(&mut values, &mut next);
         iterations += 1;
@@ -1468,7 +1499,7 @@ fn iterate_changed(
     let mut scratch = vec![0.0; w];
     let mut iterations = 0;
     let mut backups = 0u64;
-    while iterations < schedule.max_iterations {
+    while iterations < schedule.max_iterations && (iterations == 0 || schedule.may_sweep(iterations)) {
         // The test: a Jacobi sweep of every cell.
         let change = sweep(mdp, &values, &mut next, schedule.parallel, &kernel);
         iterations += 1;
@@ -1484,7 +1515,7 @@ fn iterate_changed(
         }
         std::mem::swap(&mut values, &mut next);
         // Then only what changed, until nothing changes by more than the tolerance.
-        while changed.any() && iterations < schedule.max_iterations {
+        while changed.any() && schedule.may_sweep(iterations) {
             std::mem::swap(&mut changed, &mut old_changed);
             let mut updated = 0usize;
             for row in 0..h {
@@ -1982,6 +2013,7 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+    use std::time::Duration;
 
     /// A dense model written from the grid geometry alone (not from `GridMdp`'s mask):
     /// `p[s][a]` = list of (s', P(s' | s, a)) over all cells, free states only.
@@ -2615,6 +2647,67 @@ mod tests {
                 actual: 5
             })
         );
+    }
+
+    /// A solve whose deadline has passed does one sweep and returns its values unsettled; a
+    /// chain of such solves, each from the last one's values, is the uninterrupted Jacobi
+    /// solve sweep for sweep (the same bits, the same number of sweeps), and with the changed
+    /// order it ends as a solve that meets the test: an epsilon-optimal policy (against the
+    /// dense reference). A deadline that does not come changes nothing.
+    #[test]
+    fn a_solve_cut_at_its_deadline_goes_on_from_its_values() {
+        let mut rng = ChaCha8Rng::seed_from_u64(77);
+        let (w, h, gamma, slip, epsilon) = (13, 9, 0.95, 0.1, 0.01);
+        let blocked = random_grid(&mut rng, w, h, 0.15);
+        let mdp = GridMdp::new(w, h, blocked.clone(), gamma, slip).unwrap();
+        let dense = Dense::new(w, h, &blocked, gamma, slip);
+        let reward = random_reward(&mut rng, w * h);
+        let optimal = dense.value_iteration(&reward);
+        let passed = Some(Instant::now());
+        for order in [Order::Jacobi, Order::Changed] {
+            let vi = ValueIteration {
+                order,
+                ..single(epsilon)
+            };
+            let whole = vi.solve_values(&mdp, &reward, None).unwrap();
+            assert!(
+                whole.converged && whole.iterations > 20,
+                "{order:?}: {}",
+                whole.iterations
+            );
+            let late = vi.solve_values_until(
+                &mdp,
+                &reward,
+                None,
+                Vec::new(),
+                Some(Instant::now() + Duration::from_secs(3600)),
+            );
+            let (late, _) = late.unwrap();
+            assert_eq!(late, whole, "{order:?}: a deadline that does not come");
+
+            let (mut values, mut sweeps, mut spare) = (None, 0, Vec::new());
+            let last = loop {
+                let (cut, back) = vi
+                    .solve_values_until(&mdp, &reward, values.take(), spare, passed)
+                    .unwrap();
+                assert_eq!(cut.iterations, 1, "{order:?}: one sweep after the deadline");
+                sweeps += 1;
+                spare = back;
+                if cut.converged || sweeps > 10 * whole.iterations {
+                    break cut;
+                }
+                values = Some(cut.values);
+            };
+            assert!(last.converged, "{order:?}: the chain meets the test");
+            if order == Order::Jacobi {
+                assert_eq!(sweeps, whole.iterations);
+                assert!(same_bits(&last.values, &whole.values));
+            }
+            let policy = greedy_policy(&mdp, &reward, &last.values).unwrap();
+            let achieved = dense.evaluate(&reward, &policy);
+            let loss = (0..w * h).map(|s| optimal[s] - achieved[s]).fold(0.0, f64::max);
+            assert!(loss < epsilon, "{order:?}: policy loss {loss}");
+        }
     }
 
     #[test]

@@ -219,6 +219,17 @@ impl RunReport {
                 .map_or("", |w| if w.contains(&class) { "yes" } else { "no" });
             let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}{}", world(there));
         }
+        if let (Some(cut), Some(budget)) = (
+            self.summary_value("decisions_cut").and_then(|c| c.as_u64()),
+            self.summary_value("budget_ms").and_then(|b| b.as_f64()),
+        ) {
+            let decisions = self.summary_value("decisions").and_then(|d| d.as_u64());
+            let of = decisions.map_or_else(String::new, |d| format!(" of {d}"));
+            let _ = writeln!(
+                out,
+                "  decisions cut at the {budget} ms budget: {cut}{of} (their action from values short of the stopping test)"
+            );
+        }
         if let Some(concepts) = self.summary_value("concepts").and_then(|c| c.as_array()) {
             let list: Vec<String> = concepts
                 .iter()
@@ -425,7 +436,10 @@ mod tests {
         let sensor = serde_json::json!({
             "outcome": "all targets found", "steps": 40, "objects_in_world": ["fork"],
         });
-        let one = report(None, &[("sensor", sensor), ("semantic", semantic.clone())]);
+        let one = report(
+            None,
+            &[("sensor", sensor.clone()), ("semantic", semantic.clone())],
+        );
         let lines = one.episode_lines().unwrap();
         assert!(
             lines.starts_with("episode: all targets found, 40 steps\n"),
@@ -441,6 +455,21 @@ mod tests {
             "{lines}"
         );
         assert!(lines.contains("activities: eating 0.75"), "{lines}");
+        assert!(!lines.contains("budget"), "no decision was cut: {lines}");
+        let policy = serde_json::json!({"decisions": 40, "decisions_cut": 3, "budget_ms": 2.5});
+        let cut = report(
+            None,
+            &[
+                ("sensor", sensor.clone()),
+                ("semantic", semantic.clone()),
+                ("policy", policy),
+            ],
+        );
+        let lines = cut.episode_lines().unwrap();
+        assert!(
+            lines.contains("  decisions cut at the 2.5 ms budget: 3 of 40 ("),
+            "{lines}"
+        );
         // A host without the sensor (the workstation of a split pipeline): no world column,
         // the end left to the sensor's host, and nothing shown as `?`.
         let workstation = report(Some("workstation"), &[("semantic", semantic)]);

@@ -5,10 +5,13 @@
 //! warm-started from its own previous solution, as the stage does. The baseline is Jacobi
 //! sweeps with the sup-norm test (the solver before issue 15, pymdptoolbox's rule). A solve is
 //! timed as the stage's decision: the values, then the action at the robot's cell (the grid's
-//! greedy policy, derived after the action, is not counted).
+//! greedy policy, derived after the action, is not counted). The budgeted variants are the
+//! policy's `budget_ms`: a solve cut at the budget is counted, acted on, and the next one
+//! starts from its values; the problems stay those of the unbudgeted episode, so the actions
+//! column says how often a cut decision chose otherwise than a converged one.
 
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sarex_core::mdp::{Action, GridMdp, Order, Stopping, Threads, ValueIteration, greedy_action};
 use sarex_eval::episode::{self, Setup};
@@ -33,38 +36,59 @@ struct Variant {
     order: Order,
     /// A solve without a warm start (the first) starts as the stage's does ([`first_start`]).
     coarse: bool,
+    /// The decision's time budget in ms (the policy's `budget_ms`), if any.
+    budget_ms: Option<f64>,
 }
 
-const VARIANTS: [Variant; 5] = [
+const VARIANTS: [Variant; 7] = [
     Variant {
         name: "Jacobi, sup-norm test (baseline)",
         stopping: Stopping::Sup,
         order: Order::Jacobi,
         coarse: false,
+        budget_ms: None,
     },
     Variant {
         name: "Jacobi, span test",
         stopping: Stopping::Span,
         order: Order::Jacobi,
         coarse: false,
+        budget_ms: None,
     },
     Variant {
         name: "changed cells, sup-norm test",
         stopping: Stopping::Sup,
         order: Order::Changed,
         coarse: false,
+        budget_ms: None,
     },
     Variant {
         name: "changed cells, span test",
         stopping: Stopping::Span,
         order: Order::Changed,
         coarse: false,
+        budget_ms: None,
     },
     Variant {
         name: "changed cells, sup-norm test, coarse first start (the stage's default)",
         stopping: Stopping::Sup,
         order: Order::Changed,
         coarse: true,
+        budget_ms: None,
+    },
+    Variant {
+        name: "the default with a 4 ms budget",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        coarse: true,
+        budget_ms: Some(4.0),
+    },
+    Variant {
+        name: "the default with a 2 ms budget",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        coarse: true,
+        budget_ms: Some(2.0),
     },
 ];
 
@@ -75,6 +99,8 @@ struct Outcome {
     work: Vec<f64>,
     millis: Vec<f64>,
     actions: Vec<Action>,
+    /// Decisions cut at the budget (their solve had not met the test).
+    cut: usize,
 }
 
 /// `sarex bench decide [--map 128,256] [--quick]`.
@@ -95,9 +121,9 @@ pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
         super::pipeline::quick_note(quick)
     );
     println!(
-        "| map | variant | decisions | sweeps p50 / p99 / max | in whole sweeps p50 / p99 | solve ms p50 / p99 / max | p50, p99 / baseline | action as the baseline's |"
+        "| map | variant | decisions | cut at the budget | sweeps p50 / p99 / max | in whole sweeps p50 / p99 | solve ms p50 / p99 / max | p50, p99 / baseline | action as the baseline's |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for &side in maps {
         let problems = episode_problems(&file, side, steps)?;
         let outcomes: Vec<Outcome> = VARIANTS
@@ -113,9 +139,10 @@ pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
                 .filter(|(a, b)| a == b)
                 .count();
             println!(
-                "| {side}² | {} | {} | {:.0} / {:.0} / {:.0} | {:.1} / {:.1} | {:.3} / {:.3} / {:.3} | {:.2}×, {:.2}× | {same} of {} |",
+                "| {side}² | {} | {} | {} | {:.0} / {:.0} / {:.0} | {:.1} / {:.1} | {:.3} / {:.3} / {:.3} | {:.2}×, {:.2}× | {same} of {} |",
                 variant.name,
                 o.millis.len(),
+                o.cut,
                 percentile(&o.sweeps, 0.5),
                 percentile(&o.sweeps, 0.99),
                 percentile(&o.sweeps, 1.0),
@@ -181,15 +208,18 @@ fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome>
         work: Vec::new(),
         millis: Vec::new(),
         actions: Vec::new(),
+        cut: 0,
     };
     let mut last: Option<Vec<f64>> = None;
     for p in problems {
         let started = Instant::now();
+        let deadline = (variant.budget_ms).map(|ms| started + Duration::from_secs_f64(ms / 1e3));
         let start = match last.take() {
             None if variant.coarse => first_start(&p.mdp, &p.reward, &solver)?,
             start => start,
         };
-        let solution = solver.solve_values(&p.mdp, &p.reward, start.as_deref())?;
+        let (solution, _) = solver.solve_values_until(&p.mdp, &p.reward, start, Vec::new(), deadline)?;
+        outcome.cut += usize::from(!solution.converged);
         let action = greedy_action(&p.mdp, &p.reward, &solution.values, p.cell)
             .ok_or_else(|| anyhow::anyhow!("the robot's cell {} is blocked", p.cell))?;
         outcome.millis.push(started.elapsed().as_secs_f64() * 1e3);

@@ -553,9 +553,9 @@ fn map_sweep(
         quick_note(quick)
     );
     println!(
-        "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | verdict |"
+        "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | decisions cut at the budget | verdict |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for &side in maps {
         let set = |key: &str| ParamOverride {
@@ -587,8 +587,21 @@ fn map_sweep(
         };
         let (f, e) = (&t.figures, &t.figures.end_to_end);
         let (vm, po) = (processing("valuemap"), processing("policy"));
+        let policy = t
+            .run
+            .stages
+            .iter()
+            .find(|s| s.name == "policy")
+            .and_then(|s| s.summary.as_ref());
+        let count = |key: &str| {
+            policy
+                .and_then(|s| s.get(key))
+                .and_then(|v| v.as_u64())
+                .unwrap_or(0)
+        };
+        let (cut, decisions) = (count("decisions_cut"), count("decisions"));
         println!(
-            "| {side}² | {} | {} | {} | {} | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {} |",
+            "| {side}² | {} | {} | {} | {} | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {cut} of {decisions} | {} |",
             f.frames,
             ms(e.p50_ns),
             ms(e.p99_ns),
@@ -606,6 +619,8 @@ fn map_sweep(
             "trial": trial_json(&t),
             "valuemap_processing_ms": { "p50": vm.0, "max": vm.1 },
             "policy_processing_ms": { "p50": po.0, "max": po.1 },
+            "decisions": decisions,
+            "decisions_cut": cut,
             "prefix": t.run.prefix,
         }));
     }

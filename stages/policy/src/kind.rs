@@ -3,8 +3,8 @@
 
 use sarex_ipc_types::{ActionCommand, BasisMaps, MAX_MAP_SIDE, RobotPose, ValueGrid};
 use sarex_stage_runtime::kind::{
-    BELOW_ONE, CELL_SIDE_M, InputPort, KindSpec, MIN_WORLD_SIDE, OutputPort, POSITIVE, PROBABILITY,
-    ParamType, float, int, param,
+    BELOW_ONE, CELL_SIDE_M, InputPort, KindSpec, MIN_WORLD_SIDE, NON_NEGATIVE, OutputPort, POSITIVE,
+    PROBABILITY, ParamType, float, int, param,
 };
 
 /// The kind's name in a pipeline file.
@@ -51,6 +51,7 @@ pub const KIND: KindSpec = KindSpec {
         param("stopping", ParamType::Enum(&["sup", "span"])),
         param("order", ParamType::Enum(&["jacobi", "changed"])),
         param("solve_threads", int(1, MAX_SOLVE_THREADS)),
+        param("budget_ms", float(NON_NEGATIVE)),
         param("world_width", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("world_height", int(MIN_WORLD_SIDE, MAX_MAP_SIDE as i64)),
         param("resolution_m", float(CELL_SIDE_M)),

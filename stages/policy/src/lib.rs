@@ -23,7 +23,7 @@
 pub mod kind;
 
 use std::collections::VecDeque;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -96,6 +96,15 @@ pub struct Params {
     /// [`AUTO_PARALLEL_MIN_CELLS`](sarex_core::mdp::AUTO_PARALLEL_MIN_CELLS) cells (smaller
     /// ones stay on one thread). The decisions and values do not depend on the number.
     pub solve_threads: usize,
+    /// A decision's time budget (ms) from its start, 0 for none (the default): a
+    /// solve that has not met the stopping test by then stops after the sweep under way, the
+    /// action is the greedy action of the values reached ([`Decision::settled`] false), and the
+    /// next decision's solve goes on from them. For realtime pipelines: it bounds the decision's
+    /// latency on the frames where the reward changes everywhere, at the price of an action
+    /// from values not yet within epsilon (`sarex bench decide` counts how often that action
+    /// differs). With a budget, decisions depend on the machine's speed, so a lockstep episode
+    /// is no longer the same on every machine: lockstep files leave it 0.
+    pub budget_ms: f64,
     /// `oracle`: the sensor's world width (cells).
     pub world_width: usize,
     /// `oracle`: the sensor's world height (cells).
@@ -117,6 +126,7 @@ impl Default for Params {
             stopping: Stopping::Sup,
             order: Order::Changed,
             solve_threads: 2,
+            budget_ms: 0.0,
             world_width: 64,
             world_height: 64,
             resolution_m: 0.125,
@@ -227,6 +237,8 @@ pub struct Policy {
     /// `solve_threads`, and their pool once a map large enough has been seen.
     solve_threads: usize,
     pool: Option<rayon::ThreadPool>,
+    /// `budget_ms`, if not 0.
+    budget: Option<Duration>,
     /// Buffers kept between decisions (megabytes at 512², which allocated anew each frame
     /// were page faults each frame): the reward's, when no [`Solved`] holds it, and the
     /// solver's second value buffer.
@@ -323,6 +335,9 @@ pub struct Decision {
     pub sweeps: usize,
     /// The method ends the episode (the oracle, when no open target is in the world).
     pub finished: bool,
+    /// The values the action comes from met the stopping test (false: the solve was cut at
+    /// the `budget_ms`; true for the methods that do not solve).
+    pub settled: bool,
 }
 
 impl Decision {
@@ -332,6 +347,7 @@ impl Decision {
             expected_value: 0.0,
             sweeps: 0,
             finished: false,
+            settled: true,
         }
     }
 }
@@ -363,6 +379,7 @@ impl Policy {
             tried: std::collections::HashSet::new(),
             solve_threads: params.solve_threads.max(1),
             pool: None,
+            budget: (params.budget_ms > 0.0).then(|| Duration::from_secs_f64(params.budget_ms / 1e3)),
             reward_buffer: Vec::new(),
             spare_values: Vec::new(),
         })
@@ -443,6 +460,7 @@ impl Policy {
 
     /// Decides the action at `cell` given the basis.
     pub fn decide(&mut self, basis: &BasisMaps, cell: usize) -> Result<Decision, String> {
+        let deadline = self.budget.map(|b| Instant::now() + b);
         let (w, h) = (basis.width as usize, basis.height as usize);
         let cells = w * h;
         if cell >= cells {
@@ -464,13 +482,19 @@ impl Policy {
         }
         self.prepare_pool(cells)?;
         let mdp = self.mdp.take().ok_or("no MDP")?;
-        let decision = self.decide_on(&mdp, basis, cell);
+        let decision = self.decide_on(&mdp, basis, cell, deadline);
         self.mdp = Some(mdp);
         decision
     }
 
     /// [`Policy::decide`] on the basis's MDP.
-    fn decide_on(&mut self, mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> Result<Decision, String> {
+    fn decide_on(
+        &mut self,
+        mdp: &GridMdp,
+        basis: &BasisMaps,
+        cell: usize,
+        deadline: Option<Instant>,
+    ) -> Result<Decision, String> {
         match self.method {
             Method::Greedy => {
                 let (decision, solved) = greedy(mdp, basis, cell);
@@ -512,7 +536,7 @@ impl Policy {
                 None => first_start(mdp, &reward, solver)?,
                 warm => warm,
             };
-            solver.solve_values_reusing(mdp, &reward, warm, spare)
+            solver.solve_values_until(mdp, &reward, warm, spare, deadline)
         })
         .map_err(|e| e.to_string())?;
         self.spare_values = spare;
@@ -524,6 +548,7 @@ impl Policy {
             expected_value: solution.values[cell],
             sweeps: solution.iterations,
             finished: false,
+            settled: solution.converged,
         };
         self.last = Some(Solved {
             width: basis.width,
@@ -782,7 +807,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut values_out = kind::VALUES.create(&mut rt)?;
     let mut poses: VecDeque<(u64, RobotPose)> = VecDeque::new();
     let mut pending = None;
-    let mut decisions = 0u64;
+    let (mut decisions, mut cut) = (0u64, 0u64);
     rt.run(Duration::from_millis(100), |rt| {
         while let Some(p) = pose_in.receive(rt)? {
             poses.push_back((p.header().frame, *p.payload()));
@@ -825,6 +850,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         }
         decisions += 1;
         rt.set_summary("decisions", decisions.into());
+        if !decision.settled {
+            cut += 1;
+            rt.set_summary("decisions_cut", cut.into());
+            rt.set_summary("budget_ms", params.budget_ms.into());
+        }
         pending = None;
         Ok(Flow::Continue)
     })
@@ -927,6 +957,55 @@ mod tests {
             }
             warm = Some(full.values);
         }
+    }
+
+    /// With a budget too small for any solve, each decision is one sweep from the last
+    /// decision's values, unsettled, its action the greedy action of the values it reached;
+    /// decisions on the same basis go on from there until one meets the test, and its action
+    /// and values are then those of a full solve from the same start (the Jacobi sweeps it
+    /// consists of). Without a budget every decision is settled.
+    #[test]
+    fn a_decision_over_its_budget_acts_on_the_values_reached_and_the_next_goes_on() {
+        let (w, h) = (30usize, 20usize);
+        let weights =
+            Weights::from_json(r#"{"names":["value_a","clearance_0.2m"],"weights":[0.8,0.2]}"#).unwrap();
+        let mut basis = sarex_ipc_types::boxed_default::<BasisMaps>();
+        (basis.width, basis.height) = (w as u32, h as u32);
+        (basis.num_values, basis.num_costmaps) = (1, 1);
+        for s in 0..w * h {
+            let (r, c) = ((s / w) as f64, (s % w) as f64);
+            basis.features[0][s] = (-((r - 4.0).powi(2) + (c - 25.0).powi(2)) / 20.0).exp() as f32;
+            basis.features[1][s] = ((r + c) / 50.0) as f32;
+        }
+        let cell = 15 * w + 3;
+        let params = |budget_ms| Params {
+            order: Order::Jacobi,
+            budget_ms,
+            ..Params::default()
+        };
+        let mut unbudgeted = Policy::new(&params(0.0), Some(weights.clone()), 0).unwrap();
+        let whole = unbudgeted.decide(&basis, cell).unwrap();
+        assert!(whole.settled && whole.sweeps > 10, "{whole:?}");
+
+        let mut policy = Policy::new(&params(1e-6), Some(weights), 0).unwrap();
+        let blocked = vec![false; w * h];
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        let reward = policy.reward(&basis);
+        let mut decisions = 0;
+        loop {
+            let decision = policy.decide(&basis, cell).unwrap();
+            decisions += 1;
+            assert_eq!(decision.sweeps, 1, "decision {decisions}");
+            let values = &policy.last_solution().unwrap().values;
+            assert_eq!(Some(decision.action), greedy_action(&mdp, &reward, values, cell));
+            if decision.settled {
+                assert_eq!(decision.action, whole.action);
+                assert_eq!(decision.expected_value, whole.expected_value);
+                break;
+            }
+            assert!(decisions < whole.sweeps, "decision {decisions} not settled");
+        }
+        assert_eq!(decisions, whole.sweeps);
     }
 
     #[test]
