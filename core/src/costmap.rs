@@ -451,46 +451,108 @@ pub fn costmap(distance_m: &[f64], rho_m: f64) -> Result<Vec<f64>, CostmapError>
 /// assert_eq!(v, vec![-0.01, 0.0, 1.0, 0.5 - 0.5 * 0.01]);
 /// ```
 pub fn normalise(values: &mut [f64], free: &[bool], r_min: f64) -> Result<(), NormaliseError> {
-    if values.len() != free.len() {
-        return Err(NormaliseError::LengthMismatch {
-            values: values.len(),
-            free: free.len(),
-        });
-    }
-    if !(r_min.is_finite() && r_min >= 0.0) {
-        return Err(NormaliseError::InvalidRMin { r_min });
-    }
-    let (lo, hi) = match free_bounds(values, free) {
-        Some(bounds) => bounds,
-        None => {
-            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-            for (cell, (&v, &f)) in values.iter().zip(free).enumerate() {
-                if f {
-                    if !v.is_finite() {
-                        return Err(NormaliseError::NonFiniteValue { cell, value: v });
-                    }
-                    lo = lo.min(v);
-                    hi = hi.max(v);
-                }
-            }
-            (lo, hi)
-        }
-    };
-    // Halve everything if the span overflows (values of opposite sign near f64::MAX).
-    let scale = if (hi - lo).is_finite() { 1.0 } else { 0.5 };
-    let span = hi * scale - lo * scale;
-    if span > 0.0 {
-        // (every cell computed, the blocked ones then set to 0: a select, so the loop vectorises)
-        let low = lo * scale;
-        for (v, &f) in values.iter_mut().zip(free) {
-            let t = (*v * scale - low) / span;
-            let x = t - (1.0 - t) * r_min;
-            *v = if f { x } else { 0.0 };
-        }
-    } else {
-        values.fill(0.0);
+    match Normalisation::of(values, free, r_min)? {
+        Some(map) => values
+            .iter_mut()
+            .zip(free)
+            .for_each(|(v, &f)| *v = map.apply(*v, f)),
+        None => values.fill(0.0),
     }
     Ok(())
+}
+
+/// [`normalise`] written as `f32` into `out` (at least one entry per cell), `values` left as
+/// they are: the same `f64` arithmetic, then the cast, so every entry is the `f32` of what
+/// [`normalise`] gives, bit for bit — one pass over the cells fewer, and no `f64` copy, for a
+/// caller that stores the basis as `f32` (the value map stage's payload).
+///
+/// # Errors
+/// As [`normalise`], and [`NormaliseError::LengthMismatch`] when `out` is shorter than
+/// `values`; `out` is then left unchanged.
+pub fn normalise_to_f32(
+    values: &[f64],
+    free: &[bool],
+    r_min: f64,
+    out: &mut [f32],
+) -> Result<(), NormaliseError> {
+    if out.len() < values.len() {
+        return Err(NormaliseError::LengthMismatch {
+            values: values.len(),
+            free: out.len(),
+        });
+    }
+    let out = &mut out[..values.len()];
+    match Normalisation::of(values, free, r_min)? {
+        Some(map) => {
+            for ((o, &v), &f) in out.iter_mut().zip(values).zip(free) {
+                *o = map.apply(v, f) as f32;
+            }
+        }
+        None => out.fill(0.0),
+    }
+    Ok(())
+}
+
+/// The affine map of [`normalise`] for one function, from its bounds over the free cells.
+#[derive(Debug, Clone, Copy)]
+struct Normalisation {
+    /// 1, or 0.5 when the span would overflow.
+    scale: f64,
+    /// The scaled minimum.
+    low: f64,
+    /// The scaled span, > 0.
+    span: f64,
+    r_min: f64,
+}
+
+impl Normalisation {
+    /// The map of `values` over the `free` cells; None when it is constant there (or there is
+    /// no free cell): everything maps to 0.
+    fn of(values: &[f64], free: &[bool], r_min: f64) -> Result<Option<Normalisation>, NormaliseError> {
+        if values.len() != free.len() {
+            return Err(NormaliseError::LengthMismatch {
+                values: values.len(),
+                free: free.len(),
+            });
+        }
+        if !(r_min.is_finite() && r_min >= 0.0) {
+            return Err(NormaliseError::InvalidRMin { r_min });
+        }
+        let (lo, hi) = match free_bounds(values, free) {
+            Some(bounds) => bounds,
+            None => {
+                let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+                for (cell, (&v, &f)) in values.iter().zip(free).enumerate() {
+                    if f {
+                        if !v.is_finite() {
+                            return Err(NormaliseError::NonFiniteValue { cell, value: v });
+                        }
+                        lo = lo.min(v);
+                        hi = hi.max(v);
+                    }
+                }
+                (lo, hi)
+            }
+        };
+        // Halve everything if the span overflows (values of opposite sign near f64::MAX).
+        let scale = if (hi - lo).is_finite() { 1.0 } else { 0.5 };
+        let span = hi * scale - lo * scale;
+        Ok((span > 0.0).then_some(Normalisation {
+            scale,
+            low: lo * scale,
+            span,
+            r_min,
+        }))
+    }
+
+    /// A cell's normalised value, 0 when blocked. (Every cell is computed and the blocked
+    /// ones then set to 0: a select, so the loops vectorise.)
+    #[inline(always)]
+    fn apply(self, v: f64, free: bool) -> f64 {
+        let t = (v * self.scale - self.low) / self.span;
+        let x = t - (1.0 - t) * self.r_min;
+        if free { x } else { 0.0 }
+    }
 }
 
 /// The smallest and largest of `values` over the free cells, in four lanes with selects (a
@@ -1045,6 +1107,59 @@ mod tests {
             normalise(&mut [1.0], &[true], -0.1),
             Err(NormaliseError::InvalidRMin { .. })
         ));
+    }
+
+    /// `normalise_to_f32` is `normalise` then the cast, bit for bit, on random functions with
+    /// blocked cells (NaN there), constant ones, no free cell, zeros of both signs at a bound
+    /// and a span that overflows; `values` is not touched, cells past them are not written,
+    /// and a short or bad call leaves `out` as it was.
+    #[test]
+    fn normalising_to_f32_is_the_cast_of_normalising() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut cases: Vec<(Vec<f64>, Vec<bool>)> = (0..20)
+            .map(|i| {
+                let n = 1 + i * 37;
+                let free: Vec<bool> = (0..n).map(|_| rng.random_bool(0.8)).collect();
+                let values = (0..n)
+                    .zip(&free)
+                    .map(|(_, &f)| if f { rng.random_range(-3.0..5.0) } else { f64::NAN })
+                    .collect();
+                (values, free)
+            })
+            .collect();
+        cases.push((vec![2.0; 9], vec![true; 9]));
+        cases.push((vec![1.0, 2.0], vec![false; 2]));
+        cases.push((vec![-0.0, 0.0, 1.0, -0.0], vec![true; 4]));
+        cases.push((vec![-f64::MAX, 0.0, f64::MAX], vec![true; 3]));
+        for (values, free) in &cases {
+            for r_min in [0.0, 0.01, 0.5] {
+                let mut expected = values.clone();
+                normalise(&mut expected, free, r_min).unwrap();
+                let mut out = vec![7.0f32; values.len() + 3];
+                let before = values.clone();
+                normalise_to_f32(values, free, r_min, &mut out).unwrap();
+                for (s, (&o, &e)) in out.iter().zip(&expected).enumerate() {
+                    assert_eq!(o.to_bits(), (e as f32).to_bits(), "cell {s} of {values:?}");
+                }
+                assert_eq!(out[values.len()..], [7.0; 3]);
+                assert!(
+                    values
+                        .iter()
+                        .zip(&before)
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                );
+            }
+        }
+        let mut short = vec![7.0f32; 1];
+        assert!(matches!(
+            normalise_to_f32(&[1.0, 2.0], &[true, true], 0.01, &mut short),
+            Err(NormaliseError::LengthMismatch { .. })
+        ));
+        assert!(matches!(
+            normalise_to_f32(&[1.0, f64::INFINITY], &[true, true], 0.01, &mut [7.0; 2]),
+            Err(NormaliseError::NonFiniteValue { cell: 1, .. })
+        ));
+        assert_eq!(short, [7.0]);
     }
 
     #[test]

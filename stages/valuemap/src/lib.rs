@@ -28,8 +28,8 @@ use sarex_core::search::visibility::{self, CameraView, GridGeometry, ViewModel, 
 use sarex_core::semantics::SemanticModel;
 use sarex_core::spatial::{self, Detection as SpatialDetection, GridSpec, Metric, TermCache};
 use sarex_ipc_types::{
-    BasisMaps, CELL_FREE, CELL_OCCUPIED, CapacityError, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS,
-    OccupancyMap, SemanticState, TargetEstimate, validate_capacity,
+    BasisMaps, CELL_FREE, CELL_OCCUPIED, DepthFrame, MAX_COSTMAPS, MAX_EXPLORE, MAX_TARGETS, OccupancyMap,
+    SemanticState, TargetEstimate, validate_capacity,
 };
 use sarex_stage_runtime::{Flow, Received, Runtime, RuntimeError, StageConfig};
 use serde::Deserialize;
@@ -246,7 +246,6 @@ pub struct MapBasis {
     /// Where a target can be: the free cells, and with `view_surface_m` > 0 the occupied
     /// ones too (a table's top, where a look across it sees).
     support: Vec<bool>,
-    distance: Vec<f64>,
     /// The normalised clearances, one row per radius, as the payload holds them (f32): copied
     /// into every frame's basis as they are.
     clearances: Vec<Vec<f32>>,
@@ -275,7 +274,6 @@ impl MapBasis {
             key: map_key(map),
             free,
             support,
-            distance,
             clearances,
         })
     }
@@ -610,23 +608,13 @@ impl ValueMapper {
                 }
             }
         }
-        let (w, h) = (map.width as usize, map.height as usize);
-        let basis = Basis::build(
-            w,
-            h,
-            named,
-            &map_basis.distance,
-            &[],
-            &map_basis.free,
-            self.params.r_min,
-        )
-        .map_err(|e| RuntimeError::Stage(e.to_string()))?;
         fill_basis(
             out,
-            &basis,
+            &named,
             &targets,
             usize::from(explore),
-            &map_basis.clearances,
+            map_basis,
+            self.params.r_min,
             map,
             done,
         )?;
@@ -726,24 +714,34 @@ impl ValueMapper {
     }
 }
 
-/// Writes `basis` (K value maps, `explore` exploration functions) and then the map's
-/// `clearances` (f32 rows of the basis's size, [`MapBasis`]) into the payload.
+/// Writes the basis into the payload: the `functions` (K value maps, then `explore`
+/// exploration functions, one value per cell) each normalised onto [−R_min, 1] over the free
+/// cells (`costmap::normalise`, straight into the payload's f32 rows: the bits of
+/// [`Basis::build`]'s features cast to f32), then the map's clearances (f32 rows of the
+/// basis's size, [`MapBasis`]).
+///
+/// # Errors
+/// More functions than the payload holds, a function or clearance row not of the map's size,
+/// a non-finite value at a free cell (named), an invalid `r_min`.
+#[allow(clippy::too_many_arguments)]
 pub fn fill_basis(
     out: &mut BasisMaps,
-    basis: &Basis,
+    functions: &[(String, Vec<f64>)],
     targets: &[usize],
     explore: usize,
-    clearances: &[Vec<f32>],
+    map_basis: &MapBasis,
+    r_min: f64,
     map: &OccupancyMap,
     done: bool,
-) -> Result<(), CapacityError> {
+) -> Result<(), RuntimeError> {
+    let clearances = &map_basis.clearances;
     validate_capacity("value maps", targets.len(), MAX_TARGETS)?;
     validate_capacity("exploration functions", explore, MAX_EXPLORE)?;
-    validate_capacity("basis functions", basis.len(), targets.len() + explore)?;
+    validate_capacity("basis functions", functions.len(), targets.len() + explore)?;
     validate_capacity("costmaps", clearances.len(), MAX_COSTMAPS)?;
-    let cells = basis.width * basis.height;
-    out.width = basis.width as u32;
-    out.height = basis.height as u32;
+    let cells = (map.width * map.height) as usize;
+    out.width = map.width;
+    out.height = map.height;
     out.num_values = targets.len() as u16;
     out.num_explore = explore as u16;
     out.num_costmaps = clearances.len() as u16;
@@ -757,10 +755,15 @@ pub fn fill_basis(
     for s in 0..cells {
         out.blocked[s] = u8::from(map.cells[s] != CELL_FREE);
     }
-    for (row, feature) in out.features.iter_mut().zip(&basis.features) {
-        for (o, &v) in row[..cells].iter_mut().zip(feature) {
-            *o = v as f32;
+    for (row, (name, function)) in out.features.iter_mut().zip(functions) {
+        if function.len() != cells || map_basis.free.len() != cells {
+            return Err(RuntimeError::Stage(format!(
+                "basis function `{name}`: {} values for a map of {cells} cells",
+                function.len()
+            )));
         }
+        costmap::normalise_to_f32(function, &map_basis.free, r_min, &mut row[..cells])
+            .map_err(|e| RuntimeError::Stage(format!("basis function `{name}`: {e}")))?;
     }
     for (row, clearance) in out.features[targets.len() + explore..].iter_mut().zip(clearances) {
         // (made for the same map; a shorter row would be a map changed without a new basis)
