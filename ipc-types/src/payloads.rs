@@ -363,15 +363,18 @@ pub struct StageStats {
     pub dropped: u64,
     /// Samples rejected as malformed.
     pub malformed: u64,
-    /// Median processing time (ns) over the last report period.
+    /// Median processing time (ns: start of processing → the input's first output) over the
+    /// last report period.
     pub process_p50_ns: u64,
     /// 99th-percentile processing time (ns) over the last report period.
     pub process_p99_ns: u64,
-    /// Median origin-to-publish latency (ns) over the last period.
+    /// Median origin-to-publish latency (ns) of the inputs' first outputs over the last period.
     pub latency_p50_ns: u64,
     /// 99th-percentile origin-to-publish latency (ns) over the last period.
     pub latency_p99_ns: u64,
-    /// Publish rate (Hz) over the last period.
+    /// Inputs answered per second over the last period: a stage that publishes several
+    /// samples per input (the sensor's depth, segmentation and pose of a frame) counts each
+    /// input once, so a 30 Hz sensor shows 30 Hz.
     pub rate_hz: f64,
     /// How many of the stage's inputs `taken_frame` and `taken_sequence` describe: its first
     /// ones in name order, at most [`crate::MAX_STATS_INPUTS`].

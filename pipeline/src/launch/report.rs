@@ -299,18 +299,19 @@ impl fmt::Display for RunReport {
             let exit = stage
                 .last_exit
                 .map_or_else(|| "never ran".to_owned(), |s| describe_exit(&s));
-            let stats = stage.last_stats.map_or_else(
-                || format!("{:>8} {:>8} {:>8} {:>6}", "-", "-", "-", "-"),
-                |st| {
-                    format!(
-                        "{:>8.1} {:>8.2} {:>8.2} {:>6}",
-                        st.rate_hz,
-                        st.latency_p50_ns as f64 / 1e6,
-                        st.latency_p99_ns as f64 / 1e6,
-                        st.dropped
-                    )
-                },
-            );
+            let stats = match (whole_run(stage, self.wall_time), stage.last_stats) {
+                (Some((rate, p50, p99)), Some(st)) => {
+                    format!("{rate:>8.1} {p50:>8.2} {p99:>8.2} {:>6}", st.dropped)
+                }
+                (None, Some(st)) => format!(
+                    "{:>8.1} {:>8.2} {:>8.2} {:>6}",
+                    st.rate_hz,
+                    st.latency_p50_ns as f64 / 1e6,
+                    st.latency_p99_ns as f64 / 1e6,
+                    st.dropped
+                ),
+                _ => format!("{:>8} {:>8} {:>8} {:>6}", "-", "-", "-", "-"),
+            };
             writeln!(
                 f,
                 "  {:<width$}  {:<11} {:>8}  {stats}  {exit}",
@@ -377,6 +378,23 @@ pub fn describe_exit(status: &ExitStatus) -> String {
         }
         None => format!("{status}"),
     }
+}
+
+/// A stage's whole run from its summary's counters: inputs answered per second of the run's
+/// wall time, and the latency p50 and p99 (ms) of all of them (None without those counters,
+/// e.g. a summary of an older stage binary, or before any answer).
+fn whole_run(stage: &StageReport, wall_time: Duration) -> Option<(f64, f64, f64)> {
+    let counters = stage.summary.as_ref()?.get("counters")?;
+    let answered = counters.get("answered")?.as_u64()?;
+    let latency = &counters["latency_ms"];
+    let (p50, p99) = (latency["p50"].as_f64()?, latency["p99"].as_f64()?);
+    let seconds = wall_time.as_secs_f64();
+    let rate = if seconds > 0.0 {
+        answered as f64 / seconds
+    } else {
+        0.0
+    };
+    Some((rate, p50, p99))
 }
 
 pub use sarex_stage_runtime::summary_path;
@@ -480,6 +498,46 @@ mod tests {
         );
         assert!(!lines.contains('?') && !lines.contains("in the world"), "{lines}");
         assert!(lines.contains("  fork           found        12\n"), "{lines}");
+    }
+
+    /// The table's rate and latency are the stage's whole run (its summary's counters over
+    /// the run's wall time), not its last stats period, which at the end of a run may hold
+    /// nothing; without those counters, the last period's.
+    #[test]
+    fn the_stage_table_shows_the_whole_run() {
+        let counters =
+            serde_json::json!({"counters": {"answered": 300, "latency_ms": {"p50": 2.5, "p99": 4.0}}});
+        let mut run = report(None, &[("sensor", counters), ("policy", serde_json::json!({}))]);
+        run.wall_time = Duration::from_secs(10);
+        let last = sarex_ipc_types::StageStats {
+            rate_hz: 0.0,
+            latency_p50_ns: 0,
+            latency_p99_ns: 0,
+            dropped: 2,
+            ..Default::default()
+        };
+        let period = sarex_ipc_types::StageStats {
+            rate_hz: 12.5,
+            latency_p50_ns: 1_500_000,
+            latency_p99_ns: 3_000_000,
+            ..last
+        };
+        (run.stages[0].last_stats, run.stages[1].last_stats) = (Some(last), Some(period));
+        let text = run.to_string();
+        let row = |name: &str| {
+            text.lines()
+                .find(|l| l.trim_start().starts_with(name))
+                .unwrap()
+                .to_owned()
+        };
+        assert!(
+            row("sensor").contains("    30.0     2.50     4.00      2  "),
+            "{text}"
+        );
+        assert!(
+            row("policy").contains("    12.5     1.50     3.00      2  "),
+            "{text}"
+        );
     }
 
     #[test]

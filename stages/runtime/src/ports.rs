@@ -414,6 +414,7 @@ impl<T: Debug + ZeroCopySend + PlacementDefault + 'static> Output<T> {
         rt.debug_delay(stamp.header.frame, stamp.start_ns);
         let publish_ns = self.stamp_and_send(rt, stamp, loaned)?;
         rt.counters.record_publish(
+            stamp.start_ns,
             publish_ns.saturating_sub(stamp.start_ns),
             publish_ns.saturating_sub(stamp.header.origin_ns),
         );

@@ -19,15 +19,20 @@ pub struct Counters {
     pub taken: [(u64, u64); MAX_STATS_INPUTS],
     /// How many entries of `taken` are the stage's inputs.
     pub inputs: u32,
-    /// Processing time of each published sample (start of processing → publish), up to the
-    /// last report (the current period is added at each [`Counters::report`]).
+    /// Processing time of each answered input (start of processing → its first output's
+    /// publish), up to the last report (the current period is added at each
+    /// [`Counters::report`]).
     pub process: Histogram<u64>,
-    /// Origin (sensor frame) → publish latency of each published sample, up to the last
-    /// report.
+    /// Origin (sensor frame) → first output's publish latency of each answered input, up to
+    /// the last report.
     pub latency: Histogram<u64>,
     period_process: Histogram<u64>,
     period_latency: Histogram<u64>,
-    period_published: u64,
+    /// Inputs answered in the current period (for the rate).
+    period_answered: u64,
+    /// The processing start of the last input answered: later outputs with the same start
+    /// are more samples of the same answer.
+    last_start_ns: Option<u64>,
 }
 
 fn histogram() -> Histogram<u64> {
@@ -48,18 +53,28 @@ impl Default for Counters {
             latency: histogram(),
             period_process: histogram(),
             period_latency: histogram(),
-            period_published: 0,
+            period_answered: 0,
+            last_start_ns: None,
         }
     }
 }
 
 impl Counters {
-    /// Records one published sample: into the period's histograms only, which the report
-    /// adds to the whole run's (two records per sample on the hot path, not four).
+    /// Records one published sample of the input whose processing started at `start_ns`. The
+    /// first sample of an input answers it: its processing time and latency go into the
+    /// period's histograms (which the report adds to the whole run's: two records per input on
+    /// the hot path, not four) and it counts for the rate; the stage's other outputs of the
+    /// same input (the sensor's depth and pose after its segmentation, the value map's target
+    /// estimates after its basis) count as samples only, so a stage's rate is its inputs per
+    /// second and its latency that of its first answer.
     #[inline]
-    pub fn record_publish(&mut self, process_ns: u64, latency_ns: u64) {
+    pub fn record_publish(&mut self, start_ns: u64, process_ns: u64, latency_ns: u64) {
         self.published += 1;
-        self.period_published += 1;
+        if self.last_start_ns == Some(start_ns) {
+            return;
+        }
+        self.last_start_ns = Some(start_ns);
+        self.period_answered += 1;
         self.period_process.saturating_record(process_ns.max(1));
         self.period_latency.saturating_record(latency_ns.max(1));
     }
@@ -79,7 +94,7 @@ impl Counters {
             latency_p50_ns: self.period_latency.value_at_quantile(0.5),
             latency_p99_ns: self.period_latency.value_at_quantile(0.99),
             rate_hz: if period_s > 0.0 {
-                self.period_published as f64 / period_s
+                self.period_answered as f64 / period_s
             } else {
                 0.0
             },
@@ -93,7 +108,7 @@ impl Counters {
         let _ = self.latency.add(&self.period_latency);
         self.period_process.reset();
         self.period_latency.reset();
-        self.period_published = 0;
+        self.period_answered = 0;
         stats
     }
 
@@ -119,6 +134,7 @@ impl Counters {
         serde_json::json!({
             "received": self.received,
             "published": self.published,
+            "answered": latency.len(),
             "dropped": self.dropped,
             "malformed": self.malformed,
             "process_ms": { "p50": ms(&process, 0.5), "p99": ms(&process, 0.99), "max": ms(&process, 1.0) },
@@ -135,15 +151,21 @@ mod tests {
     fn the_summary_counts_every_sample_before_and_after_a_report() {
         let mut c = Counters::default();
         for ns in [1_000, 2_000, 3_000] {
-            c.record_publish(ns, 10 * ns);
+            c.record_publish(ns, ns, 10 * ns);
         }
         let report = c.report(0, 1, 1.0);
         assert_eq!(report.process_p50_ns, 2_000);
+        assert_eq!(report.rate_hz, 3.0);
         for ns in [4_000, 5_000_000] {
-            c.record_publish(ns, 10 * ns);
+            c.record_publish(ns, ns, 10 * ns);
         }
+        // (a second output of the last input: a sample, not another answer)
+        c.record_publish(5_000_000, 9_000_000, 9_000_000);
         let json = c.to_json();
-        assert_eq!(json["published"], 5);
+        assert_eq!(
+            (json["published"].as_u64(), json["answered"].as_u64()),
+            (Some(6), Some(5))
+        );
         // max over all five, p50 the third of five
         assert_eq!(json["process_ms"]["max"].as_f64(), Some(c_value(5_000_000)));
         assert_eq!(json["process_ms"]["p50"].as_f64(), Some(c_value(3_000)));
