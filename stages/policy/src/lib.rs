@@ -850,7 +850,8 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         }
         decisions += 1;
         rt.set_summary("decisions", decisions.into());
-        if !decision.settled {
+        // (unsettled without a budget would be the sweep limit, which is not a cut)
+        if !decision.settled && params.budget_ms > 0.0 {
             cut += 1;
             rt.set_summary("decisions_cut", cut.into());
             rt.set_summary("budget_ms", params.budget_ms.into());
