@@ -379,7 +379,10 @@ impl Policy {
             tried: std::collections::HashSet::new(),
             solve_threads: params.solve_threads.max(1),
             pool: None,
-            budget: (params.budget_ms > 0.0).then(|| Duration::from_secs_f64(params.budget_ms / 1e3)),
+            // (a budget too long for a Duration is no limit)
+            budget: (params.budget_ms > 0.0)
+                .then(|| Duration::try_from_secs_f64(params.budget_ms / 1e3).ok())
+                .flatten(),
             reward_buffer: Vec::new(),
             spare_values: Vec::new(),
         })
@@ -460,7 +463,7 @@ impl Policy {
 
     /// Decides the action at `cell` given the basis.
     pub fn decide(&mut self, basis: &BasisMaps, cell: usize) -> Result<Decision, String> {
-        let deadline = self.budget.map(|b| Instant::now() + b);
+        let deadline = self.budget.and_then(|b| Instant::now().checked_add(b));
         let (w, h) = (basis.width as usize, basis.height as usize);
         let cells = w * h;
         if cell >= cells {
@@ -987,6 +990,11 @@ mod tests {
         let mut unbudgeted = Policy::new(&params(0.0), Some(weights.clone()), 0).unwrap();
         let whole = unbudgeted.decide(&basis, cell).unwrap();
         assert!(whole.settled && whole.sweeps > 10, "{whole:?}");
+        // (a budget longer than any clock holds is none, not a panic)
+        for huge in [1e308, f64::MAX, 1e19] {
+            let mut endless = Policy::new(&params(huge), Some(weights.clone()), 0).unwrap();
+            assert_eq!(endless.decide(&basis, cell).unwrap(), whole, "{huge}");
+        }
 
         let mut policy = Policy::new(&params(1e-6), Some(weights), 0).unwrap();
         let blocked = vec![false; w * h];
