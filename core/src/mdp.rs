@@ -1363,9 +1363,11 @@ impl Schedule {
 }
 
 impl Schedule {
-    /// Whether another sweep may start: below the sweep limit and before the deadline.
+    /// Whether another sweep may start, `iterations` done: below the sweep limit, and before
+    /// the deadline unless none was done yet (a solve does at least one).
     fn may_sweep(&self, iterations: usize) -> bool {
-        iterations < self.max_iterations && self.deadline.is_none_or(|d| Instant::now() < d)
+        iterations < self.max_iterations
+            && (iterations == 0 || self.deadline.is_none_or(|d| Instant::now() < d))
     }
 
     /// Whether a Jacobi sweep's change passes the stopping test.
@@ -1407,7 +1409,7 @@ where
     let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
     next.resize(values.len(), 0.0); // (every entry is written before it is read)
     let mut iterations = 0;
-    while iterations < schedule.max_iterations && (iterations == 0 || schedule.may_sweep(iterations)) {
+    while schedule.may_sweep(iterations) {
         let change = sweep(mdp, &values, &mut next, schedule.parallel, kernel);
         std::mem::swap(&mut values, &mut next);
         iterations += 1;
@@ -1499,7 +1501,7 @@ fn iterate_changed(
     let mut scratch = vec![0.0; w];
     let mut iterations = 0;
     let mut backups = 0u64;
-    while iterations < schedule.max_iterations && (iterations == 0 || schedule.may_sweep(iterations)) {
+    while schedule.may_sweep(iterations) {
         // The test: a Jacobi sweep of every cell.
         let change = sweep(mdp, &values, &mut next, schedule.parallel, &kernel);
         iterations += 1;

@@ -571,13 +571,13 @@ fn map_sweep(
             &dir.join(format!("map-{side}")),
             vec![set("world_width"), set("world_height")],
         )?;
-        let processing = |stage: &str| -> (f64, f64) {
-            let c = t
-                .run
-                .stages
-                .iter()
+        let summary = |stage: &str| {
+            (t.run.stages.iter())
                 .find(|s| s.name == stage)
                 .and_then(|s| s.summary.as_ref())
+        };
+        let processing = |stage: &str| -> (f64, f64) {
+            let c = summary(stage)
                 .map(|s| s["counters"]["process_ms"].clone())
                 .unwrap_or_default();
             (
@@ -587,14 +587,8 @@ fn map_sweep(
         };
         let (f, e) = (&t.figures, &t.figures.end_to_end);
         let (vm, po) = (processing("valuemap"), processing("policy"));
-        let policy = t
-            .run
-            .stages
-            .iter()
-            .find(|s| s.name == "policy")
-            .and_then(|s| s.summary.as_ref());
         let count = |key: &str| {
-            policy
+            summary("policy")
                 .and_then(|s| s.get(key))
                 .and_then(|v| v.as_u64())
                 .unwrap_or(0)

@@ -28,8 +28,6 @@ pub struct Counters {
     pub latency: Histogram<u64>,
     period_process: Histogram<u64>,
     period_latency: Histogram<u64>,
-    /// Inputs answered in the current period (for the rate).
-    period_answered: u64,
     /// The processing start of the last input answered: later outputs with the same start
     /// are more samples of the same answer.
     last_start_ns: Option<u64>,
@@ -53,7 +51,6 @@ impl Default for Counters {
             latency: histogram(),
             period_process: histogram(),
             period_latency: histogram(),
-            period_answered: 0,
             last_start_ns: None,
         }
     }
@@ -74,7 +71,6 @@ impl Counters {
             return;
         }
         self.last_start_ns = Some(start_ns);
-        self.period_answered += 1;
         self.period_process.saturating_record(process_ns.max(1));
         self.period_latency.saturating_record(latency_ns.max(1));
     }
@@ -94,7 +90,8 @@ impl Counters {
             latency_p50_ns: self.period_latency.value_at_quantile(0.5),
             latency_p99_ns: self.period_latency.value_at_quantile(0.99),
             rate_hz: if period_s > 0.0 {
-                self.period_answered as f64 / period_s
+                // (one latency per input answered)
+                self.period_latency.len() as f64 / period_s
             } else {
                 0.0
             },
@@ -108,7 +105,6 @@ impl Counters {
         let _ = self.latency.add(&self.period_latency);
         self.period_process.reset();
         self.period_latency.reset();
-        self.period_answered = 0;
         stats
     }
 

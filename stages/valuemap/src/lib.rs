@@ -755,8 +755,14 @@ pub fn fill_basis(
     for s in 0..cells {
         out.blocked[s] = u8::from(map.cells[s] != CELL_FREE);
     }
+    if map_basis.free.len() != cells {
+        return Err(RuntimeError::Stage(format!(
+            "the map's basis has {} cells, the map {cells}",
+            map_basis.free.len()
+        )));
+    }
     for (row, (name, function)) in out.features.iter_mut().zip(functions) {
-        if function.len() != cells || map_basis.free.len() != cells {
+        if function.len() != cells {
             return Err(RuntimeError::Stage(format!(
                 "basis function `{name}`: {} values for a map of {cells} cells",
                 function.len()
