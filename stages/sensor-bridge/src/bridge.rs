@@ -209,7 +209,7 @@ pub struct Simulation {
     /// The vocabulary's class names, by class id.
     class_names: Vec<String>,
     /// The threads rendering the rows ([`Simulation::with_render_threads`]); without, the
-    /// caller's rayon pool.
+    /// thread that calls [`Simulation::render`].
     render_pool: Option<rayon::ThreadPool>,
 }
 
@@ -272,9 +272,13 @@ impl Simulation {
         })
     }
 
-    /// Renders on a pool of `threads` threads of its own (a stage process's rayon pool has one
-    /// thread); frames do not depend on the number.
+    /// Renders on a pool of `threads` threads of its own, or on the calling thread for 0 or 1;
+    /// frames do not depend on the number.
     pub fn with_render_threads(mut self, threads: usize) -> Result<Simulation, String> {
+        if threads <= 1 {
+            self.render_pool = None;
+            return Ok(self);
+        }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("render-{i}"))
@@ -307,13 +311,16 @@ impl Simulation {
             confidence: &mut segmentation.confidence,
         };
         let seed: u64 = self.render_rng.random();
-        let (world, pose, camera, noise) = (&self.world, &self.pose, &mut self.camera, &self.noise);
-        let render = || world.render(pose, camera, noise, seed, out);
-        match &self.render_pool {
-            Some(pool) => pool.install(render),
-            None => render(),
-        }
-        .map_err(|e| e.to_string())
+        (self.world)
+            .render(
+                &self.pose,
+                &mut self.camera,
+                &self.noise,
+                seed,
+                out,
+                self.render_pool.as_ref(),
+            )
+            .map_err(|e| e.to_string())
     }
 
     /// Writes the occupancy map.
@@ -605,7 +612,7 @@ mod tests {
     use super::*;
 
     /// One seed, one episode: the frames (depth, labels, confidences) and the poses are the
-    /// same whether one thread renders the rows or two (or the caller's pool).
+    /// same whether one thread renders the rows, two or three.
     #[test]
     fn the_same_seed_gives_the_same_frames_on_one_and_two_render_threads() {
         let params = Params {
@@ -648,8 +655,13 @@ mod tests {
                 .with_render_threads(2)
                 .unwrap(),
         );
-        let caller = episode(Simulation::new(&params, 7).unwrap());
-        assert!(one == two && one == caller);
+        let three = episode(
+            Simulation::new(&params, 7)
+                .unwrap()
+                .with_render_threads(3)
+                .unwrap(),
+        );
+        assert!(one == two && one == three);
         let other_seed = episode(
             Simulation::new(&params, 8)
                 .unwrap()

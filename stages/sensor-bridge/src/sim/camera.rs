@@ -1,9 +1,11 @@
 //! The pinhole camera, its noise model, the output buffers, and the renderer.
 
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use rayon::prelude::*;
 use sarex_ipc_types::{CameraIntrinsics, NO_CLASS};
 
 use super::traverse::GridWalk;
@@ -454,10 +456,11 @@ impl SimWorld {
     /// * `camera`: the camera, with the scratch space the render reuses.
     /// * `noise`: depth noise (proportional Gaussian), label confusion and confidence.
     /// * `seed`: the frame's noise: image row v draws from its own stream (ChaCha8 seeded with
-    ///   `seed`, stream v) in column order, so the rows render in parallel on the current rayon
-    ///   pool and the frame is the same whatever the number of threads. Nothing is drawn for a
-    ///   noise term that is zero.
+    ///   `seed`, stream v) in column order, so the frame is the same whatever the number of
+    ///   threads rendering it. Nothing is drawn for a noise term that is zero.
     /// * `out`: the buffers, each at least `width · height` long.
+    /// * `threads`: a pool whose every thread renders rows (each takes the next
+    ///   [`ROWS_PER_TASK`] rows until none is left), or `None` for this thread alone.
     ///
     /// # Returns
     /// Per pixel: depth (mm, rounded, at least 1) of the nearest surface if it is within
@@ -480,6 +483,7 @@ impl SimWorld {
         noise: &Noise,
         seed: u64,
         out: FrameMut<'_>,
+        threads: Option<&rayon::ThreadPool>,
     ) -> Result<(), RenderError> {
         let n = camera.num_pixels();
         for (buffer, len) in [
@@ -508,17 +512,46 @@ impl SimWorld {
             &mut out.class_id[..n],
             &mut out.confidence[..n],
         );
-        depth_mm
-            .par_chunks_mut(width)
-            .zip(class_id.par_chunks_mut(width))
-            .zip(confidence.par_chunks_mut(width))
+        let rows = ROWS_PER_TASK * width;
+        let tasks: Vec<Mutex<Option<(usize, RowMut<'_>)>>> = depth_mm
+            .chunks_mut(rows)
+            .zip(class_id.chunks_mut(rows))
+            .zip(confidence.chunks_mut(rows))
             .enumerate()
-            .with_min_len(ROWS_PER_TASK)
-            .for_each(|(v, ((depth, class), conf))| {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                rng.set_stream(v as u64);
-                self.render_row(camera, noise, v, &mut rng, RowMut { depth, class, conf });
-            });
+            .map(|(i, ((depth, class), conf))| {
+                Mutex::new(Some((i * ROWS_PER_TASK, RowMut { depth, class, conf })))
+            })
+            .collect();
+        let next = AtomicUsize::new(0);
+        let work = || {
+            while let Some(task) = tasks.get(next.fetch_add(1, Ordering::Relaxed)) {
+                // (each task is taken once, so its lock is never contended)
+                let taken = task.lock().map(|mut t| t.take()).unwrap_or(None);
+                let Some((v0, rows)) = taken else {
+                    continue;
+                };
+                for (v, ((depth, class), conf)) in (v0..).zip(
+                    rows.depth
+                        .chunks_mut(width)
+                        .zip(rows.class.chunks_mut(width))
+                        .zip(rows.conf.chunks_mut(width)),
+                ) {
+                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                    rng.set_stream(v as u64);
+                    self.render_row(camera, noise, v, &mut rng, RowMut { depth, class, conf });
+                }
+            }
+        };
+        // Every thread of the pool is woken for the frame (a broadcast) rather than handed a
+        // parallel iterator: after the idle time between two frames, a parallel iterator left
+        // the second thread asleep in about half of the frames on the 2-vCPU guest, and the
+        // frame took the one thread's time (BENCHMARKS.md, issue 15).
+        match threads {
+            Some(pool) => {
+                pool.broadcast(|_| work());
+            }
+            None => work(),
+        }
         Ok(())
     }
 
@@ -613,8 +646,8 @@ pub(super) fn round_in_range(x: f64) -> f64 {
     if x - t >= 0.5 { t + 1.0 } else { t }
 }
 
-/// Tasks of at least this many image rows (a row is a few microseconds).
-const ROWS_PER_TASK: usize = 8;
+/// Image rows a render thread takes at a time (a row is a few microseconds).
+pub const ROWS_PER_TASK: usize = 8;
 
 /// One image row of the three output buffers.
 struct RowMut<'a> {

@@ -51,7 +51,7 @@ fn render(world: &SimWorld, pose: &Pose, spec: CameraSpec, noise: &Noise, seed: 
     let mut camera = Camera::new(spec).unwrap();
     let mut frame = Frame::new(spec.width, spec.height);
     world
-        .render(pose, &mut camera, noise, seed, frame.view_mut())
+        .render(pose, &mut camera, noise, seed, frame.view_mut(), None)
         .unwrap();
     frame
 }
@@ -842,18 +842,20 @@ fn same_seed_gives_identical_frames_and_scratch_reuse_is_clean() {
     let mut frame = Frame::new(spec.width, spec.height);
     for pose in [b, a] {
         world
-            .render(&pose, &mut camera, &noise, 42, frame.view_mut())
+            .render(&pose, &mut camera, &noise, 42, frame.view_mut(), None)
             .unwrap();
     }
     assert_eq!(frame, first);
     // The rows' streams do not depend on the threads rendering them.
-    for threads in [1, 3] {
+    for threads in [1, 2, 3] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
-        let on_pool = pool.install(|| render(&world, &a, spec, &noise, 42));
-        assert_eq!(on_pool, first, "{threads} threads");
+        world
+            .render(&a, &mut camera, &noise, 42, frame.view_mut(), Some(&pool))
+            .unwrap();
+        assert_eq!(frame, first, "{threads} threads");
     }
 }
 
@@ -871,7 +873,9 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
         class_id: &mut class,
         confidence: &mut conf,
     };
-    world.render(&pose, &mut camera, &Noise::NONE, 0, out).unwrap();
+    world
+        .render(&pose, &mut camera, &Noise::NONE, 0, out, None)
+        .unwrap();
     assert_eq!((depth[n], class[n], conf[n]), (7, 7, 7));
     assert_eq!(
         render(&world, &pose, spec, &Noise::NONE, 0).depth_mm[..],
@@ -880,7 +884,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
 
     let mut short = Frame::new(spec.width, spec.height - 1);
     assert!(matches!(
-        world.render(&pose, &mut camera, &Noise::NONE, 0, short.view_mut()),
+        world.render(&pose, &mut camera, &Noise::NONE, 0, short.view_mut(), None),
         Err(RenderError::FrameTooSmall {
             buffer: "depth_mm",
             ..
@@ -892,7 +896,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
         ..Noise::NONE
     };
     assert!(matches!(
-        world.render(&pose, &mut camera, &bad, 0, frame.view_mut()),
+        world.render(&pose, &mut camera, &bad, 0, frame.view_mut(), None),
         Err(RenderError::InvalidNoise {
             field: "label_confusion",
             ..
@@ -904,7 +908,7 @@ fn renders_into_larger_buffers_and_refuses_bad_input() {
     };
     assert!(
         world
-            .render(&nan, &mut camera, &Noise::NONE, 0, frame.view_mut())
+            .render(&nan, &mut camera, &Noise::NONE, 0, frame.view_mut(), None)
             .is_err()
     );
     for bad in [
@@ -972,13 +976,23 @@ fn render_timing() {
         };
         let mut camera = Camera::new(spec).unwrap();
         let mut frame = Frame::new(width, height);
-        for (name, noise) in [("no noise", Noise::NONE), ("noise", noisy)] {
+        // (one thread and two, back to back and after 30 ms idle as between 30 Hz frames)
+        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let cases = [("no noise", Noise::NONE, None, 0), ("noise", noisy, None, 0)];
+        let cases = cases.into_iter().chain([
+            ("noise, 2 threads", noisy, Some(&two), 0),
+            ("noise, 1 thread after 30 ms idle", noisy, None, 30),
+            ("noise, 2 threads after 30 ms idle", noisy, Some(&two), 30),
+        ]);
+        for (name, noise, threads, idle_ms) in cases {
             let mut times = Vec::new();
-            for round in 0..20 {
+            let rounds = if idle_ms > 0 { 3 } else { 20 };
+            for round in 0..rounds {
                 for pose in &poses {
+                    std::thread::sleep(std::time::Duration::from_millis(idle_ms));
                     let t = std::time::Instant::now();
                     world
-                        .render(pose, &mut camera, &noise, rng.random(), frame.view_mut())
+                        .render(pose, &mut camera, &noise, rng.random(), frame.view_mut(), threads)
                         .unwrap();
                     if round > 0 {
                         times.push(t.elapsed().as_secs_f64() * 1e3);
