@@ -13,6 +13,7 @@
 //! | [`irl`] | §4 | LfD-IRL (the seed's algorithm 1), projection and max-ent baselines, metrics |
 //! | [`search`] | §6 | the belief over each target's position, absence, what the camera saw, object-search metrics |
 //! | [`generate`] | — | a household world with ground truth: scenes, maps, demonstrations |
+//! | [`parallel`] | — | tasks spread over every thread of a pool (the stages' per-frame work) |
 //!
 //! Nothing here depends on IPC: the pipeline stages adapt payloads to these types.
 
@@ -21,6 +22,7 @@ pub mod costmap;
 pub mod generate;
 pub mod irl;
 pub mod mdp;
+pub mod parallel;
 pub mod search;
 pub mod semantics;
 pub mod spatial;

@@ -1,8 +1,5 @@
 //! The pinhole camera, its noise model, the output buffers, and the renderer.
 
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -513,45 +510,23 @@ impl SimWorld {
             &mut out.confidence[..n],
         );
         let rows = ROWS_PER_TASK * width;
-        let tasks: Vec<Mutex<Option<(usize, RowMut<'_>)>>> = depth_mm
+        let tasks = depth_mm
             .chunks_mut(rows)
             .zip(class_id.chunks_mut(rows))
             .zip(confidence.chunks_mut(rows))
-            .enumerate()
-            .map(|(i, ((depth, class), conf))| {
-                Mutex::new(Some((i * ROWS_PER_TASK, RowMut { depth, class, conf })))
-            })
-            .collect();
-        let next = AtomicUsize::new(0);
-        let work = || {
-            while let Some(task) = tasks.get(next.fetch_add(1, Ordering::Relaxed)) {
-                // (each task is taken once, so its lock is never contended)
-                let taken = task.lock().map(|mut t| t.take()).unwrap_or(None);
-                let Some((v0, rows)) = taken else {
-                    continue;
-                };
-                for (v, ((depth, class), conf)) in (v0..).zip(
-                    rows.depth
-                        .chunks_mut(width)
-                        .zip(rows.class.chunks_mut(width))
-                        .zip(rows.conf.chunks_mut(width)),
-                ) {
-                    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                    rng.set_stream(v as u64);
-                    self.render_row(camera, noise, v, &mut rng, RowMut { depth, class, conf });
-                }
+            .enumerate();
+        // (every thread of the pool is woken for the frame: `parallel::for_each`)
+        sarex_core::parallel::for_each(threads, tasks, |(i, ((depth, class), conf))| {
+            let lines = depth
+                .chunks_mut(width)
+                .zip(class.chunks_mut(width))
+                .zip(conf.chunks_mut(width));
+            for (v, ((depth, class), conf)) in (i * ROWS_PER_TASK..).zip(lines) {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(v as u64);
+                self.render_row(camera, noise, v, &mut rng, RowMut { depth, class, conf });
             }
-        };
-        // Every thread of the pool is woken for the frame (a broadcast) rather than handed a
-        // parallel iterator: after the idle time between two frames, a parallel iterator left
-        // the second thread asleep in about half of the frames on the 2-vCPU guest, and the
-        // frame took the one thread's time (BENCHMARKS.md, issue 15).
-        match threads {
-            Some(pool) => {
-                pool.broadcast(|_| work());
-            }
-            None => work(),
-        }
+        });
         Ok(())
     }
 
