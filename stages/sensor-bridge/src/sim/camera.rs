@@ -615,9 +615,10 @@ impl SimWorld {
 /// `x.round()` (half away from zero) for 0 ≤ x < 2⁵², without the call to libm's `round`
 /// that `f64::round` makes on x86-64's baseline instruction set (a tenth of the render's time
 /// at two per pixel): the integer part by conversion, exact in that range, and the fraction
-/// `x − t`, exact too.
+/// `x − t`, exact too. (Through `i64`, which the range fits: a conversion to and from `u64`
+/// is a branch and five instructions each way on that instruction set, one each for `i64`.)
 pub(super) fn round_in_range(x: f64) -> f64 {
-    let t = x as u64 as f64;
+    let t = x as i64 as f64;
     if x - t >= 0.5 { t + 1.0 } else { t }
 }
 
