@@ -152,17 +152,27 @@ impl Validate for SegmentationFrame {
         capacity("height", self.height as usize, MAX_IMAGE_HEIGHT)?;
         capacity("num_classes", self.num_classes as usize, MAX_CLASSES)?;
         let used = (self.width * self.height) as usize;
-        if let Some(&id) = self.class_id[..used]
-            .iter()
-            .find(|&&id| id != NO_CLASS && usize::from(id) >= self.num_classes as usize)
+        let limit = self.num_classes as usize;
+        let bad = |id: u16| id != NO_CLASS && usize::from(id) >= limit;
+        // (counted a block at a time, which vectorises, as `finite_f32` does: with NO_CLASS =
+        // u16::MAX wrapping to 0, id + 1 > limit is the same test in one compare, since
+        // limit ≤ MAX_CLASSES; the first bad id is looked for only when there is one)
+        let above = limit as u16;
+        let ids = &self.class_id[..used];
+        if ids
+            .chunks(FINITE_BLOCK)
+            .all(|block| block.iter().filter(|&&id| id.wrapping_add(1) > above).count() == 0)
         {
-            return Err(PayloadError::ClassOutOfRange {
+            return Ok(());
+        }
+        match ids.iter().find(|&&id| bad(id)) {
+            Some(&id) => Err(PayloadError::ClassOutOfRange {
                 field: "class_id",
                 id,
-                limit: self.num_classes as usize,
-            });
+                limit,
+            }),
+            None => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -569,6 +579,38 @@ mod tests {
         ] {
             map.resolution_m = side;
             assert_eq!(map.validate().is_ok(), ok, "cell side {side}");
+        }
+    }
+
+    /// Every class id against a few class counts in a one-pixel frame, and the ids near the
+    /// limits (and a spread of others) at the end of a full frame: a segmentation frame is
+    /// malformed exactly when an id other than NO_CLASS is at least the class count, and the
+    /// error names that id.
+    #[test]
+    fn a_segmentation_frame_is_malformed_exactly_where_an_id_is_out_of_range() {
+        let mut frame = crate::boxed_default::<SegmentationFrame>();
+        let near: Vec<u16> = (0..=130)
+            .chain((0..=u16::MAX).step_by(997))
+            .chain(65_530..=u16::MAX)
+            .collect();
+        for limit in [0u32, 1, 3, 50, MAX_CLASSES as u32] {
+            frame.num_classes = limit;
+            for (width, height, ids) in [(1, 1, (0..=u16::MAX).collect()), (320, 240, near.clone())] {
+                (frame.width, frame.height) = (width, height);
+                let last = (width * height) as usize - 1;
+                frame.class_id[..last].fill(NO_CLASS);
+                for id in ids {
+                    frame.class_id[last] = id;
+                    let bad = id != NO_CLASS && u32::from(id) >= limit;
+                    match frame.validate() {
+                        Ok(()) => assert!(!bad, "id {id}, {limit} classes"),
+                        Err(PayloadError::ClassOutOfRange { id: named, .. }) => {
+                            assert!(bad && named == id, "id {id}, {limit} classes")
+                        }
+                        Err(e) => panic!("id {id}, {limit} classes: {e}"),
+                    }
+                }
+            }
         }
     }
 
