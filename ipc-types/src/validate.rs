@@ -153,15 +153,16 @@ impl Validate for SegmentationFrame {
         capacity("num_classes", self.num_classes as usize, MAX_CLASSES)?;
         let used = (self.width * self.height) as usize;
         let limit = self.num_classes as usize;
-        let bad = |id: u16| id != NO_CLASS && usize::from(id) >= limit;
-        // (counted a block at a time, which vectorises, as `finite_f32` does: with NO_CLASS =
-        // u16::MAX wrapping to 0, id + 1 > limit is the same test in one compare, since
-        // limit ≤ MAX_CLASSES; the first bad id is looked for only when there is one)
-        let above = limit as u16;
+        // An id other than NO_CLASS at least `limit`, in one compare: NO_CLASS (u16::MAX)
+        // wraps to 0 under + 1, and `limit` ≤ MAX_CLASSES fits a u16. Counted a block at a
+        // time, which vectorises, as `finite_f32` does; the first bad id is looked for only
+        // when there is one.
+        const _: () = assert!(NO_CLASS == u16::MAX);
+        let bad = |id: u16| id.wrapping_add(1) > limit as u16;
         let ids = &self.class_id[..used];
         if ids
             .chunks(FINITE_BLOCK)
-            .all(|block| block.iter().filter(|&&id| id.wrapping_add(1) > above).count() == 0)
+            .all(|block| block.iter().filter(|&&id| bad(id)).count() == 0)
         {
             return Ok(());
         }

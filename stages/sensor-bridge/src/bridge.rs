@@ -614,7 +614,7 @@ mod tests {
     /// One seed, one episode: the frames (depth, labels, confidences) and the poses are the
     /// same whether one thread renders the rows, two or three.
     #[test]
-    fn the_same_seed_gives_the_same_frames_on_one_and_two_render_threads() {
+    fn the_same_seed_gives_the_same_frames_on_one_two_and_three_render_threads() {
         let params = Params {
             depth_noise_m: 0.02,
             label_confusion: 0.1,
