@@ -313,6 +313,76 @@ fn a_host_that_never_comes_up_fails_after_the_wait_naming_it() {
 }
 
 /// Hosts started with different settings would run two episodes: both refuse, saying why.
+/// The names of a process's threads (`/proc/PID/task/*/comm`).
+fn thread_names(pid: u32) -> Vec<String> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+        .map(|name| name.trim().to_owned())
+        .collect()
+}
+
+/// A host's run waiting for its peer (for longer than the test lasts): the names of its Zenoh
+/// threads once its session is open, and its output after SIGTERM, as a user stops it.
+fn a_waiting_host(zenoh_runtime: Option<&str>) -> (Vec<String>, std::process::Output) {
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let run_dir = dir.path("robot");
+    let mut command = host_command(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
+    if let Some(layout) = zenoh_runtime {
+        command.env("ZENOH_RUNTIME", layout);
+    }
+    let robot = command.spawn().unwrap();
+    let pid = robot.id();
+    let is_zenoh = |name: &String| {
+        ["app-", "rx-", "tx-", "acc-", "net-"]
+            .iter()
+            .any(|p| name.starts_with(p))
+    };
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while Instant::now() < deadline && !thread_names(pid).iter().any(is_zenoh) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // (the session starts its runtimes one after another as it opens)
+    std::thread::sleep(Duration::from_millis(500));
+    let mut names: Vec<String> = thread_names(pid).into_iter().filter(is_zenoh).collect();
+    names.sort();
+    let term = rustix::process::Signal::TERM;
+    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), term).unwrap();
+    // (stopped by the signal, not by the end of its 600 s wait)
+    let out = wait_bounded(robot, Duration::from_secs(60));
+    assert_clean(&run_dir, pid);
+    (names, out)
+}
+
+#[test]
+fn the_link_runs_zenoh_on_one_runtime_unless_the_user_chose_another_layout() {
+    // (the layout `sarex_link::RUNTIME`: every runtime handed over to `app`, two workers)
+    let (ours, _) = a_waiting_host(None);
+    assert!(ours.iter().any(|n| n == "app-0"), "{ours:?}");
+    assert!(
+        ours.iter().all(|n| n.starts_with("app-")),
+        "only `app` threads expected: {ours:?}"
+    );
+    // A layout of the user's own is Zenoh's to read, not overridden: here Zenoh's defaults,
+    // whose separate runtimes include the acceptor of the host's listening endpoint.
+    let (theirs, _) = a_waiting_host(Some("()"));
+    assert!(theirs.iter().any(|n| n == "acc-0"), "{theirs:?}");
+}
+
+#[test]
+fn a_host_waiting_for_its_peers_stops_when_the_user_stops_it() {
+    let (_, out) = a_waiting_host(None);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("interrupted while waiting for host `workstation`"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn hosts_with_different_seeds_refuse_to_run_one_episode() {
     let dir = Scratch::new();

@@ -49,6 +49,20 @@ use crate::relay::{Inbound, run_outbound, run_stats_out};
 /// is gone (a process that dies closes its connections at once).
 pub const LEASE: Duration = Duration::from_millis(1000);
 
+/// The environment variable Zenoh reads its runtimes' layout from, once, when its first
+/// runtime starts (a RON text; `zenoh-runtime`).
+pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
+/// The runtimes' layout the link asks for when the user has not set [`RUNTIME_ENV`]: every one
+/// of Zenoh's five runtimes handed over to `app`, with two workers. By default a received
+/// sample's socket is watched by the runtime that accepted (or connected) the link and read by
+/// another (`rx`), so each sample crosses a thread on its way in; on one runtime the thread
+/// that sees the socket ready reads it and runs the callback that republishes it. Measured in
+/// BENCHMARKS.md ("Zenoh on one runtime"): the bridged 64 B hop about 10 % faster, 1 MiB no
+/// slower.
+pub const RUNTIME: &str = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), \
+    net: (handover: app), app: (worker_threads: 2))";
+
 /// A topic carried over the link, as this host sees it.
 #[derive(Debug, Clone)]
 pub(crate) struct LinkTopic {
@@ -514,7 +528,13 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool,
 }
 
 impl HostLink for ZenohLink {
-    fn open(&mut self, run: &RunManifest, pipeline: &Pipeline, wait: Duration) -> Result<(), String> {
+    fn open(
+        &mut self,
+        run: &RunManifest,
+        pipeline: &Pipeline,
+        wait: Duration,
+        interrupted: &dyn Fn() -> bool,
+    ) -> Result<(), String> {
         let config = self.config()?;
         let session = zenoh::open(config).wait().map_err(|e| {
             format!(
@@ -546,6 +566,10 @@ impl HostLink for ZenohLink {
             let missing = self.peers_missing();
             if missing.is_empty() {
                 return Ok(());
+            }
+            if interrupted() {
+                let names: Vec<String> = missing.iter().map(|m| format!("`{m}`")).collect();
+                return Err(format!("interrupted while waiting for host {}", names.join(", ")));
             }
             if Instant::now() >= until {
                 let names: Vec<String> = missing.iter().map(|m| format!("`{m}`")).collect();

@@ -193,7 +193,9 @@ pub fn launch_linked(
         return Err(LaunchError::Hook(e));
     }
     if let Some(link) = link.as_mut()
-        && let Err(e) = link.open(&manifest, pipeline, options.wait_for_hosts)
+        && let Err(e) = link.open(&manifest, pipeline, options.wait_for_hosts, &|| {
+            interrupted(options)
+        })
     {
         link.close();
         hooks.after_stages();
@@ -499,6 +501,16 @@ struct Run<'a> {
     deadline: Instant,
 }
 
+/// Whether the user stopped the run: [`LaunchOptions::interrupt`] set, or SIGINT/SIGTERM
+/// taken (with [`LaunchOptions::handle_signals`]).
+fn interrupted(options: &LaunchOptions) -> bool {
+    options
+        .interrupt
+        .as_ref()
+        .is_some_and(|flag| flag.load(Ordering::SeqCst))
+        || (options.handle_signals && iceoryx2_bb_posix::signal::SignalHandler::termination_requested())
+}
+
 fn supervise(
     children: &mut Children,
     monitor: &mut Option<StatsMonitor>,
@@ -540,12 +552,7 @@ fn supervise(
     loop {
         children.print_output(out, TICK);
         let now = Instant::now();
-        if options
-            .interrupt
-            .as_ref()
-            .is_some_and(|flag| flag.load(Ordering::SeqCst))
-            || (options.handle_signals && iceoryx2_bb_posix::signal::SignalHandler::termination_requested())
-        {
+        if interrupted(options) {
             out.note("interrupted: stopping the stages");
             return Ending::Interrupted;
         }

@@ -233,6 +233,7 @@ impl sarex_pipeline::launch::HostLink for NoLink {
         _: &sarex_pipeline::RunManifest,
         _: &sarex_pipeline::Pipeline,
         _: Duration,
+        _: &dyn Fn() -> bool,
     ) -> Result<(), String> {
         match *self {}
     }

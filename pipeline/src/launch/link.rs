@@ -13,9 +13,15 @@ use super::manifest::RunManifest;
 pub trait HostLink {
     /// Opens the link for `run` of `pipeline` (its overrides applied; after the run's topics'
     /// services exist, before any stage starts) and waits up to `wait` for every other host
-    /// of the pipeline; the error names the hosts that did not come up, or that run the
-    /// pipeline with other settings.
-    fn open(&mut self, run: &RunManifest, pipeline: &crate::Pipeline, wait: Duration) -> Result<(), String>;
+    /// of the pipeline, or until `interrupted()` (the user stopped the run); the error names
+    /// the hosts that did not come up, or that run the pipeline with other settings.
+    fn open(
+        &mut self,
+        run: &RunManifest,
+        pipeline: &crate::Pipeline,
+        wait: Duration,
+        interrupted: &dyn Fn() -> bool,
+    ) -> Result<(), String>;
     /// What happened on the link since the last call (a host gone or back, the episode ended
     /// on the source's host).
     fn poll(&mut self) -> Vec<LinkEvent>;

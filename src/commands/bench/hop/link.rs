@@ -263,7 +263,7 @@ fn measure(
             warmup(count).to_string(),
         ],
     )?;
-    link.open(&run, &pipeline, WAIT_FOR_PEER)
+    link.open(&run, &pipeline, WAIT_FOR_PEER, &|| false)
         .map_err(|e| anyhow::anyhow!("the bench's link: {e}"))?;
     peer.ready_within(WAIT_FOR_PEER + PEER_TIMEOUT)?;
     std::thread::sleep(SETTLE);
@@ -380,7 +380,7 @@ pub fn peer(args: &BenchPeerArgs) -> anyhow::Result<()> {
         Some(TAKER_HOST),
     );
     let mut link = ZenohLink::new(&pipeline, TAKER_HOST).map_err(anyhow::Error::msg)?;
-    link.open(&run, &pipeline, WAIT_FOR_PEER)
+    link.open(&run, &pipeline, WAIT_FOR_PEER, &|| false)
         .map_err(|e| anyhow::anyhow!("the peer's link: {e}"))?;
     say_ready();
     let join = |h: std::thread::JoinHandle<anyhow::Result<Histogram<u64>>>| {
