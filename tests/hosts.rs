@@ -384,6 +384,24 @@ fn a_host_waiting_for_its_peers_stops_when_the_user_stops_it() {
 }
 
 #[test]
+fn a_zenoh_runtime_layout_zenoh_cannot_read_is_refused_with_its_place() {
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let run_dir = dir.path("robot");
+    let mut command = host_command(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
+    command.env("ZENOH_RUNTIME", "(rx: (worker_threads: two))");
+    let robot = command.spawn().unwrap();
+    let pid = robot.id();
+    let out = wait_bounded(robot, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("ZENOH_RUNTIME"), "{stderr}");
+    assert!(stderr.contains("line 1, column 22"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_clean(&run_dir, pid);
+}
+
+#[test]
 fn hosts_with_different_seeds_refuse_to_run_one_episode() {
     let dir = Scratch::new();
     let file = two_hosts_file(&dir);

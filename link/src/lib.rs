@@ -63,6 +63,33 @@ pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
 pub const RUNTIME: &str = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), \
     net: (handover: app), app: (worker_threads: 2))";
 
+/// Reads a [`RUNTIME_ENV`] layout as Zenoh will (RON with implicit `Some`, a
+/// [`zenoh_runtime::RuntimeParam`] per runtime), so that a malformed one is an error naming
+/// the variable and the place in it, not Zenoh's panic when its first runtime starts.
+pub fn check_runtime_layout(text: &str) -> Result<(), String> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)] // (read only to be checked)
+    struct Layout {
+        app: Option<zenoh_runtime::RuntimeParam>,
+        acc: Option<zenoh_runtime::RuntimeParam>,
+        tx: Option<zenoh_runtime::RuntimeParam>,
+        rx: Option<zenoh_runtime::RuntimeParam>,
+        net: Option<zenoh_runtime::RuntimeParam>,
+    }
+    ron::Options::default()
+        .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+        .from_str::<Layout>(text)
+        .map(|_| ())
+        .map_err(|e| {
+            format!(
+                "{RUNTIME_ENV} = {text:?}: Zenoh cannot read it: line {}, column {}: {} (runtimes \
+                 app, acc, tx, rx, net; each `(worker_threads: N, max_blocking_threads: N, handover: RUNTIME)`)",
+                e.span.start.line, e.span.start.col, e.code
+            )
+        })
+}
+
 /// A topic carried over the link, as this host sees it.
 #[derive(Debug, Clone)]
 pub(crate) struct LinkTopic {
@@ -536,6 +563,9 @@ impl HostLink for ZenohLink {
         interrupted: &dyn Fn() -> bool,
     ) -> Result<(), String> {
         let config = self.config()?;
+        if let Ok(layout) = std::env::var(RUNTIME_ENV) {
+            check_runtime_layout(&layout)?;
+        }
         let session = zenoh::open(config).wait().map_err(|e| {
             format!(
                 "host `{}`: cannot open its Zenoh session (listen {:?}, connect {:?}): {e}",
@@ -661,6 +691,33 @@ impl Drop for ZenohLink {
     fn drop(&mut self) {
         if self.session.is_some() || !self.threads.is_empty() {
             self.close();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_links_layout_and_zenohs_documented_one_are_read_and_malformed_ones_are_placed() {
+        check_runtime_layout(RUNTIME).unwrap();
+        check_runtime_layout("()").unwrap();
+        // (the example in `zenoh-runtime`'s documentation)
+        check_runtime_layout(
+            "(rx: (handover: app), acc: (handover: app), app: (worker_threads: 2), tx: (max_blocking_threads: 1))",
+        )
+        .unwrap();
+        let e = check_runtime_layout("(rx: (worker_threads: two))").unwrap_err();
+        assert!(e.starts_with("ZENOH_RUNTIME = "), "{e}");
+        assert!(e.contains("line 1, column 22"), "{e}");
+        for unknown in [
+            "(gpu: (worker_threads: 1))",
+            "(rx: (handover: gpu))",
+            "(rx: (threads: 1))",
+        ] {
+            let e = check_runtime_layout(unknown).unwrap_err();
+            assert!(e.contains("Zenoh cannot read it"), "{unknown}: {e}");
         }
     }
 }
