@@ -195,6 +195,12 @@ fn two_hosts_take_the_actions_of_one_host_frame_by_frame() {
         !workstation_err.contains("is gone"),
         "an ended run is not an outage: {workstation_err}"
     );
+    // The same profile offline, from the workstation's recording.
+    let offline = crate::common::sarex_ok(["profile", p(&bridged)]);
+    assert!(
+        offline.contains("sensor → adapter (zenoh)"),
+        "the recording's profile keeps the bridged hop's row: {offline}"
+    );
 }
 
 /// The workstation's run killed mid-episode (its launcher, SIGKILL: its stages follow) and

@@ -67,7 +67,7 @@ pub fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> Prof
         linked_hops: manifest
             .linked_hops
             .iter()
-            .map(|&(from, to)| (from, to, "zenoh".to_owned()))
+            .map(|&(from, to)| (from, to, sarex_pipeline::launch::LINK_NAME.to_owned()))
             .collect(),
         end_to_end_topics: manifest
             .topics

@@ -80,7 +80,9 @@ pub fn recorder_options(
             pipeline_path: Some(manifest.pipeline_path.clone()),
             pipeline_text: std::fs::read_to_string(&manifest.pipeline_path).ok(),
             seed: Some(manifest.seed),
-            extra: [("run".to_owned(), manifest.id.clone())].into(),
+            extra: std::iter::once(("run".to_owned(), manifest.id.clone()))
+                .chain(manifest.placement_entries())
+                .collect(),
         },
         foxglove: false,
         from_start,

@@ -49,7 +49,10 @@ pub use ipc::{
     prefixed_entries, remove_prefixed_entries, unique_prefix,
 };
 pub use link::{BridgedTopic, HostLink, LinkEvent, LinkReport, Outage, PeerClock};
-pub use manifest::{ManifestTopic, RunManifest, find_running, running_pipelines, runs_dir};
+pub use manifest::{
+    LINK_NAME, ManifestTopic, RECORDED_HOST, RECORDED_LINKED_HOPS, RunManifest, find_running,
+    parse_linked_hops, running_pipelines, runs_dir,
+};
 pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode, WAIT_FOR_HOSTS};
 pub use report::{Outcome, RunReport, StageReport, StageState, describe_exit, summary_path};
 pub use stats::StatsMonitor;

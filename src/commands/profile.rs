@@ -128,6 +128,23 @@ fn recording_stages(bytes: &[u8]) -> Vec<StageOutline> {
         .unwrap_or_default()
 }
 
+/// The hops that crossed into the recording host over the link, as its `sarex.run` record
+/// lists them (a recording of `sarex run --host`); none for another recording, or one whose
+/// entry cannot be read.
+fn recorded_linked_hops(bytes: &[u8]) -> Vec<(u32, u32, String)> {
+    let extras = read_attachments_and_metadata(bytes);
+    extras
+        .metadata
+        .iter()
+        .find(|m| m.name == "sarex.run")
+        .and_then(|run| run.entries.get(sarex_pipeline::launch::RECORDED_LINKED_HOPS))
+        .and_then(|text| sarex_pipeline::launch::parse_linked_hops(text))
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(from, to)| (from, to, sarex_pipeline::launch::LINK_NAME.to_owned()))
+        .collect()
+}
+
 /// Whether messages of `channel` are sarex samples with a trace (bincode, a `sarex/...`
 /// schema, not stage statistics).
 fn profiled(channel: &Channel) -> bool {
@@ -194,8 +211,7 @@ fn from_file(args: &ProfileArgs, path: &Path, deadline_ns: Option<u64>) -> anyho
     }
     let mut profiler = Profiler::new(ProfilerConfig {
         stage_names,
-        // (a recording does not say which hops crossed hosts)
-        linked_hops: Vec::new(),
+        linked_hops: recorded_linked_hops(&bytes),
         end_to_end_topics: survey.action_topics.into_iter().collect(),
         deadline_ns: choose_deadline(
             deadline_ns,

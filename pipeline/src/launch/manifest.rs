@@ -20,7 +20,7 @@ pub struct ManifestTopic {
 }
 
 /// A running pipeline, as tools see it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RunManifest {
     /// The run's id (its iceoryx2 prefix).
     pub id: String,
@@ -52,6 +52,26 @@ pub struct RunManifest {
     /// this one: the profiler's rows `sensor → adapter (zenoh)`.
     #[serde(default)]
     pub linked_hops: Vec<(u32, u32)>,
+}
+
+/// The name a profile gives a hop that crossed hosts (`sensor → adapter (zenoh)`).
+pub const LINK_NAME: &str = "zenoh";
+
+/// The `sarex.run` entry of a recording that names the host it was recorded on.
+pub const RECORDED_HOST: &str = "host";
+/// The `sarex.run` entry of a recording that lists the hops crossing into its host
+/// ([`RunManifest::placement_entries`]).
+pub const RECORDED_LINKED_HOPS: &str = "linked_hops";
+
+/// The hops of a [`RECORDED_LINKED_HOPS`] entry (`"0>1 0>3"`); `None` if any is not
+/// `FROM>TO` with stage indices.
+pub fn parse_linked_hops(text: &str) -> Option<Vec<(u32, u32)>> {
+    text.split_whitespace()
+        .map(|hop| {
+            let (from, to) = hop.split_once('>')?;
+            Some((from.parse().ok()?, to.parse().ok()?))
+        })
+        .collect()
 }
 
 impl RunManifest {
@@ -119,6 +139,26 @@ impl RunManifest {
                 .collect(),
             bridged,
         }
+    }
+
+    /// What a recording of this run says of its place, as entries of its `sarex.run`
+    /// record: the host ([`RECORDED_HOST`]) and the hops that cross into it
+    /// ([`RECORDED_LINKED_HOPS`], `"0>1 0>3"`: publishing and taking stage by index), so
+    /// that `sarex profile FILE` gives a bridged hop its own row as the live profile does.
+    /// Nothing for a run that is not placed.
+    pub fn placement_entries(&self) -> Vec<(String, String)> {
+        let Some(host) = &self.host else {
+            return Vec::new();
+        };
+        let hops: Vec<String> = self
+            .linked_hops
+            .iter()
+            .map(|(from, to)| format!("{from}>{to}"))
+            .collect();
+        vec![
+            (RECORDED_HOST.to_owned(), host.clone()),
+            (RECORDED_LINKED_HOPS.to_owned(), hops.join(" ")),
+        ]
     }
 
     /// Writes `<run-dir>/run.json` and the registry entry.
@@ -264,6 +304,28 @@ mod tests {
     use std::os::unix::fs::PermissionsExt;
 
     use super::*;
+
+    #[test]
+    fn a_recordings_linked_hops_read_back_as_written_and_malformed_ones_are_refused() {
+        let mut manifest = RunManifest {
+            host: Some("workstation".to_owned()),
+            linked_hops: vec![(0, 1), (0, 3), (12, 4)],
+            ..RunManifest::default()
+        };
+        let entries = manifest.placement_entries();
+        assert_eq!(entries[0], (RECORDED_HOST.to_owned(), "workstation".to_owned()));
+        assert_eq!(entries[1].0, RECORDED_LINKED_HOPS);
+        assert_eq!(
+            parse_linked_hops(&entries[1].1),
+            Some(manifest.linked_hops.clone())
+        );
+        assert_eq!(parse_linked_hops(""), Some(Vec::new()));
+        for bad in ["0>", ">1", "0-1", "0>1 x>2", "0>1>2", "-1>2"] {
+            assert_eq!(parse_linked_hops(bad), None, "{bad}");
+        }
+        manifest.host = None;
+        assert!(manifest.placement_entries().is_empty());
+    }
 
     #[test]
     fn the_registry_directory_is_private_and_another_user_s_is_refused() {
