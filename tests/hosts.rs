@@ -273,6 +273,50 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
     assert_clean(&first_dir, first_pid);
 }
 
+#[test]
+fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_completes() {
+    // A partition without a death: the workstation's run (its Zenoh session) stopped for 3 s,
+    // three leases, while its stages run on; then it answers again.
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let (robot_dir, workstation_dir) = (dir.path("robot"), dir.path("workstation"));
+    let realtime = ["--set", "sensor.clock=\"realtime\"", "--max-steps", "300"];
+    let robot = host_run(&file, "robot", &robot_dir, &realtime);
+    let workstation = host_run(&file, "workstation", &workstation_dir, &realtime);
+    let workstation_pid = workstation.id();
+    wait_for_frame(&robot_dir, 60);
+    let pid = rustix::process::Pid::from_raw(workstation_pid as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::STOP).unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    rustix::process::kill_process(pid, rustix::process::Signal::CONT).unwrap();
+    let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
+    let (workstation_out, _) = run_to_success(workstation, &workstation_dir, "the workstation's run");
+    assert!(robot_err.contains("host `workstation` is gone"), "{robot_err}");
+    assert!(
+        robot_err.contains("host `workstation` is back after"),
+        "{robot_err}"
+    );
+    assert!(
+        robot_out.contains("host `workstation` was gone"),
+        "the outage is in the summary: {robot_out}"
+    );
+    // Frames flowed to the workstation after the outage too: more than the 60 before it.
+    let carried = workstation_out
+        .lines()
+        .find(|l| l.contains("sensor.depth") && l.contains("← robot") && !l.contains("[link]"))
+        .and_then(|row| {
+            row.split_whitespace()
+                .skip_while(|c| *c != "←")
+                .nth(2)?
+                .parse::<u64>()
+                .ok()
+        });
+    assert!(
+        carried.is_some_and(|n| n > 150),
+        "the workstation took the robot's frames after the outage: {workstation_out}"
+    );
+}
+
 /// The sensor's frame in a run directory reaches `frame` (its restart state says it).
 fn wait_for_frame(run_dir: &Path, frame: u64) {
     let resume = run_dir.join("sensor.resume.json");
@@ -319,68 +363,39 @@ fn a_host_that_never_comes_up_fails_after_the_wait_naming_it() {
 }
 
 /// Hosts started with different settings would run two episodes: both refuse, saying why.
-/// The names of a process's threads (`/proc/PID/task/*/comm`).
-fn thread_names(pid: u32) -> Vec<String> {
-    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
-        return Vec::new();
-    };
-    tasks
-        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
-        .map(|name| name.trim().to_owned())
-        .collect()
-}
-
-/// A host's run waiting for its peer (for longer than the test lasts): the names of its Zenoh
-/// threads once its session is open, and its output after SIGTERM, as a user stops it.
-fn a_waiting_host(zenoh_runtime: Option<&str>) -> (Vec<String>, std::process::Output) {
+/// A host's run waiting for its peer (for longer than the test lasts), stopped by SIGTERM as a
+/// user stops it once its Zenoh session is open: its output.
+fn a_waiting_host() -> std::process::Output {
     let dir = Scratch::new();
     let file = two_hosts_file(&dir);
     let run_dir = dir.path("robot");
-    let mut command = host_command(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
-    if let Some(layout) = zenoh_runtime {
-        command.env("ZENOH_RUNTIME", layout);
-    }
-    let robot = command.spawn().unwrap();
+    let robot = host_run(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
     let pid = robot.id();
-    let is_zenoh = |name: &String| {
-        ["app-", "rx-", "tx-", "acc-", "net-"]
-            .iter()
-            .any(|p| name.starts_with(p))
-    };
+    // (its session is open once it listens on its endpoint)
+    let endpoint = std::fs::read_to_string(&file)
+        .unwrap()
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("listen = [\"tcp/")
+                .and_then(|r| r.split('"').next())
+                .map(str::to_owned)
+        })
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(15);
-    while Instant::now() < deadline && !thread_names(pid).iter().any(is_zenoh) {
+    while Instant::now() < deadline && std::net::TcpStream::connect(&endpoint).is_err() {
         std::thread::sleep(Duration::from_millis(50));
     }
-    // (the session starts its runtimes one after another as it opens)
-    std::thread::sleep(Duration::from_millis(500));
-    let mut names: Vec<String> = thread_names(pid).into_iter().filter(is_zenoh).collect();
-    names.sort();
     let term = rustix::process::Signal::TERM;
     rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), term).unwrap();
     // (stopped by the signal, not by the end of its 600 s wait)
     let out = wait_bounded(robot, Duration::from_secs(60));
     assert_clean(&run_dir, pid);
-    (names, out)
-}
-
-#[test]
-fn the_link_runs_zenoh_on_one_runtime_unless_the_user_chose_another_layout() {
-    // (the layout `sarex_link::RUNTIME`: every runtime handed over to `app`, two workers)
-    let (ours, _) = a_waiting_host(None);
-    assert!(ours.iter().any(|n| n == "app-0"), "{ours:?}");
-    assert!(
-        ours.iter().all(|n| n.starts_with("app-")),
-        "only `app` threads expected: {ours:?}"
-    );
-    // A layout of the user's own is Zenoh's to read, not overridden: here Zenoh's defaults,
-    // whose separate runtimes include the acceptor of the host's listening endpoint.
-    let (theirs, _) = a_waiting_host(Some("()"));
-    assert!(theirs.iter().any(|n| n == "acc-0"), "{theirs:?}");
+    out
 }
 
 #[test]
 fn a_host_waiting_for_its_peers_stops_when_the_user_stops_it() {
-    let (_, out) = a_waiting_host(None);
+    let out = a_waiting_host();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(

@@ -53,16 +53,6 @@ pub const LEASE: Duration = Duration::from_millis(1000);
 /// runtime starts (a RON text; `zenoh-runtime`).
 pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
 
-/// The runtimes' layout the link asks for when the user has not set [`RUNTIME_ENV`]: every one
-/// of Zenoh's five runtimes handed over to `app`, with two workers. By default a received
-/// sample's socket is watched by the runtime that accepted (or connected) the link and read by
-/// another (`rx`), so each sample crosses a thread on its way in; on one runtime the thread
-/// that sees the socket ready reads it and runs the callback that republishes it. Measured in
-/// BENCHMARKS.md ("Zenoh on one runtime"): the bridged 64 B hop about 10 % faster, 1 MiB no
-/// slower.
-pub const RUNTIME: &str = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), \
-    net: (handover: app), app: (worker_threads: 2))";
-
 /// Reads a [`RUNTIME_ENV`] layout as Zenoh will (RON with implicit `Some`, a
 /// [`zenoh_runtime::RuntimeParam`] per runtime), so that a malformed one is an error naming
 /// the variable and the place in it, not Zenoh's panic when its first runtime starts.
@@ -701,7 +691,6 @@ mod tests {
 
     #[test]
     fn the_links_layout_and_zenohs_documented_one_are_read_and_malformed_ones_are_placed() {
-        check_runtime_layout(RUNTIME).unwrap();
         check_runtime_layout("()").unwrap();
         // (the example in `zenoh-runtime`'s documentation)
         check_runtime_layout(
