@@ -690,7 +690,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_links_layout_and_zenohs_documented_one_are_read_and_malformed_ones_are_placed() {
+    fn zenohs_documented_layouts_are_read_and_malformed_ones_are_placed() {
         check_runtime_layout("()").unwrap();
         // (the example in `zenoh-runtime`'s documentation)
         check_runtime_layout(
