@@ -317,6 +317,55 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
     );
 }
 
+#[test]
+fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation() {
+    // The source's host killed mid-episode (its stages die with it) and a new robot run started:
+    // the workstation says it gone and back, takes the new run's frames to its episode's end,
+    // and that end is no outage.
+    let dir = Scratch::new();
+    let file = two_hosts_file(&dir);
+    let (workstation_dir, first_dir, second_dir) =
+        (dir.path("workstation"), dir.path("first"), dir.path("second"));
+    let realtime = ["--set", "sensor.clock=\"realtime\"", "--max-steps", "300"];
+    let workstation = host_run(&file, "workstation", &workstation_dir, &realtime);
+    let first = host_run(&file, "robot", &first_dir, &realtime);
+    let first_pid = first.id();
+    wait_for_frame(&first_dir, 60);
+    let pid = rustix::process::Pid::from_raw(first_pid as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    let killed = wait_bounded(first, Duration::from_secs(10));
+    assert!(!killed.status.success());
+    std::thread::sleep(Duration::from_secs(2));
+    let second = host_run(&file, "robot", &second_dir, &realtime);
+    run_to_success(second, &second_dir, "the second robot run");
+    let (workstation_out, workstation_err) =
+        run_to_success(workstation, &workstation_dir, "the workstation's run");
+    assert!(
+        workstation_err.contains("host `robot` is gone"),
+        "{workstation_err}"
+    );
+    assert!(
+        workstation_err.contains("host `robot` is back after"),
+        "{workstation_err}"
+    );
+    assert!(
+        workstation_out.contains("host `robot` ended: "),
+        "the workstation ends with the second robot's episode: {workstation_out}"
+    );
+    let outages: Vec<&str> = workstation_out
+        .lines()
+        .filter(|l| l.contains("host `robot` w"))
+        .collect();
+    assert_eq!(outages.len(), 1, "one outage, the kill's: {workstation_out}");
+    assert!(outages[0].contains("was gone"), "{workstation_out}");
+    assert!(
+        !workstation_out.contains("did not come back"),
+        "{workstation_out}"
+    );
+    // The killed run's stages died with it, and the second run removed its shared memory.
+    assert_clean(&first_dir, first_pid);
+}
+
 /// The sensor's frame in a run directory reaches `frame` (its restart state says it).
 fn wait_for_frame(run_dir: &Path, frame: u64) {
     let resume = run_dir.join("sensor.resume.json");

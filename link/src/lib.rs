@@ -407,6 +407,11 @@ impl ZenohLink {
                 let mut peers = shared.peers.lock().unwrap_or_else(|e| e.into_inner());
                 if let Some(peer) = peers.iter_mut().find(|p| p.name == host) {
                     peer.ended = true;
+                    // (its session may close before its end message is here: that going was
+                    // the end, not an outage)
+                    if peer.gone_at.take().is_some() {
+                        peer.outages.pop();
+                    }
                 }
                 drop(peers);
                 let _ = shared.events.send(LinkEvent::Ended {
