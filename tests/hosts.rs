@@ -230,16 +230,7 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
     let second = host_run(&file, "workstation", &second_dir, &realtime);
     let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
     let (second_out, _) = run_to_success(second, &second_dir, "the second workstation run");
-    let carried = second_out
-        .lines()
-        .find(|l| l.contains("sensor.depth") && l.contains("← robot") && !l.contains("[link]"))
-        .and_then(|row| {
-            row.split_whitespace()
-                .skip_while(|c| *c != "←")
-                .nth(2)?
-                .parse::<u64>()
-                .ok()
-        });
+    let carried = depth_frames_from_the_robot(&second_out);
     assert!(
         carried.is_some_and(|n| n > 0),
         "the second workstation run took frames from the robot: {second_out}"
@@ -301,16 +292,7 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
         "the outage is in the summary: {robot_out}"
     );
     // Frames flowed to the workstation after the outage too: more than the 60 before it.
-    let carried = workstation_out
-        .lines()
-        .find(|l| l.contains("sensor.depth") && l.contains("← robot") && !l.contains("[link]"))
-        .and_then(|row| {
-            row.split_whitespace()
-                .skip_while(|c| *c != "←")
-                .nth(2)?
-                .parse::<u64>()
-                .ok()
-        });
+    let carried = depth_frames_from_the_robot(&workstation_out);
     assert!(
         carried.is_some_and(|n| n > 150),
         "the workstation took the robot's frames after the outage: {workstation_out}"
@@ -364,6 +346,18 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     );
     // The killed run's stages died with it, and the second run removed its shared memory.
     assert_clean(&first_dir, first_pid);
+}
+
+/// The samples of `sensor.depth` a workstation's summary says its link took from the robot.
+fn depth_frames_from_the_robot(summary: &str) -> Option<u64> {
+    let row = summary
+        .lines()
+        .find(|l| l.contains("sensor.depth") && l.contains("← robot") && !l.contains("[link]"))?;
+    row.split_whitespace()
+        .skip_while(|c| *c != "←")
+        .nth(2)?
+        .parse()
+        .ok()
 }
 
 /// The sensor's frame in a run directory reaches `frame` (its restart state says it).
