@@ -154,6 +154,11 @@ pub fn assert_clean(run_dir: &Path, launcher_pid: u32) {
     }
 }
 
+/// Sends `signal` to process `pid` (the test's own child: it exists).
+pub fn signal(pid: u32, signal: rustix::process::Signal) {
+    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), signal).unwrap();
+}
+
 /// Whether process `pid` is running: a zombie (exited, not yet reaped, as a stage re-parented
 /// after its launcher died may stay in a container whose init does not reap) is not.
 pub fn running(pid: i32) -> bool {

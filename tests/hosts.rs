@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Scratch, assert_clean, p, run_to_success, sarex, wait_bounded};
+use crate::common::{Scratch, assert_clean, p, run_to_success, sarex, signal, wait_bounded};
 use crate::explore::{in_process_actions, recorded_actions};
 use crate::pipeline_run::pipeline;
 
@@ -222,8 +222,7 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
     let first_pid = first.id();
     // Once the robot's policy has acted on the workstation's value maps for a while.
     wait_for_frame(&robot_dir, 60);
-    let pid = rustix::process::Pid::from_raw(first_pid as i32).unwrap();
-    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    signal(first_pid, rustix::process::Signal::KILL);
     let killed = wait_bounded(first, Duration::from_secs(10));
     assert!(!killed.status.success());
     std::thread::sleep(Duration::from_secs(2));
@@ -235,15 +234,7 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
         carried.is_some_and(|n| n > 0),
         "the second workstation run took frames from the robot: {second_out}"
     );
-    assert!(robot_err.contains("host `workstation` is gone"), "{robot_err}");
-    assert!(
-        robot_err.contains("host `workstation` is back after"),
-        "{robot_err}"
-    );
-    assert!(
-        robot_out.contains("host `workstation` was gone"),
-        "the outage is in the summary: {robot_out}"
-    );
+    assert_outage_said("workstation", &robot_out, &robot_err);
     let said = "host `workstation` is another machine: its clock is ";
     let estimate = robot_out
         .lines()
@@ -276,21 +267,12 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
     let workstation = host_run(&file, "workstation", &workstation_dir, &realtime);
     let workstation_pid = workstation.id();
     wait_for_frame(&robot_dir, 60);
-    let pid = rustix::process::Pid::from_raw(workstation_pid as i32).unwrap();
-    rustix::process::kill_process(pid, rustix::process::Signal::STOP).unwrap();
+    signal(workstation_pid, rustix::process::Signal::STOP);
     std::thread::sleep(Duration::from_secs(3));
-    rustix::process::kill_process(pid, rustix::process::Signal::CONT).unwrap();
+    signal(workstation_pid, rustix::process::Signal::CONT);
     let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
     let (workstation_out, _) = run_to_success(workstation, &workstation_dir, "the workstation's run");
-    assert!(robot_err.contains("host `workstation` is gone"), "{robot_err}");
-    assert!(
-        robot_err.contains("host `workstation` is back after"),
-        "{robot_err}"
-    );
-    assert!(
-        robot_out.contains("host `workstation` was gone"),
-        "the outage is in the summary: {robot_out}"
-    );
+    assert_outage_said("workstation", &robot_out, &robot_err);
     // Frames flowed to the workstation after the outage too: more than the 60 before it.
     let carried = depth_frames_from_the_robot(&workstation_out);
     assert!(
@@ -313,8 +295,7 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     let first = host_run(&file, "robot", &first_dir, &realtime);
     let first_pid = first.id();
     wait_for_frame(&first_dir, 60);
-    let pid = rustix::process::Pid::from_raw(first_pid as i32).unwrap();
-    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    signal(first_pid, rustix::process::Signal::KILL);
     let killed = wait_bounded(first, Duration::from_secs(10));
     assert!(!killed.status.success());
     std::thread::sleep(Duration::from_secs(2));
@@ -322,14 +303,7 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     run_to_success(second, &second_dir, "the second robot run");
     let (workstation_out, workstation_err) =
         run_to_success(workstation, &workstation_dir, "the workstation's run");
-    assert!(
-        workstation_err.contains("host `robot` is gone"),
-        "{workstation_err}"
-    );
-    assert!(
-        workstation_err.contains("host `robot` is back after"),
-        "{workstation_err}"
-    );
+    assert_outage_said("robot", &workstation_out, &workstation_err);
     assert!(
         workstation_out.contains("host `robot` ended: "),
         "the workstation ends with the second robot's episode: {workstation_out}"
@@ -346,6 +320,20 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     );
     // The killed run's stages died with it, and the second run removed its shared memory.
     assert_clean(&first_dir, first_pid);
+}
+
+/// A run's output says host `host` went (stderr), came back (stderr) and the summary lists
+/// the outage.
+fn assert_outage_said(host: &str, stdout: &str, stderr: &str) {
+    assert!(stderr.contains(&format!("host `{host}` is gone")), "{stderr}");
+    assert!(
+        stderr.contains(&format!("host `{host}` is back after")),
+        "{stderr}"
+    );
+    assert!(
+        stdout.contains(&format!("host `{host}` was gone")),
+        "the outage is in the summary: {stdout}"
+    );
 }
 
 /// The samples of `sensor.depth` a workstation's summary says its link took from the robot.
@@ -405,31 +393,32 @@ fn a_host_that_never_comes_up_fails_after_the_wait_naming_it() {
     assert!(stderr.contains("`robot`, `workstation`"), "{stderr}");
 }
 
-/// Hosts started with different settings would run two episodes: both refuse, saying why.
+/// The robot's run of a two-host file in `dir`, to wait for its peer for longer than a test
+/// lasts: the command, the file, the run directory.
+fn waiting_robot(dir: &Scratch) -> (Command, PathBuf, PathBuf) {
+    let file = two_hosts_file(dir);
+    let run_dir = dir.path("robot");
+    let command = host_command(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
+    (command, file, run_dir)
+}
+
 /// A host's run waiting for its peer (for longer than the test lasts), stopped by SIGTERM as a
 /// user stops it once its Zenoh session is open: its output.
 fn a_waiting_host() -> std::process::Output {
     let dir = Scratch::new();
-    let file = two_hosts_file(&dir);
-    let run_dir = dir.path("robot");
-    let robot = host_run(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
+    let (mut command, file, run_dir) = waiting_robot(&dir);
+    let robot = command.spawn().unwrap();
     let pid = robot.id();
     // (its session is open once it listens on its endpoint)
-    let endpoint = std::fs::read_to_string(&file)
-        .unwrap()
-        .lines()
-        .find_map(|l| {
-            l.strip_prefix("listen = [\"tcp/")
-                .and_then(|r| r.split('"').next())
-                .map(str::to_owned)
-        })
-        .unwrap();
+    let text = std::fs::read_to_string(&file).unwrap();
+    let placed: toml::Table = toml::from_str(&text).unwrap();
+    let listen = placed["hosts"]["robot"]["listen"][0].as_str().unwrap();
+    let endpoint = listen.strip_prefix("tcp/").unwrap().to_owned();
     let deadline = Instant::now() + Duration::from_secs(15);
     while Instant::now() < deadline && std::net::TcpStream::connect(&endpoint).is_err() {
         std::thread::sleep(Duration::from_millis(50));
     }
-    let term = rustix::process::Signal::TERM;
-    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), term).unwrap();
+    signal(pid, rustix::process::Signal::TERM);
     // (stopped by the signal, not by the end of its 600 s wait)
     let out = wait_bounded(robot, Duration::from_secs(60));
     assert_clean(&run_dir, pid);
@@ -450,9 +439,7 @@ fn a_host_waiting_for_its_peers_stops_when_the_user_stops_it() {
 #[test]
 fn a_zenoh_runtime_layout_zenoh_cannot_read_is_refused_with_its_place() {
     let dir = Scratch::new();
-    let file = two_hosts_file(&dir);
-    let run_dir = dir.path("robot");
-    let mut command = host_command(&file, "robot", &run_dir, &["--wait-for-hosts", "600"]);
+    let (mut command, _, run_dir) = waiting_robot(&dir);
     command.env("ZENOH_RUNTIME", "(rx: (worker_threads: two))");
     let robot = command.spawn().unwrap();
     let pid = robot.id();
@@ -465,6 +452,7 @@ fn a_zenoh_runtime_layout_zenoh_cannot_read_is_refused_with_its_place() {
     assert_clean(&run_dir, pid);
 }
 
+/// Hosts started with different settings would run two episodes: both refuse, saying why.
 #[test]
 fn hosts_with_different_seeds_refuse_to_run_one_episode() {
     let dir = Scratch::new();

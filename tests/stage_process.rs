@@ -11,7 +11,7 @@ use sarex_stage_runtime::{
     Input, Output, Runtime, StageConfig, Stamp, monotonic_ns, remove_prefixed_entries,
 };
 
-use crate::common::{Scratch, summary};
+use crate::common::{Scratch, signal, summary};
 
 struct Cleanup(String);
 
@@ -74,10 +74,6 @@ fn a_lockstep_sensor_waiting_for_an_action_says_so() {
 /// --config FILE`, the file as the launcher writes it) under `prefix`, in `run_dir`.
 fn semantic_stage(prefix: &str, run_dir: &Path) -> std::process::Child {
     default_stage(2, "semantic", prefix, run_dir)
-}
-
-fn signal(pid: u32, signal: rustix::process::Signal) {
-    rustix::process::kill_process(rustix::process::Pid::from_raw(pid as i32).unwrap(), signal).unwrap();
 }
 
 /// The test's side of a semantic stage under test: it plays the adapter (publishing on

@@ -592,15 +592,20 @@ impl HostLink for ZenohLink {
             if missing.is_empty() {
                 return Ok(());
             }
+            let names = || {
+                missing
+                    .iter()
+                    .map(|m| format!("`{m}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
             if interrupted() {
-                let names: Vec<String> = missing.iter().map(|m| format!("`{m}`")).collect();
-                return Err(format!("interrupted while waiting for host {}", names.join(", ")));
+                return Err(format!("interrupted while waiting for host {}", names()));
             }
             if Instant::now() >= until {
-                let names: Vec<String> = missing.iter().map(|m| format!("`{m}`")).collect();
                 return Err(format!(
                     "host {} did not come up within {:.1} s (--wait-for-hosts); host `{}` listens on {:?} and connects to {:?}",
-                    names.join(", "),
+                    names(),
                     wait.as_secs_f64(),
                     self.host.name,
                     self.host.listen,
