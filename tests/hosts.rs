@@ -234,7 +234,7 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
         carried.is_some_and(|n| n > 0),
         "the second workstation run took frames from the robot: {second_out}"
     );
-    assert_outage_said("workstation", &robot_out, &robot_err);
+    assert_outage_said("workstation", true, &robot_out, &robot_err);
     let said = "host `workstation` is another machine: its clock is ";
     let estimate = robot_out
         .lines()
@@ -272,7 +272,7 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
     signal(workstation_pid, rustix::process::Signal::CONT);
     let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
     let (workstation_out, _) = run_to_success(workstation, &workstation_dir, "the workstation's run");
-    assert_outage_said("workstation", &robot_out, &robot_err);
+    assert_outage_said("workstation", false, &robot_out, &robot_err);
     // Frames flowed to the workstation after the outage too: more than the 60 before it.
     let carried = depth_frames_from_the_robot(&workstation_out);
     assert!(
@@ -284,8 +284,8 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
 #[test]
 fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation() {
     // The source's host killed mid-episode (its stages die with it) and a new robot run started:
-    // the workstation says it gone and back, takes the new run's frames to its episode's end,
-    // and that end is no outage.
+    // the workstation says it gone and back as a new run, takes the new run's frames to its
+    // episode's end, and that end is no outage.
     let dir = Scratch::new();
     let file = two_hosts_file(&dir);
     let (workstation_dir, first_dir, second_dir) =
@@ -303,7 +303,7 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     run_to_success(second, &second_dir, "the second robot run");
     let (workstation_out, workstation_err) =
         run_to_success(workstation, &workstation_dir, "the workstation's run");
-    assert_outage_said("robot", &workstation_out, &workstation_err);
+    assert_outage_said("robot", true, &workstation_out, &workstation_err);
     assert!(
         workstation_out.contains("host `robot` ended: "),
         "the workstation ends with the second robot's episode: {workstation_out}"
@@ -322,17 +322,27 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     assert_clean(&first_dir, first_pid);
 }
 
-/// A run's output says host `host` went (stderr), came back (stderr) and the summary lists
-/// the outage.
-fn assert_outage_said(host: &str, stdout: &str, stderr: &str) {
+/// A run's output says host `host` went (stderr), came back (stderr) — as a new run of that
+/// host, or as the same run — and the summary lists the outage.
+fn assert_outage_said(host: &str, new_run: bool, stdout: &str, stderr: &str) {
     assert!(stderr.contains(&format!("host `{host}` is gone")), "{stderr}");
-    assert!(
-        stderr.contains(&format!("host `{host}` is back after")),
-        "{stderr}"
+    let back = format!("host `{host}` is back after");
+    let back = stderr
+        .lines()
+        .find(|l| l.contains(&back))
+        .unwrap_or_else(|| panic!("{stderr}"));
+    assert_eq!(
+        back.contains("as a new run: its stages start afresh"),
+        new_run,
+        "{back}"
     );
-    assert!(
-        stdout.contains(&format!("host `{host}` was gone")),
-        "the outage is in the summary: {stdout}"
+    let outage = format!("host `{host}` was gone");
+    let outage = stdout.lines().find(|l| l.contains(&outage));
+    let outage = outage.unwrap_or_else(|| panic!("the outage is in the summary: {stdout}"));
+    assert_eq!(
+        outage.ends_with("and came back as a new run"),
+        new_run,
+        "{outage}"
     );
 }
 

@@ -23,7 +23,8 @@
 //!   host's clock ([`clock`]).
 //!
 //! Zenoh keys, under `sarex/<pipeline name>/`: `data/<stage>/<output>`, `stats/<stage>`,
-//! `host/<host>/<boot id>` (liveliness), `end/<host>`, `clock/<host>` (a queryable).
+//! `host/<host>/<boot id>/<settings>/<run>` (liveliness; the run is its iceoryx2 prefix, new for
+//! each `sarex run`), `end/<host>`, `clock/<host>` (a queryable).
 
 pub mod clock;
 mod counters;
@@ -120,6 +121,9 @@ pub(crate) struct Peer {
     pub(crate) ended: bool,
     /// It runs the pipeline with other settings than this host ([`fingerprint`]).
     pub(crate) differs: bool,
+    /// The run whose token says it is up (its iceoryx2 prefix): another one is a new run of
+    /// the host, not the old one back.
+    pub(crate) run: Option<String>,
 }
 
 /// What every host of one episode must agree on, hashed (FNV-1a, 64 bits, hex): the seed and
@@ -270,6 +274,7 @@ impl ZenohLink {
                 clock: None,
                 ended: false,
                 differs: false,
+                run: None,
             })
             .collect();
         let topics = outbound.len() + inbound.len();
@@ -355,16 +360,18 @@ impl ZenohLink {
                     return;
                 };
                 let mut parts = rest.split('/');
-                let (name, peer_boot, theirs) = (
-                    parts.next().unwrap_or(""),
-                    parts.next().unwrap_or(""),
-                    parts.next().unwrap_or(""),
-                );
+                let mut next = || parts.next().unwrap_or("");
+                let (name, peer_boot, theirs, peer_run) = (next(), next(), next(), next());
                 if name == own {
                     return;
                 }
-                let put = sample.kind() == SampleKind::Put;
-                peer_changed(&shared, name, put, peer_boot == boot, theirs == ours);
+                let token = Token {
+                    up: sample.kind() == SampleKind::Put,
+                    same_machine: peer_boot == boot,
+                    same_settings: theirs == ours,
+                    run: peer_run,
+                };
+                peer_changed(&shared, name, &token);
             })
             .wait()
             .map_err(zerr("liveliness subscriber"))?;
@@ -384,8 +391,8 @@ impl ZenohLink {
         let token = session
             .liveliness()
             .declare_token(format!(
-                "{}/host/{}/{boot}/{settings}",
-                self.namespace, self.host.name
+                "{}/host/{}/{boot}/{settings}/{}",
+                self.namespace, self.host.name, run.prefix
             ))
             .wait()
             .map_err(zerr("liveliness token"))?;
@@ -480,13 +487,36 @@ impl ZenohLink {
     }
 }
 
-/// A liveliness change of host `name`: up (`put`) or gone; says so once per change.
-fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool, same_settings: bool) {
+/// What another host's liveliness token says.
+struct Token<'a> {
+    /// Put (up) or deleted (gone).
+    up: bool,
+    /// It has this host's boot id.
+    same_machine: bool,
+    /// It has this host's [`fingerprint`].
+    same_settings: bool,
+    /// Its run (the iceoryx2 prefix of that `sarex run`).
+    run: &'a str,
+}
+
+/// A liveliness change of host `name`; says so once per change. A token of another run than
+/// the one up is a new run of the host: up while the old one's token is still held (its lease
+/// not yet out), or back after the old one went; the old one's token going later is not the
+/// host going.
+fn peer_changed(shared: &Arc<Shared>, name: &str, token: &Token) {
     let mut peers = shared.peers.lock().unwrap_or_else(|e| e.into_inner());
     let Some(peer) = peers.iter_mut().find(|p| p.name == name) else {
         return;
     };
+    let (put, same_machine, same_settings) = (token.up, token.same_machine, token.same_settings);
+    let another_run = peer.run.as_deref().is_some_and(|r| r != token.run);
+    if !put && another_run {
+        return; // (a run that has been replaced)
+    }
     let now = Instant::now();
+    if put {
+        peer.run = Some(token.run.to_owned());
+    }
     if put && !same_settings && !peer.differs {
         peer.differs = true;
         let _ = shared.events.send(LinkEvent::Note(format!(
@@ -515,10 +545,25 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool,
                 });
             }
             match (first, back) {
+                (_, Some(lasted)) if another_run => {
+                    if let Some(o) = peer.outages.last_mut() {
+                        o.new_run = true;
+                    }
+                    Some(format!("host `{name}` is back after {lasted:.1} s, {NEW_RUN}"))
+                }
                 (_, Some(lasted)) => Some(format!("host `{name}` is back after {lasted:.1} s")),
                 (true, None) => Some(format!("host `{name}` is up")),
                 _ => None,
             }
+        }
+        (true, true) if another_run => {
+            peer.outages.push(sarex_pipeline::launch::Outage {
+                host: name.to_owned(),
+                from_s: now.duration_since(shared.started).as_secs_f64(),
+                lasted_s: Some(0.0),
+                new_run: true,
+            });
+            Some(format!("host `{name}` has started again, {NEW_RUN}"))
         }
         (false, true) if peer.ended => {
             peer.up = false;
@@ -531,6 +576,7 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool,
                 host: name.to_owned(),
                 from_s: now.duration_since(shared.started).as_secs_f64(),
                 lasted_s: None,
+                new_run: false,
             });
             Some(format!(
                 "host `{name}` is gone (its link closed or went quiet for {:.1} s): the stages here keep running; its topics resume when it is back",
@@ -548,6 +594,9 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, put: bool, same_machine: bool,
         let _ = shared.events.send(LinkEvent::Note(note));
     }
 }
+
+/// What the note of a host's new run says.
+const NEW_RUN: &str = "as a new run: its stages start afresh (a source's frames from 0), the stages here keep what they hold from its last run; start this host's run again too for an episode afresh on every host";
 
 impl HostLink for ZenohLink {
     fn open(
@@ -698,6 +747,74 @@ impl Drop for ZenohLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The workstation's view of the robot's liveliness tokens: the old run going and a new
+    /// one coming is an outage with a new run; a new run up while the old run's token is still
+    /// held is said at once and the old token's going later is not an outage; the same run
+    /// gone and back (a partition) is an outage of the same run.
+    #[test]
+    fn a_new_run_of_a_host_is_told_from_the_same_run_back() {
+        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../pipelines/two-hosts.toml");
+        let pipeline = sarex_pipeline::load(std::path::Path::new(file)).unwrap();
+        let link = ZenohLink::new(&pipeline, "workstation").unwrap();
+        let token = |up: bool, run: &'static str| Token {
+            up,
+            same_machine: true,
+            same_settings: true,
+            run,
+        };
+        let notes = || -> Vec<String> {
+            link.events
+                .try_iter()
+                .filter_map(|e| match e {
+                    LinkEvent::Note(n) => Some(n),
+                    LinkEvent::Ended { .. } => None,
+                })
+                .collect()
+        };
+        let outages = || link.shared.peers.lock().unwrap()[0].outages.clone();
+        peer_changed(&link.shared, "robot", &token(true, "sx1_1_"));
+        assert_eq!(notes(), ["host `robot` is up"]);
+        // A partition: the same run gone and back.
+        peer_changed(&link.shared, "robot", &token(false, "sx1_1_"));
+        peer_changed(&link.shared, "robot", &token(true, "sx1_1_"));
+        let said = notes();
+        assert!(said[0].starts_with("host `robot` is gone"), "{said:?}");
+        assert!(
+            said[1].starts_with("host `robot` is back after") && !said[1].contains("new run"),
+            "{said:?}"
+        );
+        assert!(!outages()[0].new_run);
+        // Killed, and a new run after its lease ran out.
+        peer_changed(&link.shared, "robot", &token(false, "sx1_1_"));
+        peer_changed(&link.shared, "robot", &token(true, "sx2_7_"));
+        let said = notes();
+        assert!(
+            said[1].contains("as a new run: its stages start afresh"),
+            "{said:?}"
+        );
+        assert!(outages()[1].new_run && outages()[1].lasted_s.is_some());
+        // A new run while the last one's token is still held, which goes later.
+        peer_changed(&link.shared, "robot", &token(true, "sx3_9_"));
+        assert_eq!(notes().len(), 1);
+        peer_changed(&link.shared, "robot", &token(false, "sx2_7_"));
+        assert!(notes().is_empty(), "the replaced run's going is not the host's");
+        let all = outages();
+        assert_eq!(all.len(), 3);
+        assert!(all[2].new_run && all[2].lasted_s == Some(0.0));
+        assert!(link.shared.peers.lock().unwrap()[0].up);
+        let report = LinkReport {
+            outages: all,
+            ..LinkReport::default()
+        };
+        let summary = report.to_string();
+        assert!(summary.contains("host `robot` was gone"), "{summary}");
+        assert!(summary.contains("and came back as a new run"), "{summary}");
+        assert!(
+            summary.contains("host `robot` started again as a new run"),
+            "{summary}"
+        );
+    }
 
     #[test]
     fn zenohs_documented_layouts_are_read_and_malformed_ones_are_placed() {

@@ -104,6 +104,8 @@ pub struct Outage {
     pub from_s: f64,
     /// How long it was gone (None: it did not come back before the end).
     pub lasted_s: Option<f64>,
+    /// It came back as a new run of the host (its stages started afresh), not the old run.
+    pub new_run: bool,
 }
 
 /// How another host's monotonic clock relates to this host's.
@@ -159,10 +161,21 @@ impl std::fmt::Display for LinkReport {
             }
         }
         for o in &self.outages {
+            let again = if o.new_run {
+                ", and came back as a new run"
+            } else {
+                ""
+            };
             match o.lasted_s {
+                // (a new run up before the old one's lease ran out)
+                Some(s) if o.new_run && s == 0.0 => writeln!(
+                    f,
+                    "  host `{}` started again as a new run {:.1} s into the run",
+                    o.host, o.from_s
+                )?,
                 Some(s) => writeln!(
                     f,
-                    "  host `{}` was gone {:.1} s from {:.1} s into the run",
+                    "  host `{}` was gone {:.1} s from {:.1} s into the run{again}",
                     o.host, s, o.from_s
                 )?,
                 None => writeln!(

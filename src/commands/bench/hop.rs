@@ -543,7 +543,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     );
     println!("| of which the clock read alone | {:.1} |", stamping.clock_ns);
     println!(
-        "| a stage's whole bookkeeping: the stamping + the receive and start clock reads | {:.1} |",
+        "| a stage's whole bookkeeping: the stamping + the receive clock read (a stage that starts at once reads no start time) | {:.1} |",
         stamping.hop_ns
     );
 
@@ -743,7 +743,8 @@ struct Stamping {
     stamp_ns: f64,
     /// One `monotonic_ns` call.
     clock_ns: f64,
-    /// The stamping plus the two more clock reads a stage takes per hop (receive, start).
+    /// The stamping plus the receive's clock read: a stage's reads per hop when it starts on a
+    /// sample at once (its start is the receive time).
     hop_ns: f64,
 }
 
@@ -798,8 +799,7 @@ fn stamping(n: u64) -> anyhow::Result<Stamping> {
     });
     let hop_ns = time(&mut |i| {
         let receive_ns = monotonic_ns();
-        let start_ns = monotonic_ns();
-        stamp(i, receive_ns, start_ns);
+        stamp(i, receive_ns, receive_ns);
     });
     Ok(Stamping {
         stamp_ns,

@@ -15,8 +15,8 @@ use sarex_ipc_types::{
 
 use crate::config::ConfigError;
 use crate::runtime::{
-    MAX_BORROWED, MAX_BUFFER, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Runtime, RuntimeError, ipc,
-    monotonic_ns,
+    MAX_BORROWED, MAX_BUFFER, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Runtime, RuntimeError, clock_epoch,
+    ipc, monotonic_ns,
 };
 
 fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
@@ -166,6 +166,8 @@ pub struct Received<T: Debug + ZeroCopySend + 'static> {
     sample: Sample<ipc::Service, T, SampleHeader>,
     /// When it was taken off the queue (monotonic ns).
     pub receive_ns: u64,
+    /// The thread's clock epoch right after `receive_ns` was read.
+    epoch: u64,
 }
 
 impl<T: Debug + ZeroCopySend + 'static> Received<T> {
@@ -179,7 +181,11 @@ impl<T: Debug + ZeroCopySend + 'static> Received<T> {
         self.sample.user_header()
     }
 
-    /// The stamp for a sample derived from this one, processing starting now.
+    /// The stamp for a sample derived from this one, processing starting now: call it where
+    /// the stage starts on this sample. The start is the receive time itself when the thread
+    /// has done nothing timed since this sample's receive — no other receive, no send, no
+    /// clock read, no wait for the next step — as when a stage starts on a sample at once
+    /// (one clock read a hop less); else the clock is read.
     pub fn stamp(&self) -> Stamp {
         // (built in place: the 288-byte header is written once, only its used part copied)
         let mut stamp = Stamp {
@@ -188,7 +194,11 @@ impl<T: Debug + ZeroCopySend + 'static> Received<T> {
             start_ns: 0,
         };
         stamp.header.copy_trace_from(self.header());
-        stamp.start_ns = monotonic_ns();
+        stamp.start_ns = if clock_epoch() == self.epoch {
+            self.receive_ns
+        } else {
+            monotonic_ns()
+        };
         stamp
     }
 }
@@ -287,6 +297,7 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
                 return Ok(None);
             };
             let receive_ns = monotonic_ns();
+            let epoch = clock_epoch();
             let sequence = sample.user_header().sequence;
             if let Some(expected) = self.next_sequence
                 && sequence > expected
@@ -301,7 +312,11 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Input<T> {
                     if let Some(slot) = self.slot {
                         rt.counters.taken[slot] = (sample.user_header().frame, sequence);
                     }
-                    return Ok(Some(Received { sample, receive_ns }));
+                    return Ok(Some(Received {
+                        sample,
+                        receive_ns,
+                        epoch,
+                    }));
                 }
                 Ok(()) => {
                     rt.counters.malformed += 1;

@@ -13,10 +13,30 @@ use sarex_ipc_types::{CapacityError, SampleHeader, StageStats, loan_default};
 use crate::config::{ConfigError, StageConfig};
 use crate::stats::Counters;
 
+thread_local! {
+    /// This thread's clock reads ([`monotonic_ns`]) and its stage's steps so far: while it is
+    /// unchanged, nothing was timed, received, sent or waited for on the thread
+    /// ([`crate::Received::stamp`]).
+    static CLOCK_EPOCH: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// See [`CLOCK_EPOCH`].
+#[inline]
+pub(crate) fn clock_epoch() -> u64 {
+    CLOCK_EPOCH.with(std::cell::Cell::get)
+}
+
+/// Moves [`CLOCK_EPOCH`] on: a clock read, or a step of the stage's loop.
+#[inline]
+fn advance_clock_epoch() {
+    CLOCK_EPOCH.with(|e| e.set(e.get().wrapping_add(1)));
+}
+
 /// Monotonic clock (CLOCK_MONOTONIC), nanoseconds: comparable across the processes of one
 /// machine, which is what the trace hops need.
 #[inline]
 pub fn monotonic_ns() -> u64 {
+    advance_clock_epoch();
     let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
@@ -329,6 +349,7 @@ impl Runtime {
             // No listeners to drain: a busy-polling stage's inputs open none.
             let mut spins = 0u32;
             loop {
+                advance_clock_epoch();
                 if step(self)? == Flow::Stop {
                     return Ok(());
                 }
@@ -379,6 +400,7 @@ impl Runtime {
             if matches!(outcome, WaitSetRunResult::TerminationRequest) {
                 return Ok(());
             }
+            advance_clock_epoch(); // (it waited)
             if step(self)? == Flow::Stop {
                 return Ok(());
             }

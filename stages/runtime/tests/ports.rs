@@ -137,6 +137,92 @@ fn the_loop_wakes_on_events_and_writes_a_summary() {
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 
+/// A stamp made right after its sample's receive starts at the receive time (no second clock
+/// read); after anything timed in between — a clock read, another receive, the loop's next
+/// step — the clock is read again. The start goes into the derived sample's trace.
+#[test]
+fn a_stamp_starts_at_the_receive_unless_something_was_timed_since() {
+    let prefix = prefix("s");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let mut source = Runtime::new(StageConfig::new("src", 0, &prefix, dir.path().into())).unwrap();
+        let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+        let config =
+            StageConfig::new("mid", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
+        let mut mid = Runtime::new(config).unwrap();
+        let mut input = Input::<Detections>::open(&mut mid, "in").unwrap();
+        let mut derived = Output::<Detections>::create(&mut mid, "detections").unwrap();
+        let config =
+            StageConfig::new("sink", 2, &prefix, dir.path().into()).with_input("in", "mid.detections", 8);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut last = Input::<Detections>::open(&mut sink, "in").unwrap();
+        let mut send = |k: u64| {
+            out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
+                d.set(&[detection(1, 1.0)])
+            })
+            .unwrap()
+        };
+        let pause = || std::thread::sleep(Duration::from_millis(2));
+        let pause_ns = 2_000_000;
+
+        // At once: the receive time.
+        send(0);
+        let a = input.receive(&mut mid).unwrap().unwrap();
+        let stamp = a.stamp();
+        assert_eq!(stamp.start_ns, a.receive_ns);
+        derived.publish(&mut mid, &stamp, |d| d.set(&[])).unwrap();
+        let hop = *last
+            .receive(&mut sink)
+            .unwrap()
+            .unwrap()
+            .header()
+            .trace()
+            .last()
+            .unwrap();
+        assert_eq!((hop.receive_ns, hop.start_ns), (a.receive_ns, a.receive_ns));
+        drop(a); // (a stage holds a few samples at a time)
+
+        // After a clock read.
+        send(1);
+        let b = input.receive(&mut mid).unwrap().unwrap();
+        let _ = monotonic_ns();
+        pause();
+        assert!(b.stamp().start_ns >= b.receive_ns + pause_ns);
+        drop(b);
+
+        // After another receive.
+        send(2);
+        send(3);
+        let c = input.receive(&mut mid).unwrap().unwrap();
+        let d = input.receive(&mut mid).unwrap().unwrap();
+        pause();
+        assert!(c.stamp().start_ns >= c.receive_ns + pause_ns);
+        drop((c, d));
+
+        // In the loop's next step (the step in between receives nothing and reads no clock).
+        send(4);
+        let mut kept = None;
+        let mut started = Vec::new();
+        mid.run(Duration::from_millis(5), |rt| {
+            match kept.as_ref() {
+                None => kept = input.receive(rt)?,
+                Some(e) => started.push((e.receive_ns, e.stamp().start_ns)),
+            }
+            Ok(if started.is_empty() {
+                Flow::Continue
+            } else {
+                Flow::Stop
+            })
+        })
+        .unwrap();
+        let (receive_ns, start_ns) = started[0];
+        assert!(start_ns > receive_ns, "{start_ns} after {receive_ns}");
+    }
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
 #[test]
 fn a_nan_pose_is_malformed_and_the_next_pose_is_taken() {
     let prefix = prefix("c");
