@@ -124,6 +124,9 @@ pub(crate) struct Peer {
     /// The run whose token says it is up (its iceoryx2 prefix): another one is a new run of
     /// the host, not the old one back.
     pub(crate) run: Option<String>,
+    /// Its runs a newer one has replaced: their tokens (a late delete, a put delivered again
+    /// with the history) say nothing of the host.
+    pub(crate) replaced: Vec<String>,
 }
 
 /// What every host of one episode must agree on, hashed (FNV-1a, 64 bits, hex): the seed and
@@ -275,6 +278,7 @@ impl ZenohLink {
                 ended: false,
                 differs: false,
                 run: None,
+                replaced: Vec::new(),
             })
             .collect();
         let topics = outbound.len() + inbound.len();
@@ -501,8 +505,8 @@ struct Token<'a> {
 
 /// A liveliness change of host `name`; says so once per change. A token of another run than
 /// the one up is a new run of the host: up while the old one's token is still held (its lease
-/// not yet out), or back after the old one went; the old one's token going later is not the
-/// host going.
+/// not yet out), or back after the old one went; a replaced run's token, going later or
+/// delivered again, says nothing of the host.
 fn peer_changed(shared: &Arc<Shared>, name: &str, token: &Token) {
     let mut peers = shared.peers.lock().unwrap_or_else(|e| e.into_inner());
     let Some(peer) = peers.iter_mut().find(|p| p.name == name) else {
@@ -510,12 +514,15 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, token: &Token) {
     };
     let (put, same_machine, same_settings) = (token.up, token.same_machine, token.same_settings);
     let another_run = peer.run.as_deref().is_some_and(|r| r != token.run);
-    if !put && another_run {
+    if peer.replaced.iter().any(|r| r == token.run) || (!put && another_run) {
         return; // (a run that has been replaced)
     }
     let now = Instant::now();
-    if put {
-        peer.run = Some(token.run.to_owned());
+    if put
+        && let Some(old) = peer.run.replace(token.run.to_owned())
+        && another_run
+    {
+        peer.replaced.push(old);
     }
     if put && !same_settings && !peer.differs {
         peer.differs = true;
@@ -799,6 +806,10 @@ mod tests {
         assert_eq!(notes().len(), 1);
         peer_changed(&link.shared, "robot", &token(false, "sx2_7_"));
         assert!(notes().is_empty(), "the replaced run's going is not the host's");
+        // (nor the replaced runs' tokens delivered again)
+        peer_changed(&link.shared, "robot", &token(true, "sx1_1_"));
+        peer_changed(&link.shared, "robot", &token(true, "sx2_7_"));
+        assert!(notes().is_empty(), "the replaced runs' tokens again");
         let all = outages();
         assert_eq!(all.len(), 3);
         assert!(all[2].new_run && all[2].lasted_s == Some(0.0));
