@@ -261,7 +261,12 @@ fn a_viewer_that_is_not_ours_receives_what_the_recording_exports() {
             .map(|m| (m.publish_time, String::from_utf8(m.data.clone()).unwrap()))
             .collect();
         assert!(!recorded.is_empty(), "{topic}: nothing exported");
-        assert_eq!(live.len(), recorded.len(), "{topic}: every message arrived");
+        // (on a machine loaded from outside the view drops by design; the summary says where)
+        assert_eq!(
+            live.len(),
+            recorded.len(),
+            "{topic}: every message arrived\n{stdout}"
+        );
         for (i, (seen, exported)) in live.iter().zip(&recorded).enumerate() {
             assert_eq!(seen, exported, "{topic} message {i}");
         }

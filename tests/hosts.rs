@@ -6,9 +6,39 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Scratch, assert_clean, p, run_to_success, sarex, signal, wait_bounded};
+use crate::common::{Scratch, assert_clean, p, sarex, signal, wait_bounded};
 use crate::explore::{in_process_actions, recorded_actions};
 use crate::pipeline_run::pipeline;
+
+/// Two hosts' runs waited for (at most 300 s each) before either is judged: each must succeed
+/// and leave nothing behind ([`assert_clean`]), and a failure shows what both said. Their
+/// stdout and stderr, in order.
+fn both_to_success(runs: [(Child, &Path, &str); 2]) -> [(String, String); 2] {
+    let outputs = runs.map(|(child, dir, what)| {
+        let pid = child.id();
+        let out = wait_bounded(child, Duration::from_secs(300));
+        let text = |bytes: &[u8]| String::from_utf8_lossy(bytes).into_owned();
+        (
+            out.status.success(),
+            text(&out.stdout),
+            text(&out.stderr),
+            dir,
+            pid,
+            what,
+        )
+    });
+    let all: String = outputs
+        .iter()
+        .map(|(_, stdout, stderr, _, _, what)| format!("--- {what}:\n{stdout}\n{stderr}\n"))
+        .collect();
+    for (success, _, _, _, _, what) in &outputs {
+        assert!(success, "{what} failed\n{all}");
+    }
+    outputs.map(|(_, stdout, stderr, dir, pid, _)| {
+        assert_clean(dir, pid);
+        (stdout, stderr)
+    })
+}
 
 /// Two free loopback ports (bound, read, released).
 fn free_ports() -> (u16, u16) {
@@ -139,9 +169,10 @@ fn two_hosts_take_the_actions_of_one_host_frame_by_frame() {
         &workstation_dir,
         &["--seed", &s, "--profile", "--record", p(&bridged)],
     );
-    let (robot_out, _) = run_to_success(robot, &robot_dir, "the robot's run");
-    let (workstation_out, workstation_err) =
-        run_to_success(workstation, &workstation_dir, "the workstation's run");
+    let [(robot_out, _), (workstation_out, workstation_err)] = both_to_success([
+        (robot, &robot_dir, "the robot's run"),
+        (workstation, &workstation_dir, "the workstation's run"),
+    ]);
     assert_eq!(recorded_actions(&dir, &recording), one_host);
     // The workstation's recording holds the topics bridged into it, as the robot sent them.
     let info = crate::common::sarex_ok(["info", p(&bridged)]);
@@ -227,8 +258,10 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
     assert!(!killed.status.success());
     std::thread::sleep(Duration::from_secs(2));
     let second = host_run(&file, "workstation", &second_dir, &realtime);
-    let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
-    let (second_out, _) = run_to_success(second, &second_dir, "the second workstation run");
+    let [(robot_out, robot_err), (second_out, _)] = both_to_success([
+        (robot, &robot_dir, "the robot's run"),
+        (second, &second_dir, "the second workstation run"),
+    ]);
     let carried = depth_frames_from_the_robot(&second_out);
     assert!(
         carried.is_some_and(|n| n > 0),
@@ -270,8 +303,10 @@ fn a_workstation_unreachable_for_a_while_is_said_gone_and_back_and_the_episode_c
     signal(workstation_pid, rustix::process::Signal::STOP);
     std::thread::sleep(Duration::from_secs(3));
     signal(workstation_pid, rustix::process::Signal::CONT);
-    let (robot_out, robot_err) = run_to_success(robot, &robot_dir, "the robot's run");
-    let (workstation_out, _) = run_to_success(workstation, &workstation_dir, "the workstation's run");
+    let [(robot_out, robot_err), (workstation_out, _)] = both_to_success([
+        (robot, &robot_dir, "the robot's run"),
+        (workstation, &workstation_dir, "the workstation's run"),
+    ]);
     assert_outage_said("workstation", false, &robot_out, &robot_err);
     // Frames flowed to the workstation after the outage too: more than the 60 before it.
     let carried = depth_frames_from_the_robot(&workstation_out);
@@ -300,9 +335,10 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     assert!(!killed.status.success());
     std::thread::sleep(Duration::from_secs(2));
     let second = host_run(&file, "robot", &second_dir, &realtime);
-    run_to_success(second, &second_dir, "the second robot run");
-    let (workstation_out, workstation_err) =
-        run_to_success(workstation, &workstation_dir, "the workstation's run");
+    let [_, (workstation_out, workstation_err)] = both_to_success([
+        (second, &second_dir, "the second robot run"),
+        (workstation, &workstation_dir, "the workstation's run"),
+    ]);
     assert_outage_said("robot", true, &workstation_out, &workstation_err);
     assert!(
         workstation_out.contains("host `robot` ended: "),
