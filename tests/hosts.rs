@@ -40,6 +40,17 @@ fn both_to_success(runs: [(Child, &Path, &str); 2]) -> [(String, String); 2] {
     })
 }
 
+/// Kills a host's `sarex run` (SIGKILL: its stages die with it), waits for it, then lets its
+/// Zenoh lease run out before the caller starts that host again; its pid.
+fn kill_run(run: Child) -> u32 {
+    let pid = run.id();
+    signal(pid, rustix::process::Signal::KILL);
+    let killed = wait_bounded(run, Duration::from_secs(10));
+    assert!(!killed.status.success());
+    std::thread::sleep(Duration::from_secs(2));
+    pid
+}
+
 /// Two free loopback ports (bound, read, released).
 fn free_ports() -> (u16, u16) {
     let a = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -250,13 +261,9 @@ fn a_workstation_killed_mid_episode_is_back_and_the_episode_completes() {
         .spawn()
         .unwrap();
     let first = host_run(&file, "workstation", &first_dir, &realtime);
-    let first_pid = first.id();
     // Once the robot's policy has acted on the workstation's value maps for a while.
     wait_for_frame(&robot_dir, 60);
-    signal(first_pid, rustix::process::Signal::KILL);
-    let killed = wait_bounded(first, Duration::from_secs(10));
-    assert!(!killed.status.success());
-    std::thread::sleep(Duration::from_secs(2));
+    let first_pid = kill_run(first);
     let second = host_run(&file, "workstation", &second_dir, &realtime);
     let [(robot_out, robot_err), (second_out, _)] = both_to_success([
         (robot, &robot_dir, "the robot's run"),
@@ -328,12 +335,8 @@ fn a_robot_killed_and_started_again_runs_its_episode_with_the_same_workstation()
     let realtime = ["--set", "sensor.clock=\"realtime\"", "--max-steps", "300"];
     let workstation = host_run(&file, "workstation", &workstation_dir, &realtime);
     let first = host_run(&file, "robot", &first_dir, &realtime);
-    let first_pid = first.id();
     wait_for_frame(&first_dir, 60);
-    signal(first_pid, rustix::process::Signal::KILL);
-    let killed = wait_bounded(first, Duration::from_secs(10));
-    assert!(!killed.status.success());
-    std::thread::sleep(Duration::from_secs(2));
+    let first_pid = kill_run(first);
     let second = host_run(&file, "robot", &second_dir, &realtime);
     let [_, (workstation_out, workstation_err)] = both_to_success([
         (second, &second_dir, "the second robot run"),

@@ -64,11 +64,7 @@ pub fn manifest_config(manifest: &RunManifest, deadline_ns: Option<u64>) -> Prof
     let stages = sarex_pipeline::resolve::read_stage_configs(&manifest.run_dir, &manifest.stages);
     ProfilerConfig {
         stage_names: manifest.stages.clone(),
-        linked_hops: manifest
-            .linked_hops
-            .iter()
-            .map(|&(from, to)| (from, to, sarex_pipeline::launch::LINK_NAME.to_owned()))
-            .collect(),
+        linked_hops: sarex_pipeline::launch::named_linked_hops(manifest.linked_hops.iter().copied()),
         end_to_end_topics: manifest
             .topics
             .iter()

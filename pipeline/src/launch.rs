@@ -51,7 +51,7 @@ pub use ipc::{
 pub use link::{BridgedTopic, HostLink, LinkEvent, LinkReport, Outage, PeerClock};
 pub use manifest::{
     LINK_NAME, ManifestTopic, RECORDED_HOST, RECORDED_LINKED_HOPS, RunManifest, find_running,
-    parse_linked_hops, running_pipelines, runs_dir,
+    named_linked_hops, parse_linked_hops, running_pipelines, runs_dir,
 };
 pub use options::{LaunchError, LaunchOptions, Progress, STALL_AFTER, StatusMode, WAIT_FOR_HOSTS};
 pub use report::{Outcome, RunReport, StageReport, StageState, describe_exit, summary_path};

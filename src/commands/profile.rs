@@ -133,16 +133,14 @@ fn recording_stages(bytes: &[u8]) -> Vec<StageOutline> {
 /// entry cannot be read.
 fn recorded_linked_hops(bytes: &[u8]) -> Vec<(u32, u32, String)> {
     let extras = read_attachments_and_metadata(bytes);
-    extras
+    let hops = extras
         .metadata
         .iter()
         .find(|m| m.name == "sarex.run")
         .and_then(|run| run.entries.get(sarex_pipeline::launch::RECORDED_LINKED_HOPS))
         .and_then(|text| sarex_pipeline::launch::parse_linked_hops(text))
-        .unwrap_or_default()
-        .into_iter()
-        .map(|(from, to)| (from, to, sarex_pipeline::launch::LINK_NAME.to_owned()))
-        .collect()
+        .unwrap_or_default();
+    sarex_pipeline::launch::named_linked_hops(hops)
 }
 
 /// Whether messages of `channel` are sarex samples with a trace (bincode, a `sarex/...`

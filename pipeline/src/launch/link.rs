@@ -102,7 +102,8 @@ pub struct Outage {
     pub host: String,
     /// Seconds since the run started when it went.
     pub from_s: f64,
-    /// How long it was gone (None: it did not come back before the end).
+    /// How long it was gone (None: it did not come back before the end; `Some(0.0)` with
+    /// `new_run`: its new run was up before the old one's token went, so it was never gone).
     pub lasted_s: Option<f64>,
     /// It came back as a new run of the host (its stages started afresh), not the old run.
     pub new_run: bool,

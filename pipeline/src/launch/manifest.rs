@@ -57,6 +57,14 @@ pub struct RunManifest {
 /// The name a profile gives a hop that crossed hosts (`sensor → adapter (zenoh)`).
 pub const LINK_NAME: &str = "zenoh";
 
+/// Hops that crossed hosts (publishing, taking stage), each named [`LINK_NAME`]: what the
+/// profiler's configuration takes, from a run's manifest or a recording's entry alike.
+pub fn named_linked_hops(hops: impl IntoIterator<Item = (u32, u32)>) -> Vec<(u32, u32, String)> {
+    hops.into_iter()
+        .map(|(from, to)| (from, to, LINK_NAME.to_owned()))
+        .collect()
+}
+
 /// The `sarex.run` entry of a recording that names the host it was recorded on.
 pub const RECORDED_HOST: &str = "host";
 /// The `sarex.run` entry of a recording that lists the hops crossing into its host
