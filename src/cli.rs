@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use sarex_record::write::Compression;
 
 /// SAREx: semantic, affordance-based robot exploration.
 #[derive(Debug, Parser)]
@@ -606,6 +607,9 @@ pub struct BenchArgs {
     /// `record`: only these payloads (default: all four).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub payloads: Vec<RecordPayload>,
+    /// `record`: the compressions to measure (default: none, zstd, zstd:-3, lz4).
+    #[arg(long = "compressions", value_delimiter = ',', value_name = "LIST")]
+    pub compressions: Vec<Compression>,
     /// `record`: where the recordings go (default: the system's temporary directory); a
     /// directory on /dev/shm takes the disk out of the measurement.
     #[arg(long)]
@@ -823,9 +827,10 @@ pub struct RecordingArgs {
     /// (default: every stage output).
     #[arg(long, value_delimiter = ',')]
     pub topics: Vec<String>,
-    /// How chunks are compressed.
-    #[arg(long, value_enum, default_value_t = ChunkCompression::Zstd)]
-    pub compression: ChunkCompression,
+    /// How chunks are compressed: zstd (at level 1), zstd:LEVEL (any zstd level; its
+    /// negative levels, e.g. zstd:-3, are its fastest), lz4 or none.
+    #[arg(long, default_value_t = Compression::ZSTD, value_name = "zstd|zstd:LEVEL|lz4|none")]
+    pub compression: Compression,
     /// Write uncompressed chunks (`--compression none`).
     #[arg(long, conflicts_with = "compression")]
     pub no_compression: bool,
@@ -836,33 +841,18 @@ impl RecordingArgs {
     pub fn choice(&self, foxglove: bool) -> sarex_attach::RecordingChoice {
         sarex_attach::RecordingChoice {
             topics: self.topics.clone(),
-            compression: self.compression.chosen(self.no_compression),
+            compression: chosen(self.compression, self.no_compression),
             foxglove,
         }
     }
 }
 
-/// How a recording's chunks are compressed (`--compression`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ChunkCompression {
-    /// zstd at level 1 (its fastest positive level).
-    Zstd,
-    /// lz4: faster, larger files.
-    Lz4,
-    /// None.
-    None,
-}
-
-impl ChunkCompression {
-    /// This, or none if `--no-compression` was given.
-    pub fn chosen(self, no_compression: bool) -> sarex_record::write::Compression {
-        use sarex_record::write::Compression;
-        match self {
-            _ if no_compression => Compression::None,
-            ChunkCompression::Zstd => Compression::Zstd,
-            ChunkCompression::Lz4 => Compression::Lz4,
-            ChunkCompression::None => Compression::None,
-        }
+/// `--compression`, or none if `--no-compression` was given.
+pub fn chosen(compression: Compression, no_compression: bool) -> Compression {
+    if no_compression {
+        Compression::None
+    } else {
+        compression
     }
 }
 
@@ -1018,9 +1008,15 @@ pub struct ExportArgs {
     /// `nav_msgs/OccupancyGrid`, the actions as `geometry_msgs/TwistStamped` on `/cmd_vel`.
     #[arg(long, requires = "output", conflicts_with_all = ["jsonl", "topics"])]
     pub ros2: bool,
-    /// How the output's chunks are compressed.
-    #[arg(long, value_enum, default_value_t = ChunkCompression::Zstd, conflicts_with = "jsonl")]
-    pub compression: ChunkCompression,
+    /// How the output's chunks are compressed: zstd (at level 1), zstd:LEVEL (e.g. zstd:-3),
+    /// lz4 or none.
+    #[arg(
+        long,
+        default_value_t = Compression::ZSTD,
+        value_name = "zstd|zstd:LEVEL|lz4|none",
+        conflicts_with = "jsonl"
+    )]
+    pub compression: Compression,
     /// Write uncompressed chunks (`--compression none`).
     #[arg(long, conflicts_with_all = ["jsonl", "compression"])]
     pub no_compression: bool,

@@ -265,7 +265,7 @@ fn bench_record_quick_measures_every_payload_and_compression_and_cleans_up() {
         "ValueGrid 458 × 458, smooth",
         "ValueGrid 458 × 458, random",
     ] {
-        for compression in ["None", "Zstd", "Lz4"] {
+        for compression in ["none", "zstd", "zstd:-3", "lz4"] {
             let row = out
                 .lines()
                 .find(|l| {

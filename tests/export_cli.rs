@@ -362,3 +362,38 @@ fn a_damaged_compression_name_fails_the_export_with_what_was_lost() {
         lines
     );
 }
+
+#[test]
+fn an_export_takes_a_zstd_level_and_refuses_one_zstd_has_not() {
+    let dir = Scratch::new();
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/default.mcap");
+    let (level_1, fast) = (dir.path("level-1.mcap"), dir.path("fast.mcap"));
+    sarex_ok(["export", p(&input), "-o", p(&level_1)]);
+    sarex_ok(["export", p(&input), "-o", p(&fast), "--compression", "zstd:-5"]);
+    assert_eq!(
+        messages(&fast),
+        messages(&level_1),
+        "the same messages at either level"
+    );
+    let (fast_bytes, level_1_bytes) = (std::fs::read(&fast).unwrap(), std::fs::read(&level_1).unwrap());
+    for (path, bytes) in [(&fast, &fast_bytes), (&level_1, &level_1_bytes)] {
+        let info = sarex_record::inspect::inspect(path, bytes);
+        let names: Vec<&str> = info.compression.iter().map(|c| c.compression.as_str()).collect();
+        assert_eq!(names, ["zstd"], "{}", path.display());
+    }
+    assert!(
+        fast_bytes.len() > level_1_bytes.len(),
+        "zstd at -5 compresses less than at 1: {} against {} bytes",
+        fast_bytes.len(),
+        level_1_bytes.len()
+    );
+    let refused = dir.path("refused.mcap");
+    let result = sarex(["export", p(&input), "-o", p(&refused), "--compression", "zstd:99"]);
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("`99` is not a zstd level") && stderr.contains("--compression"),
+        "{stderr}"
+    );
+    assert!(!refused.exists(), "nothing written for a refused level");
+}

@@ -74,7 +74,7 @@ pub fn recorder_options(
         prefix: manifest.prefix.clone(),
         topics,
         path: path.to_owned(),
-        compression: Compression::Zstd,
+        compression: Compression::ZSTD,
         provenance: Provenance {
             pipeline_name: manifest.pipeline.clone(),
             pipeline_path: Some(manifest.pipeline_path.clone()),

@@ -225,7 +225,7 @@ fn unmatched(options: &ExportOptions, seen: &[String]) -> Vec<String> {
 /// output is finished (indexes, summary) also when the input is damaged; the report's
 /// outcome says where the input broke.
 pub fn export_mcap(bytes: &[u8], out: &Path, options: &ExportOptions) -> Result<ExportReport, ExportError> {
-    let compression = options.compression.unwrap_or(Compression::Zstd);
+    let compression = options.compression.unwrap_or_default();
     let mut copy = Copy {
         options,
         writer: RecordingWriter::open(out, compression, "sarex")?,

@@ -12,7 +12,7 @@
 //!   (pipeline name and path, seed, recorder);
 //! - with `--foxglove` (or in a `sarex export` output) also the JSON channels derived from
 //!   each topic ([`crate::foxglove`]), metadata `sarex.derived_from` naming their source;
-//! - zstd chunks at level 1 (or lz4, or none), message and chunk indexes, statistics and the
+//! - zstd chunks at level 1 (or another zstd level, lz4, or none), message and chunk indexes, statistics and the
 //!   summary.
 //!
 //! Message times: `log_time` is when the recorder took the sample (CLOCK_REALTIME, ns since
@@ -28,21 +28,80 @@ use std::path::{Path, PathBuf};
 use crate::codec::{MESSAGE_ENCODING, PayloadVisitor, Recordable, SCHEMA_ENCODING, visit_type};
 
 /// How chunks are compressed.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Compression {
-    #[default]
-    /// zstd at level 1, its fastest positive level (the default): a recorder has to keep up
-    /// with the pipeline (`sarex bench record`: level 1 writes megabyte samples 1.3–2.3× as fast
-    /// as the library default, level 3, for files 0–11 % larger).
-    Zstd,
+    /// zstd at `level`: 1, its fastest positive level, by default (a recorder has to keep up
+    /// with the pipeline: `sarex bench record` measured level 1 writing megabyte samples
+    /// 1.3–2.3× as fast as the library default, level 3, for files 0–11 % larger); zstd's
+    /// negative ("fast") levels trade ratio for more speed still.
+    Zstd {
+        /// A zstd compression level, in [`zstd_levels`].
+        level: i32,
+    },
     /// lz4 (the mcap library's level): faster than zstd, larger files.
     Lz4,
     /// No compression.
     None,
 }
 
-/// The zstd level of [`Compression::Zstd`].
-pub const ZSTD_LEVEL: u32 = 1;
+/// The zstd level of the default [`Compression`].
+pub const ZSTD_LEVEL: i32 = 1;
+
+impl Default for Compression {
+    fn default() -> Self {
+        Compression::ZSTD
+    }
+}
+
+/// The levels zstd takes, its negative "fast" levels included (from the linked library).
+pub fn zstd_levels() -> std::ops::RangeInclusive<i32> {
+    zstd::compression_level_range()
+}
+
+impl Compression {
+    /// zstd at the default level, [`ZSTD_LEVEL`].
+    pub const ZSTD: Compression = Compression::Zstd { level: ZSTD_LEVEL };
+}
+
+impl std::fmt::Display for Compression {
+    /// As [`Compression::from_str`] reads it: `zstd` (the default level), `zstd:LEVEL`,
+    /// `lz4`, `none`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Compression::Zstd { level: ZSTD_LEVEL } => f.write_str("zstd"),
+            Compression::Zstd { level } => write!(f, "zstd:{level}"),
+            Compression::Lz4 => f.write_str("lz4"),
+            Compression::None => f.write_str("none"),
+        }
+    }
+}
+
+impl std::str::FromStr for Compression {
+    type Err = String;
+
+    /// `zstd`, `zstd:LEVEL` (a level zstd takes, e.g. `zstd:-3`), `lz4` or `none`.
+    fn from_str(text: &str) -> Result<Compression, String> {
+        match text.split_once(':') {
+            None if text == "zstd" => Ok(Compression::ZSTD),
+            None if text == "lz4" => Ok(Compression::Lz4),
+            None if text == "none" => Ok(Compression::None),
+            Some(("zstd", level)) => {
+                let levels = zstd_levels();
+                match level.parse::<i32>() {
+                    Ok(level) if levels.contains(&level) => Ok(Compression::Zstd { level }),
+                    _ => Err(format!(
+                        "`{level}` is not a zstd level: zstd takes {} to {} (negative levels are its fastest)",
+                        levels.start(),
+                        levels.end()
+                    )),
+                }
+            }
+            _ => Err(format!(
+                "`{text}` is not a compression: choose zstd, zstd:LEVEL (e.g. zstd:-3), lz4 or none"
+            )),
+        }
+    }
+}
 
 /// Where a recording comes from (the channel metadata and the `sarex.run` record).
 #[derive(Debug, Clone, Default)]
@@ -198,12 +257,14 @@ impl RecordingWriter {
             .profile(profile)
             .library(format!("sarex {} (mcap 0.26)", env!("CARGO_PKG_VERSION")))
             .compression(match compression {
-                Compression::Zstd => Some(mcap::Compression::Zstd),
+                Compression::Zstd { .. } => Some(mcap::Compression::Zstd),
                 Compression::Lz4 => Some(mcap::Compression::Lz4),
                 Compression::None => None,
             })
             .compression_level(match compression {
-                Compression::Zstd => ZSTD_LEVEL,
+                // (the mcap crate takes the level as a `u32` and hands zstd `level as i32`:
+                // the same bits, so a negative level arrives as itself)
+                Compression::Zstd { level } => level as u32,
                 // (the library's default)
                 Compression::Lz4 | Compression::None => 0,
             })
@@ -370,4 +431,93 @@ pub fn realtime_ns() -> u64 {
 pub fn clock_offset_ns() -> u64 {
     static OFFSET: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
     *OFFSET.get_or_init(|| realtime_ns().saturating_sub(sarex_stage_runtime::monotonic_ns()))
+}
+
+#[cfg(test)]
+mod tests {
+    use std::ops::ControlFlow;
+
+    use super::*;
+
+    /// 48 messages of 64 KiB (three 1 MiB chunks) of slowly varying 16-bit values: content
+    /// each zstd level compresses to a different size.
+    fn messages() -> Vec<Vec<u8>> {
+        (0..48u32)
+            .map(|m| {
+                (0..32_768u32)
+                    .flat_map(|i| (((i / 7 + m * 3) % 509) as u16 ^ (i % 5) as u16).to_le_bytes())
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The bytes of a file of [`messages`] on one channel, written with `compression`.
+    fn file(dir: &Path, compression: Compression) -> Vec<u8> {
+        let path = dir.join(format!("{compression}.mcap"));
+        let mut writer = RecordingWriter::open(&path, compression, "sarex").expect("open");
+        let channel = writer
+            .add_channel(0, "test.values", "application/octet-stream", &BTreeMap::new())
+            .expect("channel");
+        for (i, message) in messages().iter().enumerate() {
+            writer
+                .write_to_channel(channel, i as u32, i as u64, i as u64, message)
+                .expect("write");
+        }
+        writer.finish().expect("finish");
+        std::fs::read(&path).expect("read back")
+    }
+
+    #[test]
+    fn a_zstd_level_reaches_zstd_and_the_file_reads_back_whole() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut sizes = Vec::new();
+        for level in [-7, ZSTD_LEVEL, 9] {
+            let bytes = file(dir.path(), Compression::Zstd { level });
+            let summary = mcap::Summary::read(&bytes).expect("summary").expect("a summary");
+            assert_eq!(summary.chunk_indexes.len(), 3, "level {level}: chunks");
+            for index in &summary.chunk_indexes {
+                assert_eq!(index.compression, "zstd", "level {level}");
+            }
+            let mut read = Vec::new();
+            let outcome = crate::read::read_messages(&bytes, |m| {
+                read.push(m.data.to_vec());
+                ControlFlow::Continue(())
+            });
+            assert!(outcome.is_intact(), "level {level}: {outcome:?}");
+            assert!(
+                read == messages(),
+                "level {level}: the messages read back as written"
+            );
+            sizes.push(bytes.len());
+        }
+        // (a level lost on the way, the library's default used instead, would give equal
+        // sizes; a negative level taken as a large unsigned one, the smallest file)
+        assert!(
+            sizes[0] > sizes[1] && sizes[1] > sizes[2],
+            "files at zstd -7, 1, 9 shrink with the level: {sizes:?} bytes"
+        );
+    }
+
+    #[test]
+    fn a_compression_reads_as_it_is_written_and_a_wrong_one_is_named() {
+        for text in ["zstd", "zstd:-3", "zstd:19", "lz4", "none"] {
+            let compression: Compression = text.parse().expect(text);
+            assert_eq!(compression.to_string(), text);
+        }
+        assert_eq!("zstd:1".parse::<Compression>(), Ok(Compression::ZSTD));
+        assert_eq!("zstd".parse::<Compression>(), Ok(Compression::default()));
+        let levels = zstd_levels();
+        assert!(*levels.start() < 0 && *levels.end() >= 19, "{levels:?}");
+        let too_high = format!("zstd:{}", levels.end() + 1);
+        for (text, said) in [
+            (too_high.as_str(), "is not a zstd level"),
+            ("zstd:fast", "`fast` is not a zstd level"),
+            ("zstd:", "`` is not a zstd level"),
+            ("gzip", "`gzip` is not a compression"),
+            ("lz4:3", "`lz4:3` is not a compression"),
+        ] {
+            let error = text.parse::<Compression>().expect_err(text);
+            assert!(error.contains(said), "{text}: {error}");
+        }
+    }
 }

@@ -5,7 +5,6 @@ use std::io::BufWriter;
 use anyhow::{Context, bail};
 use sarex_record::export::{self, ExportOptions, ExportReport};
 use sarex_record::read::DamageKind;
-use sarex_record::write::Compression;
 
 use crate::cli::ExportArgs;
 
@@ -41,13 +40,13 @@ fn export_to(args: &ExportArgs, bytes: &[u8], output: &std::path::Path) -> anyho
             .map(|t| t.trim().to_owned())
             .filter(|t| !t.is_empty())
             .collect(),
-        compression: Some(args.compression.chosen(args.no_compression)),
+        compression: Some(crate::cli::chosen(args.compression, args.no_compression)),
         times: args.times,
     };
     let tmp = crate::files::temporary_path(output);
     let result = (|| -> anyhow::Result<ExportReport> {
         if args.ros2 {
-            let compression = options.compression.unwrap_or(Compression::Zstd);
+            let compression = options.compression.unwrap_or_default();
             Ok(sarex_record::export_ros2::export_ros2(bytes, &tmp, compression)?)
         } else if args.jsonl {
             let file =

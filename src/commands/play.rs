@@ -210,7 +210,7 @@ pub fn play(args: &PlayArgs) -> anyhow::Result<()> {
         record: args.record.clone(),
         recording: RecordingArgs {
             topics: args.record_topics.clone(),
-            compression: crate::cli::ChunkCompression::Zstd,
+            compression: sarex_record::write::Compression::ZSTD,
             no_compression: false,
         },
         record_foxglove: false,

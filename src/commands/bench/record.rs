@@ -49,7 +49,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let scale = if args.quick { Scale::Quick } else { Scale::Full };
     let mut result = Ok(());
     if parts.contains(&RecordPart::Throughput) {
-        result = throughput(&dir, &prefix, &cases(scale, &args.payloads));
+        result = throughput(&dir, &prefix, &cases(scale, &args.payloads), &compressions(args));
     }
     if result.is_ok() && parts.contains(&RecordPart::Latency) {
         let repeats = if args.quick { 1 } else { args.repeats };
@@ -388,7 +388,7 @@ fn measure(
         let a = attempt(dir, prefix, case, compression, rate, *n)?;
         let achieved = a.messages as f64 / a.seconds;
         eprintln!(
-            "  {} ({compression:?}): paced {}: {} recorded, {} lost, {achieved:.0} msg/s",
+            "  {} ({compression}): paced {}: {} recorded, {} lost, {achieved:.0} msg/s",
             case.label,
             rate.map_or("no".to_owned(), |r| format!("{r:.0} Hz")),
             a.messages,
@@ -458,7 +458,21 @@ fn writers_alone(dir: &Path, case: &Case, compression: Compression) -> anyhow::R
     Ok((plain, mcap))
 }
 
-fn throughput(dir: &Path, prefix: &str, cases: &[Case]) -> anyhow::Result<()> {
+/// The compressions `--compressions` names (default: none, zstd, zstd:-3, lz4).
+fn compressions(args: &BenchArgs) -> Vec<Compression> {
+    if args.compressions.is_empty() {
+        vec![
+            Compression::None,
+            Compression::ZSTD,
+            Compression::Zstd { level: -3 },
+            Compression::Lz4,
+        ]
+    } else {
+        args.compressions.clone()
+    }
+}
+
+fn throughput(dir: &Path, prefix: &str, cases: &[Case], compressions: &[Compression]) -> anyhow::Result<()> {
     println!("\n## Recorder throughput (publisher thread → iceoryx2 → Recorder → MCAP file)\n");
     println!("recordings in {} ({})\n", dir.display(), file_system(dir));
     println!(
@@ -467,7 +481,7 @@ fn throughput(dir: &Path, prefix: &str, cases: &[Case]) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut n = 0;
     for case in cases {
-        for compression in [Compression::None, Compression::Zstd, Compression::Lz4] {
+        for &compression in compressions {
             let (plain, alone) = writers_alone(dir, case, compression)?;
             let figure = measure(dir, prefix, case, compression, &mut n)?;
             let (rate, mb, ratio, versus) = match &figure {
@@ -493,7 +507,7 @@ fn throughput(dir: &Path, prefix: &str, cases: &[Case]) -> anyhow::Result<()> {
                 None => format!("{ATTEMPTS}, all lossy"),
             };
             println!(
-                "| {} | {} B | {compression:?} | {rate} | {mb} | {ratio} | {alone:.0} | {plain:.0} | {versus} | {how} |",
+                "| {} | {} B | {compression} | {rate} | {mb} | {ratio} | {alone:.0} | {plain:.0} | {versus} | {how} |",
                 case.label,
                 case.size(),
             );
