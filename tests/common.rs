@@ -92,29 +92,58 @@ pub fn p(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
 }
 
-/// Waits for `child` with a bound; kills it (and fails) past the bound.
+/// Waits for `child` with a bound; past it, stops it ([`wait_or_stop`]) and fails.
 pub fn wait_bounded(child: Child, timeout: Duration) -> Output {
     wait_bounded_named(child, timeout, "sarex")
 }
 
 /// [`wait_bounded`], naming the command `what` in the failure.
-pub fn wait_bounded_named(mut child: Child, timeout: Duration, what: &str) -> Output {
+pub fn wait_bounded_named(child: Child, timeout: Duration, what: &str) -> Output {
+    let (out, overstayed) = wait_or_stop(child, timeout);
+    if overstayed {
+        panic!(
+            "{what} did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    out
+}
+
+/// How long a command stopped past its bound has to end (a run: to stop its stages and remove
+/// its shared memory) before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(10);
+
+/// Waits for `child` at most `timeout`; its output, and whether it ran past the bound. A
+/// command past its bound is stopped as a user would stop it (SIGINT: a run stops its stages
+/// and removes its shared memory), killed if it has not ended [`STOP_GRACE`] later, and then
+/// what a killed run leaves (its prefix's files, `sx<pid>_`) is removed once its stages have
+/// followed it (within 2 s: the launcher's fault table): a failing test leaves nothing behind
+/// either.
+pub fn wait_or_stop(mut child: Child, timeout: Duration) -> (Output, bool) {
     let start = Instant::now();
-    loop {
+    while start.elapsed() <= timeout {
         if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if start.elapsed() > timeout {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "{what} did not finish within {timeout:?}\nstdout: {}\nstderr: {}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
+            return (child.wait_with_output().unwrap(), false);
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    let pid = child.id();
+    if let Some(pid) = rustix::process::Pid::from_raw(pid as i32) {
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::INT);
+    }
+    let stopping = Instant::now();
+    while child.try_wait().unwrap().is_none() && stopping.elapsed() < STOP_GRACE {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let killed = child.try_wait().unwrap().is_none();
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    if killed {
+        std::thread::sleep(Duration::from_secs(2));
+        sarex_stage_runtime::remove_prefixed_entries(&format!("sx{pid}_"));
+    }
+    (out, true)
 }
 
 /// Waits (at most 300 s) for the `sarex run` `child` with run directory `run_dir`, asserts it

@@ -6,20 +6,20 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Scratch, assert_clean, p, sarex, signal, wait_bounded};
+use crate::common::{Scratch, assert_clean, p, sarex, signal, wait_bounded, wait_or_stop};
 use crate::explore::{in_process_actions, recorded_actions};
 use crate::pipeline_run::pipeline;
 
-/// Two hosts' runs waited for (at most 300 s each) before either is judged: each must succeed
-/// and leave nothing behind ([`assert_clean`]), and a failure shows what both said. Their
-/// stdout and stderr, in order.
+/// Two hosts' runs waited for (at most 300 s each, stopped past it: [`wait_or_stop`]) before
+/// either is judged: each must succeed in time and leave nothing behind ([`assert_clean`]),
+/// and a failure shows what both said. Their stdout and stderr, in order.
 fn both_to_success(runs: [(Child, &Path, &str); 2]) -> [(String, String); 2] {
     let outputs = runs.map(|(child, dir, what)| {
         let pid = child.id();
-        let out = wait_bounded(child, Duration::from_secs(300));
+        let (out, overstayed) = wait_or_stop(child, Duration::from_secs(300));
         let text = |bytes: &[u8]| String::from_utf8_lossy(bytes).into_owned();
         (
-            out.status.success(),
+            (out.status.success(), overstayed),
             text(&out.stdout),
             text(&out.stderr),
             dir,
@@ -31,7 +31,8 @@ fn both_to_success(runs: [(Child, &Path, &str); 2]) -> [(String, String); 2] {
         .iter()
         .map(|(_, stdout, stderr, _, _, what)| format!("--- {what}:\n{stdout}\n{stderr}\n"))
         .collect();
-    for (success, _, _, _, _, what) in &outputs {
+    for ((success, overstayed), _, _, _, _, what) in &outputs {
+        assert!(!overstayed, "{what} did not finish within 300 s (stopped)\n{all}");
         assert!(success, "{what} failed\n{all}");
     }
     outputs.map(|(_, stdout, stderr, dir, pid, _)| {

@@ -201,6 +201,25 @@ fn the_stages_of_a_launcher_killed_with_sigkill_stop_on_their_own() {
 }
 
 #[test]
+fn a_run_past_a_tests_bound_is_stopped_and_leaves_nothing_behind() {
+    // What a failing test's overstaying run gets (`wait_or_stop`): stopped as a user would,
+    // its stages and shared memory gone when the helper returns.
+    let dir = Scratch::new();
+    let run_dir = dir.path("run");
+    let mut command = run_command(&pipeline("realtime.toml"), &run_dir);
+    command.args(["--max-steps", "100000", "--wall-time", "120"]);
+    let child = command.spawn().unwrap();
+    let launcher = child.id();
+    let (out, overstayed) = crate::common::wait_or_stop(child, Duration::from_secs(3));
+    assert!(
+        overstayed,
+        "the run ended within 3 s: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert_clean(&run_dir, launcher);
+}
+
+#[test]
 fn a_malformed_pipeline_file_fails_check_and_run_with_the_location() {
     let dir = Scratch::new();
     let text = std::fs::read_to_string(pipeline("default.toml"))
