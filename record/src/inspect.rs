@@ -502,7 +502,11 @@ impl fmt::Display for FileInfo {
                     )
                 })
                 .collect();
-            writeln!(f, "Compression:   {} ({} chunks)", per.join("; "), self.chunks)?;
+            // (the total only beside several compressions: one is its own total)
+            match per.as_slice() {
+                [one] => writeln!(f, "Compression:   {one}")?,
+                _ => writeln!(f, "Compression:   {} ({} chunks)", per.join("; "), self.chunks)?,
+            }
         }
         let summary = match self.summary_present {
             Some(true) => "present",
