@@ -18,7 +18,7 @@ use crate::costmap::Basis;
 use crate::mdp::{self, Action, GridMdp, PolicyRef, ValueIteration};
 
 /// One demonstration: the states visited and the action taken in each but the last, so that
-/// transition t is (states[t], actions[t], states[t + 1]).
+/// transition t is (`states[t]`, `actions[t]`, `states[t + 1]`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Demonstration {
@@ -256,7 +256,7 @@ impl Default for LfdIrl {
 
 impl LfdIrl {
     /// Δ_q = Σ_{t=1..T} γ^t (φ(s'_t) − φ(s_t)): transition t (1-based) is
-    /// (states[t−1], actions[t−1], states[t]).
+    /// (`states[t−1]`, `actions[t−1]`, `states[t]`).
     pub fn feature_gain(basis: &Basis, demo: &Demonstration, gamma: f64) -> Vec<f64> {
         let mut gain = vec![0.0; basis.len()];
         let mut discount = 1.0;

@@ -322,7 +322,7 @@ pub enum VisitationError {
 /// mask is the whole transition model: the intended move of action `a` from s happens with
 /// probability 1 − slip and each perpendicular move ([`Action::perpendicular`]) with slip / 2;
 /// an invalid move leaves the robot at s. Beside it, one f64 per cell for the sweeps' change
-/// range (see [`change_range`]).
+/// range (see `change_range`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridMdp {
     width: usize,

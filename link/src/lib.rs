@@ -3,7 +3,7 @@
 //! A pipeline file places its stages on hosts (`[hosts.NAME]`, `host = "NAME"`); each host
 //! runs its part with `sarex run FILE --host NAME`, under its own iceoryx2 prefix. This crate
 //! is what links those runs: a [`ZenohLink`] is the launcher's
-//! [`HostLink`](sarex_pipeline::launch::HostLink) over a Zenoh peer session.
+//! [`HostLink`] over a Zenoh peer session.
 //!
 //! - Every topic that crosses hosts ([`Pipeline::crossings`]) is taken off iceoryx2 on the
 //!   publishing host by a tap ([`sarex_record::tap::Taps`]), sent as its recorded encoding

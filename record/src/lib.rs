@@ -4,7 +4,7 @@
 //!
 //! - [`codec`]: how each payload is encoded in a recording (bincode of its used part) and
 //!   decoded again, by type name;
-//! - [`write`]: the file layout (schemas, channels and their metadata, the pipeline file as an
+//! - [`write`](mod@write): the file layout (schemas, channels and their metadata, the pipeline file as an
 //!   attachment) and [`write::RecordingWriter`];
 //! - [`tap`]: subscribers to a running pipeline's topics, typed at run time;
 //! - [`recorder`]: [`recorder::Recorder`], taps plus writer on their own threads, counting

@@ -64,7 +64,7 @@ impl Compression {
 }
 
 impl std::fmt::Display for Compression {
-    /// As [`Compression::from_str`] reads it: `zstd` (the default level), `zstd:LEVEL`,
+    /// As its `FromStr` reads it: `zstd` (the default level), `zstd:LEVEL`,
     /// `lz4`, `none`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

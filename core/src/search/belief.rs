@@ -152,7 +152,7 @@ impl BeliefParams {
 /// whether it was looked at at all.
 ///
 /// With direction bins ([`Looks::with_bins`]) a look is kept as its range code
-/// ([`DetectorModel::range_code`]) per cell and bin (a side the cell is seen from, and a range
+/// ([`DetectorModel::range_code`](super::detector::DetectorModel::range_code)) per cell and bin (a side the cell is seen from, and a range
 /// band), and a cell's looks from one bin count once, with the best detection probability
 /// among their range codes: looks from the same side miss for the same reason (the same
 /// object in front, the same angle on a small one), so treating them as independent makes

@@ -101,7 +101,7 @@ impl LaunchOptions {
     }
 }
 
-/// Why [`launch`] could not run the pipeline at all.
+/// Why [`launch`](super::launch()) could not run the pipeline at all.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
     /// A `--set` override is refused (as the same value in the file would be).
@@ -126,7 +126,7 @@ pub enum LaunchError {
     /// The wall-time limit is not a positive, finite number of seconds.
     #[error("invalid wall-time limit {0} s")]
     WallTime(f64),
-    /// A [`RunHooks::before_stages`] hook refused to start the run.
+    /// A [`RunHooks::before_stages`](super::RunHooks::before_stages) hook refused to start the run.
     #[error("{0}")]
     Hook(String),
     /// The host is not one of the pipeline's, or the other hosts did not come up.

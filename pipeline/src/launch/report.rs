@@ -21,7 +21,7 @@ pub enum Outcome {
     StepBudget,
     /// The wall-time limit was reached.
     WallTime,
-    /// Stopped by SIGINT/SIGTERM or [`LaunchOptions::interrupt`].
+    /// Stopped by SIGINT/SIGTERM or [`LaunchOptions::interrupt`](super::LaunchOptions::interrupt).
     Interrupted,
     /// A stage failed with no restart left.
     StageFailed {

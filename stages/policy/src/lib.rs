@@ -93,7 +93,7 @@ pub struct Params {
     pub order: Order,
     /// Threads for value iteration's full (Jacobi) sweeps and the grid's greedy policy, on a
     /// pool of the stage's own, on maps of at least
-    /// [`AUTO_PARALLEL_MIN_CELLS`](sarex_core::mdp::AUTO_PARALLEL_MIN_CELLS) cells (smaller
+    /// [`AUTO_PARALLEL_MIN_CELLS`] cells (smaller
     /// ones stay on one thread). The decisions and values do not depend on the number.
     pub solve_threads: usize,
     /// A decision's time budget (ms) from its start, 0 for none (the default): a

@@ -457,7 +457,7 @@ impl SimWorld {
     ///   threads rendering it. Nothing is drawn for a noise term that is zero.
     /// * `out`: the buffers, each at least `width · height` long.
     /// * `threads`: a pool whose every thread renders rows (each takes the next
-    ///   [`ROWS_PER_TASK`] rows until none is left), or `None` for this thread alone.
+    ///   `ROWS_PER_TASK` rows until none is left), or `None` for this thread alone.
     ///
     /// # Returns
     /// Per pixel: depth (mm, rounded, at least 1) of the nearest surface if it is within
