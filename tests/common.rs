@@ -128,10 +128,9 @@ pub fn wait_or_stop(mut child: Child, timeout: Duration) -> (Output, bool) {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    // (not yet reaped, so it is there to signal even if it has just ended)
     let pid = child.id();
-    if let Some(pid) = rustix::process::Pid::from_raw(pid as i32) {
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::INT);
-    }
+    signal(pid, rustix::process::Signal::INT);
     let stopping = Instant::now();
     while child.try_wait().unwrap().is_none() && stopping.elapsed() < STOP_GRACE {
         std::thread::sleep(Duration::from_millis(20));

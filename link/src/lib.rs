@@ -537,6 +537,7 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, token: &Token) {
                 let lasted = now.duration_since(gone).as_secs_f64();
                 if let Some(o) = peer.outages.last_mut() {
                     o.lasted_s = Some(lasted);
+                    o.new_run = another_run;
                 }
                 lasted
             });
@@ -553,9 +554,6 @@ fn peer_changed(shared: &Arc<Shared>, name: &str, token: &Token) {
             }
             match (first, back) {
                 (_, Some(lasted)) if another_run => {
-                    if let Some(o) = peer.outages.last_mut() {
-                        o.new_run = true;
-                    }
                     Some(format!("host `{name}` is back after {lasted:.1} s, {NEW_RUN}"))
                 }
                 (_, Some(lasted)) => Some(format!("host `{name}` is back after {lasted:.1} s")),

@@ -12,8 +12,8 @@
 //!   (pipeline name and path, seed, recorder);
 //! - with `--foxglove` (or in a `sarex export` output) also the JSON channels derived from
 //!   each topic ([`crate::foxglove`]), metadata `sarex.derived_from` naming their source;
-//! - zstd chunks at level 1 (or another zstd level, lz4, or none), message and chunk indexes, statistics and the
-//!   summary.
+//! - zstd chunks at level 1 (or another zstd level, lz4, or none), message and chunk indexes,
+//!   statistics and the summary.
 //!
 //! Message times: `log_time` is when the recorder took the sample (CLOCK_REALTIME, ns since
 //! the Unix epoch, as viewers expect); `publish_time` is the sample's last publish time from
