@@ -601,6 +601,11 @@ pub struct BenchArgs {
     /// rate search: end-to-end p50/p99/max per size; `decide`: the map sides to solve on.
     #[arg(long, value_delimiter = ',')]
     pub map: Vec<u32>,
+    /// `pipeline`: a stage parameter over `pipelines/realtime.toml`'s for every run of the
+    /// bench, `stage.key=value` as `sarex run --set` takes it (repeatable; e.g.
+    /// `policy.budget_ms=4`).
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
+    pub set: Vec<String>,
     /// `record`: only these parts (default: both).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub parts: Vec<RecordPart>,

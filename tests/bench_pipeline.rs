@@ -104,10 +104,22 @@ fn bench_soak_samples_every_stage_and_draws_its_plot() {
 }
 
 /// `sarex bench pipeline --map`: one row per map side, each a real 30 Hz run of that size
-/// (its frames answered), in the JSON too; a side the sensor would refuse is refused first.
+/// (its frames answered), in the JSON too, every run with the `--set` parameters (here a
+/// budget no solve keeps: decisions cut in every row); a side the sensor would refuse, or a
+/// parameter the file would, is refused first.
 #[test]
 fn bench_pipeline_by_map_prints_a_row_per_size() {
-    let out = sarex_ok(["bench", "pipeline", "--quick", "--map", "64,96", "--json"]);
+    let out = sarex_ok([
+        "bench",
+        "pipeline",
+        "--quick",
+        "--map",
+        "64,96",
+        "--set",
+        "policy.budget_ms=0.0001",
+        "--json",
+    ]);
+    assert!(out.contains("with --set policy.budget_ms=0.0001\n"), "{out}");
     for side in [64, 96] {
         assert!(
             out.contains(&format!("\n| {side}² | ")),
@@ -133,12 +145,21 @@ fn bench_pipeline_by_map_prints_a_row_per_size() {
         assert!(row["valuemap_processing_ms"]["p50"].as_f64().is_some(), "{row}");
         let (cut, decisions) = (row["decisions_cut"].as_u64(), row["decisions"].as_u64());
         assert!(decisions.is_some_and(|d| d > 0) && cut <= decisions, "{row}");
+        assert!(
+            cut.is_some_and(|c| c > 0),
+            "the budget did not reach the run: {row}"
+        );
         let prefix = row["prefix"].as_str().expect("a prefix");
         let left = sarex_stage_runtime::prefixed_entries(prefix);
         assert!(left.is_empty(), "left behind under {prefix}: {left:?}");
     }
     let err = crate::common::sarex_err(["bench", "pipeline", "--quick", "--map", "8"]);
     assert!(err.contains("--map 8: a side must be 16 to 512 cells"), "{err}");
+    let err = crate::common::sarex_err(["bench", "pipeline", "--quick", "--set", "policy.budget_ms=-1"]);
+    assert!(
+        err.contains("--set policy.budget_ms") && err.contains("-1"),
+        "{err}"
+    );
 }
 
 /// `sarex bench pipeline --zenoh --quick`: the one-host run and the run split over two hosts

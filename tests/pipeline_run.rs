@@ -315,8 +315,9 @@ fn the_swapped_policy_pipelines_run_side_by_side_without_interfering() {
 }
 
 /// `--set policy.budget_ms=…` on the realtime file: with a budget no solve can keep, the
-/// run's report says how many decisions were cut at it, the policy's summary counts them
-/// among its decisions, and the run ends cleanly.
+/// run's report says how many decisions were cut at it and how many of those solves went on
+/// to the stopping test after their action, the policy's summary counts them among its
+/// decisions, and the run ends cleanly.
 #[test]
 fn a_policy_budget_too_small_for_any_solve_is_reported_with_the_decisions_it_cut() {
     let dir = Scratch::new();
@@ -337,10 +338,15 @@ fn a_policy_budget_too_small_for_any_solve_is_reported_with_the_decisions_it_cut
     let policy = summary(&run_dir, "policy");
     let (cut, decisions) = (policy["decisions_cut"].as_u64(), policy["decisions"].as_u64());
     assert!(cut.is_some_and(|c| c > 0) && cut <= decisions, "{policy}");
+    // Between two frames at 30 Hz a 64² solve has time to finish after its action.
+    let after = policy["cut_settled_after"].as_u64();
+    assert!(after.is_some_and(|a| a > 0) && after <= cut, "{policy}");
+    assert!(policy["sweeps_after_action"].as_u64() >= after, "{policy}");
     let line = format!(
-        "decisions cut at the 0.0001 ms budget: {} of {}",
+        "decisions cut at the 0.0001 ms budget: {} of {} (their action from values short of the stopping test; {} solved on to it after the action)",
         cut.unwrap(),
-        decisions.unwrap()
+        decisions.unwrap(),
+        after.unwrap()
     );
     assert!(stdout.contains(&line), "no `{line}` in:\n{stdout}");
     assert_clean(&run_dir, pid);

@@ -47,7 +47,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         irl(args.repeats)?;
     }
     if all || args.target == BenchTarget::Pipeline {
-        pipeline::run(args.quick, args.json, &args.map, args.zenoh, args.foxglove)?;
+        let sets = (args.set.iter())
+            .map(|s| sarex_pipeline::ParamOverride::parse(s).map_err(anyhow::Error::msg))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        pipeline::run(args.quick, args.json, &args.map, &sets, args.zenoh, args.foxglove)?;
     }
     if all || args.target == BenchTarget::Hop {
         hop::run(args)?;

@@ -225,9 +225,11 @@ impl RunReport {
         ) {
             let decisions = self.summary_value("decisions").and_then(|d| d.as_u64());
             let of = decisions.map_or_else(String::new, |d| format!(" of {d}"));
+            let after = self.summary_value("cut_settled_after").and_then(|s| s.as_u64());
+            let after = after.map_or_else(String::new, |s| format!("; {s} solved on to it after the action"));
             let _ = writeln!(
                 out,
-                "  decisions cut at the {budget} ms budget: {cut}{of} (their action from values short of the stopping test)"
+                "  decisions cut at the {budget} ms budget: {cut}{of} (their action from values short of the stopping test{after})"
             );
         }
         if let Some(concepts) = self.summary_value("concepts").and_then(|c| c.as_array()) {
@@ -474,7 +476,7 @@ mod tests {
         );
         assert!(lines.contains("activities: eating 0.75"), "{lines}");
         assert!(!lines.contains("budget"), "no decision was cut: {lines}");
-        let policy = serde_json::json!({"decisions": 40, "decisions_cut": 3, "budget_ms": 2.5});
+        let policy = serde_json::json!({"decisions": 40, "decisions_cut": 3, "budget_ms": 2.5, "cut_settled_after": 2});
         let cut = report(
             None,
             &[
@@ -488,6 +490,7 @@ mod tests {
             lines.contains("  decisions cut at the 2.5 ms budget: 3 of 40 ("),
             "{lines}"
         );
+        assert!(lines.contains("; 2 solved on to it after the action)"), "{lines}");
         // A host without the sensor (the workstation of a split pipeline): no world column,
         // the end left to the sensor's host, and nothing shown as `?`.
         let workstation = report(Some("workstation"), &[("semantic", semantic)]);

@@ -6,9 +6,11 @@
 //! sweeps with the sup-norm test (the solver before issue 15, pymdptoolbox's rule). A solve is
 //! timed as the stage's decision: the values, then the action at the robot's cell (the grid's
 //! greedy policy, derived after the action, is not counted). The budgeted variants are the
-//! policy's `budget_ms`: a solve cut at the budget is counted, acted on, and the next one
-//! starts from its values; the problems stay those of the unbudgeted episode, so the actions
-//! column says how often a cut decision chose otherwise than a converged one.
+//! policy's `budget_ms`: a solve cut at the budget is counted and acted on, then solved on to
+//! the stopping test untimed (as the stage does after the action while no new basis waits:
+//! at 30 Hz there is time), and the next one starts from there; the problems stay those of the
+//! unbudgeted episode, so the actions column says how often a cut decision chose otherwise
+//! than a converged one.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -228,7 +230,14 @@ fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome>
             .work
             .push(solution.backups as f64 / (4 * p.mdp.num_free()).max(1) as f64);
         outcome.actions.push(action);
-        last = Some(solution.values);
+        // (after the action, untimed: the stage's refinement)
+        last = Some(if solution.converged {
+            solution.values
+        } else {
+            solver
+                .solve_values(&p.mdp, &p.reward, Some(&solution.values))?
+                .values
+        });
     }
     Ok(outcome)
 }

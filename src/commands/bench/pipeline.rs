@@ -478,11 +478,24 @@ fn print_stages(run: &RunReport) {
 /// trials), then the rate search ([`TRIAL_STEPS`] per trial), then both side by side; with
 /// `--map`, instead, the 30 Hz run once per map side ([`map_sweep`]); with `--zenoh` or
 /// `--foxglove`, instead, the 30 Hz run split over two hosts or watched live, each against the
-/// plain run. `--json` adds one JSON line.
-pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool, foxglove: bool) -> anyhow::Result<()> {
+/// plain run. `sets` (`--set`) are over the file's parameters in every run. `--json` adds one
+/// JSON line.
+pub fn run(
+    quick: bool,
+    json: bool,
+    maps: &[u32],
+    sets: &[ParamOverride],
+    zenoh: bool,
+    foxglove: bool,
+) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let file = root.join("pipelines/realtime.toml");
-    let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let pipeline = sarex_pipeline::load(&file)
+        .and_then(|p| p.with_overrides(sets))
+        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    for s in sets {
+        println!("with --set {}.{}={}", s.stage, s.key, s.value);
+    }
     let sensor = pipeline
         .stage("sensor")
         .ok_or_else(|| anyhow::anyhow!("{}: no stage `sensor`", file.display()))?;
@@ -494,7 +507,7 @@ pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool, foxglove: bool) -
     let dir = std::env::temp_dir().join(format!("sarex-bench-pipeline-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = match maps {
-        _ if zenoh => split(&pipeline, file_rate_hz, quick, json, &dir),
+        _ if zenoh => split(&pipeline, sets, file_rate_hz, quick, json, &dir),
         _ if foxglove => watched(&pipeline, file_rate_hz, quick, json, &dir),
         [] => measure(&pipeline, file_rate_hz, quick, json, &dir),
         _ => map_sweep(&pipeline, file_rate_hz, maps, quick, json, &dir),
@@ -504,12 +517,19 @@ pub fn run(quick: bool, json: bool, maps: &[u32], zenoh: bool, foxglove: bool) -
 }
 
 /// `--zenoh`: the 30 Hz run on one host against the same split over two.
-fn split(pipeline: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
+fn split(
+    pipeline: &Pipeline,
+    sets: &[ParamOverride],
+    rate_hz: f64,
+    quick: bool,
+    json: bool,
+    dir: &Path,
+) -> anyhow::Result<()> {
     #[cfg(feature = "zenoh")]
-    return super::two_hosts::compare(pipeline, rate_hz, quick, json, dir);
+    return super::two_hosts::compare(pipeline, sets, rate_hz, quick, json, dir);
     #[cfg(not(feature = "zenoh"))]
     {
-        let _ = (pipeline, rate_hz, quick, json, dir);
+        let _ = (pipeline, sets, rate_hz, quick, json, dir);
         anyhow::bail!("--zenoh: this sarex was built without the `zenoh` feature")
     }
 }

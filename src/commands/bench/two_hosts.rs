@@ -13,7 +13,7 @@ use std::process::{Command, Stdio};
 
 use sarex_attach::ProfileHook;
 use sarex_link::ZenohLink;
-use sarex_pipeline::Pipeline;
+use sarex_pipeline::{ParamOverride, Pipeline};
 
 use super::pipeline::{Trial, bench_options, evaluate, ms, trial, verdict};
 
@@ -24,9 +24,11 @@ const THERE: &str = "workstation";
 /// How long each host waits for the other.
 const WAIT_FOR_HOSTS_S: f64 = 30.0;
 
-/// One run of the split pipeline for `max_steps` (the file's when `None`).
+/// One run of the split pipeline for `max_steps` (the file's when `None`); `two` has `sets`
+/// in its parameters already, and the other host's run is given them.
 fn split_trial(
     two: &Pipeline,
+    sets: &[ParamOverride],
     rate_hz: f64,
     max_steps: Option<u64>,
     run_dir: &Path,
@@ -43,6 +45,11 @@ fn split_trial(
         .arg(run_dir.join(THERE));
     if let Some(steps) = max_steps {
         child.args(["--max-steps", &steps.to_string()]);
+    }
+    for s in sets {
+        child
+            .arg("--set")
+            .arg(format!("{}.{}={}", s.stage, s.key, s.value));
     }
     let out = std::fs::File::create(&log)?;
     let mut child = ChildGuard(
@@ -124,11 +131,20 @@ fn lost_on_link(t: &Trial) -> u64 {
     })
 }
 
-/// The one-host and the split run, alternating, `pairs` times each; a table and, with
-/// `json`, one JSON line.
-pub fn compare(one: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path) -> anyhow::Result<()> {
+/// The one-host and the split run, alternating, `pairs` times each, `sets` over both files'
+/// parameters; a table and, with `json`, one JSON line.
+pub fn compare(
+    one: &Pipeline,
+    sets: &[ParamOverride],
+    rate_hz: f64,
+    quick: bool,
+    json: bool,
+    dir: &Path,
+) -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime-two-hosts.toml");
-    let two = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let two = sarex_pipeline::load(&file)
+        .and_then(|p| p.with_overrides(sets))
+        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
     let steps = quick.then_some(super::pipeline::QUICK_STEPS);
     let pairs = if quick { 1 } else { 2 };
     println!(
@@ -145,7 +161,7 @@ pub fn compare(one: &Pipeline, rate_hz: f64, quick: bool, json: bool, dir: &Path
             let run_dir = dir.join(format!("split-{pair}-{}", if split { "two" } else { "one" }));
             let t = match split {
                 false => trial(one, rate_hz, None, steps, &run_dir)?,
-                true => split_trial(&two, rate_hz, steps, &run_dir)?,
+                true => split_trial(&two, sets, rate_hz, steps, &run_dir)?,
             };
             let (f, e) = (&t.figures, &t.figures.end_to_end);
             println!(

@@ -99,7 +99,9 @@ pub struct Params {
     /// A decision's time budget (ms) from its start, 0 for none (the default): a
     /// solve that has not met the stopping test by then stops after the sweep under way, the
     /// action is the greedy action of the values reached ([`Decision::settled`] false), and the
-    /// next decision's solve goes on from them. For realtime pipelines: it bounds the decision's
+    /// solve goes on after the action ([`Policy::refine`], in the stage while no new input is
+    /// waiting), so the next decision starts from values that met the test, or from as far as
+    /// the solve got. For realtime pipelines: it bounds the decision's
     /// latency on the frames where the reward changes everywhere, at the price of an action
     /// from values not yet within epsilon (`sarex bench decide` counts how often that action
     /// differs). With a budget, decisions depend on the machine's speed, so a lockstep episode
@@ -239,10 +241,9 @@ pub struct Policy {
     pool: Option<rayon::ThreadPool>,
     /// `budget_ms`, if not 0.
     budget: Option<Duration>,
-    /// Buffers kept between decisions (megabytes at 512², which allocated anew each frame
-    /// were page faults each frame): the reward's, when no [`Solved`] holds it, and the
-    /// solver's second value buffer.
-    reward_buffer: Vec<f64>,
+    /// The solver's second value buffer, kept between decisions (megabytes at 512², which
+    /// allocated anew each frame were page faults each frame; the reward's buffer goes round
+    /// through [`Solved`]).
     spare_values: Vec<f64>,
 }
 
@@ -319,9 +320,15 @@ pub struct Solved {
     /// The greedy action index per cell, −1 at blocked cells (and, for `greedy`, where the
     /// goal cannot be reached).
     pub policy: Vec<i8>,
-    /// The reward V was solved for, while `policy` is still to be derived from it (a learned
-    /// method decides from the robot's cell alone; [`Policy::last_solution`] fills the rest).
-    reward: Option<Vec<f64>>,
+    /// The reward V was solved for (a learned method's; empty for `greedy`): the grid's
+    /// policy is derived from it after the decision, a cut solve goes on with it, and the
+    /// next decision fills its buffer anew.
+    reward: Vec<f64>,
+    /// Whether `policy` is that of `values` (a learned method decides from the robot's cell
+    /// alone; [`Policy::last_solution`] derives the rest).
+    policy_derived: bool,
+    /// Whether `values` met the stopping test.
+    settled: bool,
 }
 
 /// One decision.
@@ -383,7 +390,6 @@ impl Policy {
             budget: (params.budget_ms > 0.0)
                 .then(|| Duration::try_from_secs_f64(params.budget_ms / 1e3).ok())
                 .flatten(),
-            reward_buffer: Vec::new(),
             spare_values: Vec::new(),
         })
     }
@@ -398,16 +404,60 @@ impl Policy {
     /// grid is derived here, after the decision, for a learned method).
     pub fn last_solution(&mut self) -> Option<&Solved> {
         if let (Some(solved), Some(mdp)) = (self.last.as_mut(), self.mdp.as_ref())
-            && let Some(reward) = solved.reward.take()
+            && !solved.policy_derived
         {
-            let values = &solved.values;
-            solved.policy = on_pool(solve_pool(&self.pool, mdp), || {
-                greedy_policy(mdp, &reward, values)
-            })
-            .unwrap_or_default();
-            self.reward_buffer = reward;
+            let (reward, values) = (&solved.reward, &solved.values);
+            solved.policy = on_pool(solve_pool(&self.pool, mdp), || greedy_policy(mdp, reward, values))
+                .unwrap_or_default();
+            solved.policy_derived = true;
         }
         self.last.as_ref()
+    }
+
+    /// Whether the last decision's solve was cut at the budget and has not met the stopping
+    /// test since: [`Policy::refine`] has work to do. (Without a budget a solve that stopped
+    /// unsettled reached the solver's sweep limit, which going on would not mend.)
+    pub fn unsettled(&self) -> bool {
+        self.budget.is_some() && self.last.as_ref().is_some_and(|s| !s.settled)
+    }
+
+    /// Goes on with the last decision's solve if it was cut at the budget, for about `slice`
+    /// (at least one sweep, as a decision's solve: the same reward, from the values reached);
+    /// returns the sweeps done and whether the values now meet the stopping test. The
+    /// decision's action stays what it was; the next decision starts from these values, and
+    /// the grid's policy ([`Policy::last_solution`]) is derived from them. With nothing to go
+    /// on with, `(0, true)`.
+    ///
+    /// # Errors
+    /// As [`Policy::decide`] (the solver refused its input); the last solution is then dropped
+    /// and the next decision starts afresh.
+    pub fn refine(&mut self, slice: Duration) -> Result<(usize, bool), String> {
+        let (Some(solved), Some(mdp)) = (self.last.as_mut(), self.mdp.as_ref()) else {
+            return Ok((0, true));
+        };
+        if solved.settled || self.budget.is_none() {
+            return Ok((0, true));
+        }
+        let deadline = Instant::now().checked_add(slice);
+        let start = std::mem::take(&mut solved.values);
+        let spare = std::mem::take(&mut self.spare_values);
+        let (solver, reward) = (&self.solver, &solved.reward);
+        let result = on_pool(solve_pool(&self.pool, mdp), || {
+            solver.solve_values_until(mdp, reward, Some(start), spare, deadline)
+        });
+        match result {
+            Ok((solution, spare)) => {
+                self.spare_values = spare;
+                solved.values = solution.values;
+                solved.settled = solution.converged;
+                solved.policy_derived = false;
+                Ok((solution.iterations, solution.converged))
+            }
+            Err(e) => {
+                self.last = None;
+                Err(e.to_string())
+            }
+        }
     }
 
     /// Builds the solver's thread pool the first time a map is large enough to use it.
@@ -526,8 +576,8 @@ impl Policy {
         // (the last decision's buffers are this one's: its reward's, its values as the warm
         // start)
         let mut reward = (self.last.as_mut())
-            .and_then(|s| s.reward.take())
-            .unwrap_or_else(|| std::mem::take(&mut self.reward_buffer));
+            .map(|s| std::mem::take(&mut s.reward))
+            .unwrap_or_default();
         self.fill_reward(basis, &mut reward);
         let warm = (self.last.take())
             .filter(|s| s.width == basis.width && s.height == basis.height)
@@ -558,7 +608,9 @@ impl Policy {
             height: basis.height,
             values: solution.values,
             policy: Vec::new(),
-            reward: Some(reward),
+            reward,
+            policy_derived: false,
+            settled: solution.converged,
         });
         Ok(decision)
     }
@@ -760,7 +812,9 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<So
                 _ => -1,
             })
             .collect(),
-        reward: None,
+        reward: Vec::new(),
+        policy_derived: true,
+        settled: true,
     };
     let decision = Decision {
         expected_value: f64::from(basis.features[0][goal]),
@@ -781,7 +835,12 @@ fn fill_values(grid: &mut ValueGrid, solved: &Solved) {
     }
 }
 
-/// Runs the stage: one action per basis, for the robot's pose of the same frame.
+/// How long a cut solve goes on at a time between the stage's looks for a new input (at
+/// least one sweep): what a basis arriving meanwhile waits at most, beyond a sweep.
+pub const REFINE_SLICE: Duration = Duration::from_micros(500);
+
+/// Runs the stage: one action per basis, for the robot's pose of the same frame; a decision
+/// cut at the budget is solved on after its action while no new basis is waiting.
 pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let params: Params = config.params()?;
     let weights = match &params.weights {
@@ -810,7 +869,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut values_out = kind::VALUES.create(&mut rt)?;
     let mut poses: VecDeque<(u64, RobotPose)> = VecDeque::new();
     let mut pending = None;
-    let (mut decisions, mut cut) = (0u64, 0u64);
+    let (mut decisions, mut cut, mut refined, mut refine_sweeps) = (0u64, 0u64, 0u64, 0u64);
     rt.run(Duration::from_millis(100), |rt| {
         while let Some(p) = pose_in.receive(rt)? {
             poses.push_back((p.header().frame, *p.payload()));
@@ -821,12 +880,29 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         if let Some(b) = basis_in.latest(rt)? {
             pending = Some(b);
         }
-        let Some(basis) = pending.as_ref() else {
+        // (the pose of the basis's frame may not have arrived yet)
+        let ready = pending.as_ref().and_then(|b| {
+            let frame = b.header().frame;
+            poses
+                .iter()
+                .find(|(f, _)| *f == frame)
+                .map(|&(_, pose)| (b, pose))
+        });
+        // While nothing is to be decided, a cut solve goes on a slice at a time, so a new
+        // input waits for one slice at most.
+        let Some((basis, pose)) = ready else {
+            if !policy.unsettled() {
+                return Ok(Flow::Continue);
+            }
+            let (sweeps, settled) = policy.refine(REFINE_SLICE).map_err(RuntimeError::Stage)?;
+            refine_sweeps += sweeps as u64;
+            rt.set_summary("sweeps_after_action", refine_sweeps.into());
+            if !settled {
+                return Ok(Flow::Again);
+            }
+            refined += 1;
+            rt.set_summary("cut_settled_after", refined.into());
             return Ok(Flow::Continue);
-        };
-        let frame = basis.header().frame;
-        let Some(&(_, pose)) = poses.iter().find(|(f, _)| *f == frame) else {
-            return Ok(Flow::Continue); // the pose of this frame has not arrived yet
         };
         let stamp = basis.stamp();
         let b = basis.payload();
@@ -860,7 +936,11 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
             rt.set_summary("budget_ms", params.budget_ms.into());
         }
         pending = None;
-        Ok(Flow::Continue)
+        Ok(if policy.unsettled() {
+            Flow::Again
+        } else {
+            Flow::Continue
+        })
     })
 }
 
@@ -968,8 +1048,8 @@ mod tests {
     /// decisions on the same basis go on from there until one meets the test, and its action
     /// and values are then those of a full solve from the same start (the Jacobi sweeps it
     /// consists of). Without a budget every decision is settled.
-    #[test]
-    fn a_decision_over_its_budget_acts_on_the_values_reached_and_the_next_goes_on() {
+    /// A 30 × 20 basis of one value map and one clearance, the robot's cell, and the weights.
+    fn budget_case() -> (Box<BasisMaps>, usize, Weights) {
         let (w, h) = (30usize, 20usize);
         let weights =
             Weights::from_json(r#"{"names":["value_a","clearance_0.2m"],"weights":[0.8,0.2]}"#).unwrap();
@@ -981,12 +1061,22 @@ mod tests {
             basis.features[0][s] = (-((r - 4.0).powi(2) + (c - 25.0).powi(2)) / 20.0).exp() as f32;
             basis.features[1][s] = ((r + c) / 50.0) as f32;
         }
-        let cell = 15 * w + 3;
-        let params = |budget_ms| Params {
+        (basis, 15 * w + 3, weights)
+    }
+
+    fn jacobi_with_budget(budget_ms: f64) -> Params {
+        Params {
             order: Order::Jacobi,
             budget_ms,
             ..Params::default()
-        };
+        }
+    }
+
+    #[test]
+    fn a_decision_over_its_budget_acts_on_the_values_reached_and_the_next_goes_on() {
+        let (basis, cell, weights) = budget_case();
+        let (w, h) = (basis.width as usize, basis.height as usize);
+        let params = jacobi_with_budget;
         let mut unbudgeted = Policy::new(&params(0.0), Some(weights.clone()), 0).unwrap();
         let whole = unbudgeted.decide(&basis, cell).unwrap();
         assert!(whole.settled && whole.sweeps > 10, "{whole:?}");
@@ -1015,6 +1105,45 @@ mod tests {
             assert!(decisions < whole.sweeps, "decision {decisions} not settled");
         }
         assert_eq!(decisions, whole.sweeps);
+    }
+
+    /// A decision cut at its budget is solved on after its action: slice by slice, the
+    /// refinements do the sweeps the uninterrupted solve does (Jacobi sweeps: the same number
+    /// in all, and the same values and grid policy bit for bit), and the next decision on the
+    /// same basis starts from settled values. Without a budget there is nothing to go on with.
+    #[test]
+    fn a_cut_decision_is_solved_on_after_its_action_to_the_full_solve() {
+        let (basis, cell, weights) = budget_case();
+        let mut unbudgeted = Policy::new(&jacobi_with_budget(0.0), Some(weights.clone()), 0).unwrap();
+        let whole = unbudgeted.decide(&basis, cell).unwrap();
+        let full = unbudgeted.last_solution().unwrap().clone();
+        assert!(!unbudgeted.unsettled());
+        assert_eq!(unbudgeted.refine(Duration::ZERO), Ok((0, true)));
+
+        let mut policy = Policy::new(&jacobi_with_budget(1e-6), Some(weights), 0).unwrap();
+        let first = policy.decide(&basis, cell).unwrap();
+        assert!(!first.settled && first.sweeps == 1, "{first:?}");
+        let cut_values = policy.last_solution().unwrap().values.clone();
+        let mut sweeps = first.sweeps;
+        while policy.unsettled() {
+            let (done, settled) = policy.refine(Duration::ZERO).unwrap();
+            assert_eq!(done, 1, "a zero slice is one sweep");
+            sweeps += done;
+            assert_eq!(settled, !policy.unsettled());
+            assert!(
+                sweeps <= whole.sweeps,
+                "{sweeps} sweeps, the whole solve {}",
+                whole.sweeps
+            );
+        }
+        assert_eq!(sweeps, whole.sweeps);
+        let solved = policy.last_solution().unwrap();
+        assert_ne!(solved.values, cut_values);
+        assert_eq!((&solved.values, &solved.policy), (&full.values, &full.policy));
+        assert_eq!(policy.refine(Duration::ZERO), Ok((0, true)));
+        let next = policy.decide(&basis, cell).unwrap();
+        assert!(next.settled, "{next:?}");
+        assert_eq!(next.action, whole.action);
     }
 
     #[test]

@@ -126,6 +126,9 @@ pub fn resume_path(run_dir: &std::path::Path, stage: &str) -> std::path::PathBuf
 pub enum Flow {
     /// Keep waiting for samples.
     Continue,
+    /// The step has work in hand (e.g. a solve to finish): call it again as soon as what has
+    /// arrived meanwhile is taken in, without waiting (a stop request still stops the loop).
+    Again,
     /// Stop the stage (e.g. the episode is over); the stage exits 0.
     Stop,
 }
@@ -318,7 +321,7 @@ impl Runtime {
 
     /// Runs the loop: calls `step` whenever an input's event arrives, and at least every
     /// `tick` (so a sample whose event was missed, e.g. one delivered as history to a
-    /// restarted stage, is still taken), until `step` returns [`Flow::Stop`] or SIGTERM/SIGINT
+    /// restarted stage, is still taken), at once again after it returned [`Flow::Again`], until `step` returns [`Flow::Stop`] or SIGTERM/SIGINT
     /// arrives. Publishes stats every 500 ms. In busy-poll mode it spins on `step` instead of
     /// waiting. Writes the summary file at the end, also after an error.
     pub fn run(
@@ -381,18 +384,28 @@ impl Runtime {
         let _tick = waitset.attach_interval(tick).map_err(ipc("attach interval"))?;
         let mut last_refresh = Instant::now();
         // Anything already queued (history, or samples sent before we attached).
-        if step(self)? == Flow::Stop {
-            return Ok(());
-        }
+        let mut flow = step(self)?;
         loop {
+            if flow == Flow::Stop {
+                return Ok(());
+            }
+            // (a step with work in hand only looks for what has arrived)
+            let timeout = if flow == Flow::Again {
+                Duration::ZERO
+            } else {
+                Duration::MAX
+            };
             let outcome = waitset
-                .wait_and_process_once(|_| {
-                    // Drain every listener: an undrained one would wake us again at once.
-                    for l in listeners {
-                        let _ = l.try_wait(|_| {});
-                    }
-                    CallbackProgression::Continue
-                })
+                .wait_and_process_once_with_timeout(
+                    |_| {
+                        // Drain every listener: an undrained one would wake us again at once.
+                        for l in listeners {
+                            let _ = l.try_wait(|_| {});
+                        }
+                        CallbackProgression::Continue
+                    },
+                    timeout,
+                )
                 .map_err(ipc("wait"))?;
             // A stop is SIGTERM or SIGINT only. `Interrupt` is a wait cut short by any other
             // signal: a stage paused (SIGSTOP, Ctrl-Z) and resumed (SIGCONT) takes up where it
@@ -401,9 +414,7 @@ impl Runtime {
                 return Ok(());
             }
             advance_clock_epoch(); // (it waited)
-            if step(self)? == Flow::Stop {
-                return Ok(());
-            }
+            flow = step(self)?;
             if last_refresh.elapsed() >= tick {
                 self.refresh_connections();
                 last_refresh = Instant::now();

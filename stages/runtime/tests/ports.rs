@@ -137,6 +137,52 @@ fn the_loop_wakes_on_events_and_writes_a_summary() {
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 
+/// A step with work in hand (`Flow::Again`) is called again without waiting for an event or
+/// a tick, and takes what arrives meanwhile.
+#[test]
+fn a_step_with_work_in_hand_is_called_again_without_waiting() {
+    let prefix = prefix("g");
+    let _cleanup = Cleanup(prefix.clone());
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let config =
+            StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
+        let mut sink = Runtime::new(config).unwrap();
+        let mut input = Input::<Detections>::open(&mut sink, "in").unwrap();
+        let (p, run_dir) = (prefix.clone(), dir.path().to_path_buf());
+        let publisher = std::thread::spawn(move || {
+            let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
+            let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+            for k in 0..3 {
+                std::thread::sleep(Duration::from_millis(20));
+                out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
+                    d.set(&[detection(1, k as f32)])
+                })
+                .unwrap();
+            }
+        });
+        let (mut calls, mut seen) = (0u64, Vec::new());
+        let tick = Duration::from_millis(500);
+        let begun = std::time::Instant::now();
+        sink.run(tick, |rt| {
+            calls += 1;
+            while let Some(s) = input.receive(rt)? {
+                seen.push(s.header().frame);
+            }
+            Ok(if seen.len() == 3 { Flow::Stop } else { Flow::Again })
+        })
+        .unwrap();
+        publisher.join().unwrap();
+        assert_eq!(seen, vec![0, 1, 2]);
+        // A loop that waited would have called the step once at the start, once per event
+        // (three) and once per tick: a few times, not the step's pace.
+        let ticks = (begun.elapsed().as_secs_f64() / tick.as_secs_f64()).ceil() as u64;
+        assert!(calls > 2 * (1 + 3 + ticks), "{calls} calls in {ticks} ticks");
+    }
+    let left = leftovers(&prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
 /// A stamp made right after its sample's receive starts at the receive time (no second clock
 /// read); after anything timed in between — a clock read, another receive, the loop's next
 /// step — the clock is read again. The start goes into the derived sample's trace.
