@@ -86,6 +86,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         let start = Instant::now();
         let (status, decision) = policy.step(&basis, &pose)?;
         t[5] = ms(start);
+        policy.refine(std::time::Duration::MAX)?; // (after the action, untimed: the stage's)
         frames.push((frame, t, decision.sweeps));
         if status == STATUS_DONE {
             break;

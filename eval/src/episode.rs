@@ -12,6 +12,7 @@
 //! an episode here takes the same actions as `sarex run --seed S` (a test checks it).
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use sarex_core::mdp::Action;
 use sarex_core::search::metrics;
@@ -349,6 +350,9 @@ pub fn run_observed(
             .basis(frame, &state, &map, &mut basis)
             .map_err(|e| stage_error("valuemap")(e.to_string()))?;
         let (status, decision) = policy.step(&basis, &pose).map_err(stage_error("policy"))?;
+        // (a decision cut at a `budget_ms` is solved on after its action, as the stage does
+        // while the next frame is made; here to the stopping test)
+        policy.refine(Duration::MAX).map_err(stage_error("policy"))?;
         actions.push((decision.action.index() as u8, status));
         if status == STATUS_DONE {
             ended = "done";

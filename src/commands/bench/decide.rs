@@ -170,6 +170,8 @@ fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Pr
         &[
             ("sensor-bridge", "world_width", side_value.clone()),
             ("sensor-bridge", "world_height", side_value),
+            // (the problems are the unbudgeted episode's; the variants bring their budgets)
+            ("policy", "budget_ms", toml::Value::Float(0.0)),
         ],
     )?;
     let policy = Policy::new(&setup.policy, setup.weights.clone(), 0).map_err(anyhow::Error::msg)?;

@@ -426,7 +426,8 @@ impl Policy {
     /// returns the sweeps done and whether the values now meet the stopping test. The
     /// decision's action stays what it was; the next decision starts from these values, and
     /// the grid's policy ([`Policy::last_solution`]) is derived from them. With nothing to go
-    /// on with, `(0, true)`.
+    /// on with, `(0, true)`; a slice longer than the clock holds (`Duration::MAX`) solves on to
+    /// the test.
     ///
     /// # Errors
     /// As [`Policy::decide`] (the solver refused its input); the last solution is then dropped
