@@ -1044,11 +1044,6 @@ mod tests {
         }
     }
 
-    /// With a budget too small for any solve, each decision is one sweep from the last
-    /// decision's values, unsettled, its action the greedy action of the values it reached;
-    /// decisions on the same basis go on from there until one meets the test, and its action
-    /// and values are then those of a full solve from the same start (the Jacobi sweeps it
-    /// consists of). Without a budget every decision is settled.
     /// A 30 × 20 basis of one value map and one clearance, the robot's cell, and the weights.
     fn budget_case() -> (Box<BasisMaps>, usize, Weights) {
         let (w, h) = (30usize, 20usize);
@@ -1065,6 +1060,7 @@ mod tests {
         (basis, 15 * w + 3, weights)
     }
 
+    /// Jacobi sweeps (a cut solve's chain is then the whole solve, sweep for sweep).
     fn jacobi_with_budget(budget_ms: f64) -> Params {
         Params {
             order: Order::Jacobi,
@@ -1073,6 +1069,11 @@ mod tests {
         }
     }
 
+    /// With a budget too small for any solve, each decision is one sweep from the last
+    /// decision's values, unsettled, its action the greedy action of the values it reached;
+    /// decisions on the same basis go on from there until one meets the test, and its action
+    /// and values are then those of a full solve from the same start (the Jacobi sweeps it
+    /// consists of). Without a budget every decision is settled.
     #[test]
     fn a_decision_over_its_budget_acts_on_the_values_reached_and_the_next_goes_on() {
         let (basis, cell, weights) = budget_case();

@@ -321,9 +321,10 @@ impl Runtime {
 
     /// Runs the loop: calls `step` whenever an input's event arrives, and at least every
     /// `tick` (so a sample whose event was missed, e.g. one delivered as history to a
-    /// restarted stage, is still taken), at once again after it returned [`Flow::Again`], until `step` returns [`Flow::Stop`] or SIGTERM/SIGINT
-    /// arrives. Publishes stats every 500 ms. In busy-poll mode it spins on `step` instead of
-    /// waiting. Writes the summary file at the end, also after an error.
+    /// restarted stage, is still taken), and at once again after it returned [`Flow::Again`],
+    /// until `step` returns [`Flow::Stop`] or SIGTERM/SIGINT arrives. Publishes stats every
+    /// 500 ms. In busy-poll mode it spins on `step` instead of waiting. Writes the summary file
+    /// at the end, also after an error.
     pub fn run(
         &mut self,
         tick: Duration,
