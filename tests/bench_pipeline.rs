@@ -149,6 +149,9 @@ fn bench_pipeline_by_map_prints_a_row_per_size() {
             cut.is_some_and(|c| c > 0),
             "the budget did not reach the run: {row}"
         );
+        // (a 20-step episode: the search's outcome is still said, steps and targets)
+        let episode = row["episode"].as_str().unwrap_or_default();
+        assert!(episode.contains(" steps: "), "{row}");
         let prefix = row["prefix"].as_str().expect("a prefix");
         let left = sarex_stage_runtime::prefixed_entries(prefix);
         assert!(left.is_empty(), "left behind under {prefix}: {left:?}");

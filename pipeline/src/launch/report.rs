@@ -153,10 +153,72 @@ pub struct RunReport {
     pub link: Option<super::LinkReport>,
 }
 
+/// One search target's outcome in a run: found or declared absent at a frame, or missed.
+struct TargetOutcome<'a> {
+    class: &'a str,
+    outcome: &'static str,
+    /// The frame it was found or declared absent at, `-` when missed.
+    frame: String,
+}
+
 impl RunReport {
     /// The first stage summary's value under `key`, in file order.
     fn summary_value(&self, key: &str) -> Option<&serde_json::Value> {
         self.stages.iter().find_map(|s| s.summary.as_ref()?.get(key))
+    }
+
+    /// Each search target's outcome, from the stages' summaries (none if no stage reported
+    /// targets).
+    fn target_outcomes(&self) -> Option<Vec<TargetOutcome<'_>>> {
+        let targets = self.summary_value("targets_found")?.as_array()?;
+        let absent = self.summary_value("absent").and_then(|a| a.as_array());
+        Some(
+            targets
+                .iter()
+                .map(|t| {
+                    let class = t["class"].as_str().unwrap_or("?");
+                    let declared = absent.and_then(|a| a.iter().find(|d| d["class"].as_str() == Some(class)));
+                    let (outcome, frame) = match (t["frame"].as_u64(), declared) {
+                        (Some(f), _) => ("found", f.to_string()),
+                        (None, Some(d)) => (
+                            "absent",
+                            d["frame"].as_u64().map_or("?".into(), |f| f.to_string()),
+                        ),
+                        (None, None) => ("missed", "-".into()),
+                    };
+                    TargetOutcome {
+                        class,
+                        outcome,
+                        frame,
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// The episode in one line, for a table: how it ended, its steps and each target's
+    /// outcome ("step budget, 900 steps: desk found 651, fork missed"); none if no stage
+    /// reported targets.
+    pub fn episode_brief(&self) -> Option<String> {
+        let targets = self.target_outcomes()?;
+        let ended = self.summary_value("outcome").and_then(|o| o.as_str());
+        let steps = self.summary_value("steps").map(|s| s.to_string());
+        let mut out = format!(
+            "{}, {} steps: ",
+            ended.unwrap_or("?"),
+            steps.as_deref().unwrap_or("?")
+        );
+        if targets.is_empty() {
+            out.push_str("no search target chosen");
+        }
+        let each: Vec<String> = (targets.iter())
+            .map(|t| match t.outcome {
+                "missed" => format!("{} missed", t.class),
+                outcome => format!("{} {outcome} {}", t.class, t.frame),
+            })
+            .collect();
+        out.push_str(&each.join(", "));
+        Some(out)
     }
 
     /// The episode as a person reads it, from the stages' summaries (none if no stage
@@ -164,8 +226,7 @@ impl RunReport {
     /// activities.
     pub fn episode_lines(&self) -> Option<String> {
         use std::fmt::Write as _;
-        let targets = self.summary_value("targets_found")?.as_array()?;
-        let absent = self.summary_value("absent").and_then(|a| a.as_array());
+        let targets = self.target_outcomes()?;
         let in_world: Option<Vec<&str>> = self
             .summary_value("objects_in_world")
             .and_then(|o| o.as_array())
@@ -203,20 +264,15 @@ impl RunReport {
                 world("in the world")
             );
         }
-        for t in targets {
-            let class = t["class"].as_str().unwrap_or("?");
-            let declared = absent.and_then(|a| a.iter().find(|d| d["class"].as_str() == Some(class)));
-            let (outcome, frame) = match (t["frame"].as_u64(), declared) {
-                (Some(f), _) => ("found", f.to_string()),
-                (None, Some(d)) => (
-                    "absent",
-                    d["frame"].as_u64().map_or("?".into(), |f| f.to_string()),
-                ),
-                (None, None) => ("missed", "-".into()),
-            };
+        for TargetOutcome {
+            class,
+            outcome,
+            frame,
+        } in &targets
+        {
             let there = in_world
                 .as_ref()
-                .map_or("", |w| if w.contains(&class) { "yes" } else { "no" });
+                .map_or("", |w| if w.contains(class) { "yes" } else { "no" });
             let _ = writeln!(out, "  {class:<14} {outcome:<8} {frame:>6}{}", world(there));
         }
         if let (Some(cut), Some(budget)) = (
@@ -476,6 +532,26 @@ mod tests {
         );
         assert!(lines.contains("activities: eating 0.75"), "{lines}");
         assert!(!lines.contains("budget"), "no decision was cut: {lines}");
+        assert_eq!(
+            one.episode_brief().as_deref(),
+            Some("all targets found, 40 steps: fork found 12, cup missed")
+        );
+        let declared = serde_json::json!({
+            "targets_found": [{"class": "cup", "frame": null}],
+            "absent": [{"class": "cup", "frame": 33}],
+        });
+        let brief = |semantic: serde_json::Value| {
+            report(None, &[("sensor", sensor.clone()), ("semantic", semantic)]).episode_brief()
+        };
+        assert_eq!(
+            brief(declared).as_deref(),
+            Some("all targets found, 40 steps: cup absent 33")
+        );
+        assert_eq!(
+            brief(serde_json::json!({"targets_found": []})).as_deref(),
+            Some("all targets found, 40 steps: no search target chosen")
+        );
+        assert_eq!(brief(serde_json::json!({})), None);
         let policy = serde_json::json!({"decisions": 40, "decisions_cut": 3, "budget_ms": 2.5, "cut_settled_after": 2});
         let cut = report(
             None,

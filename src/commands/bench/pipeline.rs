@@ -551,8 +551,9 @@ pub(crate) const MAP_SIDES: std::ops::RangeInclusive<u32> =
 
 /// The 30 Hz run of the file once per map side (a square world of that many cells at the
 /// file's cell side), the whole run counted, start-up frames included: one row per side of
-/// end-to-end p50/p99/max, late and dropped, and the value map's and the policy's processing
-/// p50/max, so the growth with the map is read down a column.
+/// end-to-end p50/p99/max, late and dropped, the value map's and the policy's processing
+/// p50/max, the decisions cut at a budget and the episode's outcome, so the growth with the
+/// map is read down a column.
 fn map_sweep(
     pipeline: &Pipeline,
     file_rate_hz: f64,
@@ -573,9 +574,9 @@ fn map_sweep(
         quick_note(quick)
     );
     println!(
-        "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | decisions cut at the budget | verdict |"
+        "| map | frames | e2e p50 ms | p99 | max | late | dropped | valuemap processing p50 / max ms | policy processing p50 / max ms | decisions cut at the budget | the episode | verdict |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for &side in maps {
         let set = |key: &str| ParamOverride {
@@ -614,8 +615,11 @@ fn map_sweep(
                 .unwrap_or(0)
         };
         let (cut, decisions) = (count("decisions_cut"), count("decisions"));
+        // (the search's outcome beside the latencies: a setting that is faster may search
+        // otherwise)
+        let episode = t.run.episode_brief();
         println!(
-            "| {side}² | {} | {} | {} | {} | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {cut} of {decisions} | {} |",
+            "| {side}² | {} | {} | {} | {} | {} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {cut} of {decisions} | {} | {} |",
             f.frames,
             ms(e.p50_ns),
             ms(e.p99_ns),
@@ -626,6 +630,7 @@ fn map_sweep(
             vm.1,
             po.0,
             po.1,
+            episode.as_deref().unwrap_or("-"),
             verdict(&t.failures)
         );
         rows.push(serde_json::json!({
@@ -635,6 +640,7 @@ fn map_sweep(
             "policy_processing_ms": { "p50": po.0, "max": po.1 },
             "decisions": decisions,
             "decisions_cut": cut,
+            "episode": episode,
             "prefix": t.run.prefix,
         }));
     }
@@ -664,11 +670,15 @@ fn measure(
         .and_then(|s| s.summary.as_ref())
         .and_then(|s| s.get("steps").cloned());
     println!(
-        "frames: {}, steps: {}, outcome: {}\n",
+        "frames: {}, steps: {}, outcome: {}",
         base.figures.frames,
         steps.unwrap_or_default(),
         base.run.outcome
     );
+    if let Some(episode) = base.run.episode_brief() {
+        println!("episode: {episode}");
+    }
+    println!();
     print_stages(&base.run);
     println!("\nprofile (`sarex run pipelines/realtime.toml --profile`):\n");
     print!("{}", base.profile);
