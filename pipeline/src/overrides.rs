@@ -49,6 +49,13 @@ impl ParamOverride {
     }
 }
 
+/// `stage.key=value`, the value in TOML: what [`ParamOverride::parse`] reads back.
+impl std::fmt::Display for ParamOverride {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}.{}={}", self.stage, self.key, self.value)
+    }
+}
+
 /// `text` as a TOML value (`3`, `true`, `"x"`, `[1, 2]`), or as a string when it is none.
 pub fn parse_toml_value(text: &str) -> toml::Value {
     format!("v = {text}")
@@ -96,6 +103,22 @@ mod tests {
 
     fn default_file() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/default.toml")
+    }
+
+    #[test]
+    fn an_override_prints_as_it_is_parsed() {
+        for text in [
+            "policy.budget_ms=4",
+            "policy.method=\"frontier\"",
+            "valuemap.radii_m=[0.2, 0.5]",
+        ] {
+            let o = ParamOverride::parse(text).unwrap();
+            assert_eq!(
+                ParamOverride::parse(&o.to_string()).unwrap(),
+                o,
+                "{text} printed as {o}"
+            );
+        }
     }
 
     fn check(pipeline: &Pipeline, text: &str) -> Result<toml::Value, Diagnostics> {

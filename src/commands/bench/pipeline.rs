@@ -494,7 +494,7 @@ pub fn run(
         .and_then(|p| p.with_overrides(sets))
         .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
     for s in sets {
-        println!("with --set {}.{}={}", s.stage, s.key, s.value);
+        println!("with --set {s}");
     }
     let sensor = pipeline
         .stage("sensor")

@@ -47,9 +47,7 @@ fn split_trial(
         child.args(["--max-steps", &steps.to_string()]);
     }
     for s in sets {
-        child
-            .arg("--set")
-            .arg(format!("{}.{}={}", s.stage, s.key, s.value));
+        child.arg("--set").arg(s.to_string());
     }
     let out = std::fs::File::create(&log)?;
     let mut child = ChildGuard(

@@ -433,12 +433,12 @@ impl Policy {
     /// As [`Policy::decide`] (the solver refused its input); the last solution is then dropped
     /// and the next decision starts afresh.
     pub fn refine(&mut self, slice: Duration) -> Result<(usize, bool), String> {
+        if !self.unsettled() {
+            return Ok((0, true));
+        }
         let (Some(solved), Some(mdp)) = (self.last.as_mut(), self.mdp.as_ref()) else {
             return Ok((0, true));
         };
-        if solved.settled || self.budget.is_none() {
-            return Ok((0, true));
-        }
         let deadline = Instant::now().checked_add(slice);
         let start = std::mem::take(&mut solved.values);
         let spare = std::mem::take(&mut self.spare_values);

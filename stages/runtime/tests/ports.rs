@@ -90,6 +90,25 @@ fn samples_carry_the_trace_and_malformed_ones_are_counted_and_dropped() {
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 
+/// A source stage `src` on a thread of its own (iceoryx2's ipc ports are not Send) that
+/// publishes `n` detections on `src.detections`, frames 0 to n − 1, 20 ms apart; joined, it
+/// gives the count it published.
+fn publish_apart(prefix: &str, run_dir: &std::path::Path, n: u64) -> std::thread::JoinHandle<u64> {
+    let (p, run_dir) = (prefix.to_owned(), run_dir.to_path_buf());
+    std::thread::spawn(move || {
+        let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
+        let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
+        for k in 0..n {
+            std::thread::sleep(Duration::from_millis(20));
+            out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
+                d.set(&[detection(1, k as f32)])
+            })
+            .unwrap();
+        }
+        source.counters.published
+    })
+}
+
 #[test]
 fn the_loop_wakes_on_events_and_writes_a_summary() {
     let prefix = prefix("b");
@@ -100,20 +119,7 @@ fn the_loop_wakes_on_events_and_writes_a_summary() {
             StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 2);
         let mut sink = Runtime::new(config).unwrap();
         let mut input = Input::<Detections>::open(&mut sink, "in").unwrap();
-        let (p, run_dir) = (prefix.clone(), dir.path().to_path_buf());
-        let publisher = std::thread::spawn(move || {
-            // iceoryx2's ipc ports are not Send: the source lives on its own thread.
-            let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
-            let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
-            for k in 0..5 {
-                std::thread::sleep(Duration::from_millis(20));
-                out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
-                    d.set(&[detection(1, k as f32)])
-                })
-                .unwrap();
-            }
-            source.counters.published
-        });
+        let publisher = publish_apart(&prefix, dir.path(), 5);
         let mut seen = Vec::new();
         sink.run(Duration::from_secs(5), |rt| {
             while let Some(s) = input.receive(rt)? {
@@ -149,18 +155,7 @@ fn a_step_with_work_in_hand_is_called_again_without_waiting() {
             StageConfig::new("sink", 1, &prefix, dir.path().into()).with_input("in", "src.detections", 8);
         let mut sink = Runtime::new(config).unwrap();
         let mut input = Input::<Detections>::open(&mut sink, "in").unwrap();
-        let (p, run_dir) = (prefix.clone(), dir.path().to_path_buf());
-        let publisher = std::thread::spawn(move || {
-            let mut source = Runtime::new(StageConfig::new("src", 0, &p, run_dir)).unwrap();
-            let mut out = Output::<Detections>::create(&mut source, "detections").unwrap();
-            for k in 0..3 {
-                std::thread::sleep(Duration::from_millis(20));
-                out.publish(&mut source, &Stamp::origin(k, monotonic_ns()), |d| {
-                    d.set(&[detection(1, k as f32)])
-                })
-                .unwrap();
-            }
-        });
+        let publisher = publish_apart(&prefix, dir.path(), 3);
         let (mut calls, mut seen) = (0u64, Vec::new());
         let tick = Duration::from_millis(500);
         let begun = std::time::Instant::now();
