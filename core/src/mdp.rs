@@ -32,12 +32,20 @@ use thiserror::Error;
 /// Number of actions: forward, backward, left, right.
 pub const NUM_ACTIONS: usize = 4;
 
-/// Grids with at least this many cells are swept in parallel under [`Threads::Auto`]
-/// (below it, the cost of dispatching a sweep to the thread pool outweighs the gain).
-pub const AUTO_PARALLEL_MIN_CELLS: usize = 1 << 15;
+/// Grids with at least this many cells (128 × 128) are swept in parallel under
+/// [`Threads::Auto`] (below it, the cost of dispatching a sweep to the thread pool outweighs
+/// the gain).
+pub const AUTO_PARALLEL_MIN_CELLS: usize = 1 << 14;
 
 /// Smallest number of cells a parallel work item (a band of rows) holds.
 const MIN_BAND_CELLS: usize = 1 << 12;
+
+/// [`Order::Changed`]'s in-place sweeps go in bands of about this many rows
+/// ([`in_place_band_rows`]) on grids of at least [`IN_PLACE_BANDS_FROM_ROWS`] rows.
+const IN_PLACE_BAND_ROWS: usize = 32;
+
+/// Grids of fewer rows are swept in place as one band (the bundled 64 × 64 maps among them).
+const IN_PLACE_BANDS_FROM_ROWS: usize = 128;
 
 /// Mask bit 4: the cell itself is free. (Bit `a` = `1 << a`: the move of action `a` is valid.)
 const FREE: u8 = 1 << 4;
@@ -587,8 +595,10 @@ pub enum Order {
     /// and so on while any cell changes that much; then a Jacobi sweep of every cell takes the
     /// stopping test, so the guarantees are the Jacobi ones. After a small change of the reward
     /// (a look changes a few hundred cells) the sweeps between the tests touch a few hundred
-    /// cells, not the whole grid. The in-place sweeps run on one thread (the rows depend on
-    /// each other), the Jacobi sweeps on the threads [`ValueIteration::threads`] allows.
+    /// cells, not the whole grid. A grid of 128 rows or more is swept in place in bands of
+    /// about 32 rows, each band's edge rows reading the next band's as the last sweep left
+    /// them; the bands (when there is enough to sweep) and the Jacobi sweeps run on the
+    /// threads [`ValueIteration::threads`] allows, and the result does not depend on them.
     Changed,
 }
 
@@ -1250,7 +1260,14 @@ impl ValueIteration {
                 let backups = (NUM_ACTIONS * mdp.num_free) as u64 * iterations as u64;
                 (values, spare, iterations, converged, backups)
             }
-            Order::Changed => iterate_changed(mdp, values, spare, schedule, reward),
+            Order::Changed => iterate_changed(
+                mdp,
+                values,
+                spare,
+                schedule,
+                reward,
+                in_place_band_rows(mdp.height),
+            ),
         };
         let solved = Values {
             values,
@@ -1421,6 +1438,22 @@ where
     (values, next, iterations, false)
 }
 
+/// The columns within `cols` where `next` and `prev` differ by more than `tolerance`, as one
+/// range from the first to the last (empty if none).
+fn changed_cols(
+    next: &[f64],
+    prev: &[f64],
+    cols: std::ops::Range<usize>,
+    tolerance: f64,
+) -> std::ops::Range<usize> {
+    let offset = cols.start;
+    let over = |i: &usize| (next[*i] - prev[*i]).abs() > tolerance;
+    match (cols.clone()).find(over) {
+        Some(first) => first..(cols.rev().find(over).unwrap_or(first) + 1),
+        None => offset..offset,
+    }
+}
+
 /// The columns of each row a [`Order::Changed`] sweep updates: one range per row (empty when
 /// the row has none).
 struct Changed {
@@ -1435,24 +1468,6 @@ impl Changed {
             width,
             changed: vec![0..0; height],
         }
-    }
-
-    /// Records the columns of `row` where `next` and `prev` differ by more than `tolerance`.
-    fn record(
-        &mut self,
-        row: usize,
-        next: &[f64],
-        prev: &[f64],
-        cols: std::ops::Range<usize>,
-        tolerance: f64,
-    ) {
-        let offset = cols.start;
-        let over = |i: &usize| (next[*i] - prev[*i]).abs() > tolerance;
-        let first = (cols.clone()).find(over);
-        self.changed[row] = match first {
-            Some(first) => first..(cols.rev().find(over).unwrap_or(first) + 1),
-            None => offset..offset,
-        };
     }
 
     fn any(&self) -> bool {
@@ -1476,16 +1491,30 @@ impl Changed {
     }
 }
 
+/// Rows per band of [`Order::Changed`]'s in-place sweeps: a grid of at least
+/// [`IN_PLACE_BANDS_FROM_ROWS`] rows is split into bands of [`IN_PLACE_BAND_ROWS`] rows (the
+/// last one taking the rest), swept independently of each other, so that they may run on
+/// different threads; a smaller grid is one band.
+fn in_place_band_rows(height: usize) -> usize {
+    if height < IN_PLACE_BANDS_FROM_ROWS {
+        return height.max(1);
+    }
+    height.div_ceil(height / IN_PLACE_BAND_ROWS)
+}
+
 /// Value iteration with [`Order::Changed`]: Jacobi sweeps for the stopping test, and between
 /// them in-place sweeps of the cells whose inputs changed by more than the threshold, with
-/// `next` (any content) as the Jacobi sweeps' second buffer. Returns (values, the other
-/// buffer, sweeps, converged, backups).
+/// `next` (any content) as the Jacobi sweeps' second buffer. The in-place sweeps go row by row
+/// within bands of `band_rows` rows; a band's edge rows read the neighbouring band's rows as
+/// the last sweep left them, so the bands are independent and the result does not depend on
+/// how many threads sweep them. Returns (values, the other buffer, sweeps, converged, backups).
 fn iterate_changed(
     mdp: &GridMdp,
     mut values: Vec<f64>,
     mut next: Vec<f64>,
     schedule: Schedule,
     reward: &[f64],
+    band_rows: usize,
 ) -> (Vec<f64>, Vec<f64>, usize, bool, u64) {
     let (w, h) = (mdp.width, mdp.height);
     let k = mdp.coefficients();
@@ -1496,9 +1525,13 @@ fn iterate_changed(
         bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
     };
     next.resize(values.len(), 0.0); // (every entry is written before it is read)
+    let band_rows = band_rows.clamp(1, h.max(1));
+    let bands = h.div_ceil(band_rows);
     let mut changed = Changed::new(w, h);
     let mut old_changed = Changed::new(w, h);
-    let mut scratch = vec![0.0; w];
+    // (per band its own scratch row, and the rows beyond its edges as the last sweep left them)
+    let mut scratch = vec![0.0; w * bands];
+    let mut edges = vec![0.0; 2 * w * bands];
     let mut iterations = 0;
     let mut backups = 0u64;
     while schedule.may_sweep(iterations) {
@@ -1513,39 +1546,131 @@ fn iterate_changed(
         }
         for row in 0..h {
             let span = row * w..(row + 1) * w;
-            changed.record(row, &next[span.clone()], &values[span], 0..w, tolerance);
+            changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
         }
         std::mem::swap(&mut values, &mut next);
         // Then only what changed, until nothing changes by more than the tolerance.
         while changed.any() && schedule.may_sweep(iterations) {
             std::mem::swap(&mut changed, &mut old_changed);
-            let mut updated = 0usize;
-            for row in 0..h {
-                let cols = old_changed.inputs_changed(row);
-                if cols.is_empty() {
-                    changed.changed[row] = 0..0;
-                    continue;
+            if bands > 1 {
+                for (band, edge) in edges.chunks_exact_mut(2 * w).enumerate() {
+                    let (above, below) = edge.split_at_mut(w);
+                    let (first, last) = (band * band_rows, ((band + 1) * band_rows).min(h) - 1);
+                    if first > 0 {
+                        above.copy_from_slice(&values[(first - 1) * w..first * w]);
+                    }
+                    if last + 1 < h {
+                        below.copy_from_slice(&values[(last + 1) * w..(last + 2) * w]);
+                    }
                 }
-                let span = row * w..(row + 1) * w;
-                let rows = row_neighbourhood(&values, w, h, row);
-                bellman_cols(
-                    k,
-                    rows,
-                    &reward[span.clone()],
-                    &mdp.mask[span.clone()],
-                    &mut scratch,
-                    cols.clone(),
-                );
-                let current = &mut values[span];
-                changed.record(row, &scratch, current, cols.clone(), tolerance);
-                current[cols.clone()].copy_from_slice(&scratch[cols.clone()]);
-                updated += cols.len();
             }
+            let pending: usize = (0..h).map(|row| old_changed.inputs_changed(row).len()).sum();
+            let band = |(band, (((out, rows_changed), scratch), edge)): (
+                usize,
+                (((&mut [f64], &mut [std::ops::Range<usize>]), &mut [f64]), &[f64]),
+            )| {
+                let edge = (bands > 1).then(|| edge.split_at(w));
+                let work = InPlaceBand {
+                    k,
+                    reward,
+                    mask: &mdp.mask,
+                    width: w,
+                    height: h,
+                    first_row: band * band_rows,
+                    edge,
+                    tolerance,
+                };
+                work.sweep(out, rows_changed, &old_changed, scratch)
+            };
+            // (threads only where there is enough to split: the bits are the same either way)
+            let updated: usize = if schedule.parallel && bands > 1 && pending >= MIN_BAND_CELLS {
+                values
+                    .par_chunks_mut(band_rows * w)
+                    .zip(changed.changed.par_chunks_mut(band_rows))
+                    .zip(scratch.par_chunks_exact_mut(w))
+                    .zip(edges.par_chunks_exact(2 * w))
+                    .enumerate()
+                    .map(band)
+                    .sum()
+            } else {
+                values
+                    .chunks_mut(band_rows * w)
+                    .zip(changed.changed.chunks_mut(band_rows))
+                    .zip(scratch.chunks_exact_mut(w))
+                    .zip(edges.chunks_exact(2 * w))
+                    .enumerate()
+                    .map(band)
+                    .sum()
+            };
             iterations += 1;
             backups += (NUM_ACTIONS * updated) as u64;
         }
     }
     (values, next, iterations, false, backups)
+}
+
+/// One band of an [`Order::Changed`] in-place sweep: what it reads.
+struct InPlaceBand<'a> {
+    k: Stencil,
+    reward: &'a [f64],
+    mask: &'a [u8],
+    width: usize,
+    height: usize,
+    /// The grid row of the band's first row.
+    first_row: usize,
+    /// The rows above and below the band as the last sweep left them (`None`: one band).
+    edge: Option<(&'a [f64], &'a [f64])>,
+    tolerance: f64,
+}
+
+impl InPlaceBand<'_> {
+    /// Sweeps the band's rows (`out`, rows of the grid from `first_row`) in place where their
+    /// inputs changed in the last sweep (`old`), recording in `rows_changed` the columns that
+    /// changed by more than the tolerance; returns the cells updated.
+    fn sweep(
+        &self,
+        out: &mut [f64],
+        rows_changed: &mut [std::ops::Range<usize>],
+        old: &Changed,
+        scratch: &mut [f64],
+    ) -> usize {
+        let w = self.width;
+        let n = out.len() / w;
+        let mut updated = 0;
+        for i in 0..n {
+            let row = self.first_row + i;
+            let cols = old.inputs_changed(row);
+            if cols.is_empty() {
+                rows_changed[i] = 0..0;
+                continue;
+            }
+            let cur = &out[i * w..(i + 1) * w];
+            let up = match (i, self.edge) {
+                (0, Some((above, _))) if row > 0 => above,
+                (0, _) => cur,
+                _ => &out[(i - 1) * w..i * w],
+            };
+            let down = match self.edge {
+                _ if i + 1 < n => &out[(i + 1) * w..(i + 2) * w],
+                Some((_, below)) if row + 1 < self.height => below,
+                _ => cur,
+            };
+            let span = row * w..(row + 1) * w;
+            bellman_cols(
+                self.k,
+                [up, cur, down],
+                &self.reward[span.clone()],
+                &self.mask[span],
+                scratch,
+                cols.clone(),
+            );
+            let current = &mut out[i * w..(i + 1) * w];
+            rows_changed[i] = changed_cols(scratch, current, cols.clone(), self.tolerance);
+            current[cols.clone()].copy_from_slice(&scratch[cols.clone()]);
+            updated += cols.len();
+        }
+        updated
+    }
 }
 
 /// Writes the greedy policy of `values` into `policy` (−1 at blocked cells).
@@ -2418,6 +2543,69 @@ mod tests {
         assert_eq!(tried, 12 * 8);
     }
 
+    /// [`Order::Changed`] with its in-place sweeps in bands of `band_rows` rows.
+    fn solve_in_bands(
+        vi: &ValueIteration,
+        mdp: &GridMdp,
+        reward: &[f64],
+        warm: Option<&[f64]>,
+        band_rows: usize,
+    ) -> (Vec<f64>, bool) {
+        let start = warm.map_or_else(|| vec![0.0; mdp.num_cells()], <[f64]>::to_vec);
+        let schedule = vi.schedule(false, None);
+        let (values, _, _, converged, _) =
+            iterate_changed(mdp, start, Vec::new(), schedule, reward, band_rows);
+        (values, converged)
+    }
+
+    #[test]
+    fn in_place_sweeps_in_bands_give_epsilon_optimal_policy_and_values() {
+        let mut rng = ChaCha8Rng::seed_from_u64(43);
+        let (w, h, gamma, slip) = (9, 13, 0.95, 0.1);
+        for case in 0..6 {
+            let epsilon = [0.05, 0.01][case % 2];
+            let blocked = random_grid(&mut rng, w, h, 0.15);
+            let mdp = GridMdp::new(w, h, blocked.clone(), gamma, slip).unwrap();
+            let dense = Dense::new(w, h, &blocked, gamma, slip);
+            let before = random_reward(&mut rng, w * h);
+            let mut after = before.clone();
+            (0..5).for_each(|i| after[(i * 11) % (w * h)] -= 0.8);
+            let optimal = dense.value_iteration(&after);
+            let previous = dense.value_iteration(&before);
+            for stopping in [Stopping::Sup, Stopping::Span] {
+                let vi = ValueIteration {
+                    stopping,
+                    order: Order::Changed,
+                    ..single(epsilon)
+                };
+                for band_rows in [1, 2, 4, 5, 13] {
+                    for warm in [None, Some(previous.as_slice())] {
+                        let what = format!(
+                            "case {case}, {stopping:?}, bands of {band_rows}, warm {}",
+                            warm.is_some()
+                        );
+                        let (values, converged) = solve_in_bands(&vi, &mdp, &after, warm, band_rows);
+                        assert!(converged, "{what}");
+                        let policy = greedy_policy(&mdp, &after, &values).unwrap();
+                        let achieved = dense.evaluate(&after, &policy);
+                        let loss = (0..w * h).map(|s| optimal[s] - achieved[s]).fold(0.0, f64::max);
+                        assert!(loss < epsilon, "{what}: policy loss {loss}");
+                        let error = (0..w * h)
+                            .map(|s| (optimal[s] - values[s]).abs())
+                            .fold(0.0, f64::max);
+                        assert!(error < epsilon / 2.0, "{what}: value error {error}");
+                    }
+                }
+            }
+        }
+        // one band is the solver's own order on a grid of fewer than 128 rows
+        assert_eq!(in_place_band_rows(127), 127);
+        assert_eq!(in_place_band_rows(128), 32);
+        assert_eq!(in_place_band_rows(300), 34); // 9 bands, the last of 28 rows
+        assert_eq!(in_place_band_rows(512), 32);
+        assert_eq!(in_place_band_rows(1), 1);
+    }
+
     #[test]
     fn the_span_test_stops_at_once_on_a_constant_offset_and_never_later_than_the_sup_test() {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
@@ -2515,6 +2703,7 @@ mod tests {
     #[test]
     fn parallel_and_single_are_bitwise_identical() {
         let mut rng = ChaCha8Rng::seed_from_u64(300);
+        // (300 rows: Order::Changed's in-place sweeps in nine bands, on three threads)
         let (w, h) = (300, 300);
         let blocked = random_grid(&mut rng, w, h, 0.2);
         let reward = random_reward(&mut rng, w * h);

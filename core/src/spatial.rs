@@ -417,6 +417,7 @@ impl TruncatedNormal {
         })
     }
 
+    #[inline]
     fn ln_pdf(&self, r: f64) -> f64 {
         if r.is_nan() {
             return r;
@@ -1158,10 +1159,7 @@ impl CachedTerm {
     fn new(terms: &ValueTerms, t: &ValueTerm, grid: &GridSpec, tail_sigmas: f64) -> CachedTerm {
         let support = SupportBox::of(t, grid, tail_sigmas);
         let density = match support {
-            Some(b) => (b.r0..=b.r1)
-                .flat_map(|row| (b.c0..=b.c1).map(move |col| (col, row)))
-                .map(|(col, row)| b.density(terms.metric, t, grid, col, row).unwrap_or(0.0))
-                .collect(),
+            Some(b) => b.densities(terms.metric, t, grid),
             None => Vec::new(),
         };
         CachedTerm {
@@ -1232,6 +1230,53 @@ impl SupportBox {
     fn density(&self, metric: Metric, t: &ValueTerm, grid: &GridSpec, col: usize, row: usize) -> Option<f64> {
         let r = metric.distance(&grid.cell_centre(col, row), &t.position);
         (r >= self.lo && r <= self.hi).then(|| t.density.pdf(r))
+    }
+
+    /// Term `t`'s density at every cell of the box, row by row (0 where the distance is outside
+    /// [lo, hi]): [`SupportBox::density`] cell by cell, the same bits, computed in passes over
+    /// a row that the compiler vectorises (the columns' squared offsets once for all rows, the
+    /// distances, the log-densities), and then one `exp` per cell in range.
+    fn densities(&self, metric: Metric, t: &ValueTerm, grid: &GridSpec) -> Vec<f64> {
+        let n = self.c1 - self.c0 + 1;
+        let centre = |col: usize, row: usize| grid.cell_centre(col, row);
+        // (dx², as `Metric::squared_distance` forms it: (dx² + dy²) [+ dz²])
+        let dx2: Vec<f64> = (self.c0..=self.c1)
+            .map(|col| {
+                let dx = centre(col, 0)[0] - t.position[0];
+                dx * dx
+            })
+            .collect();
+        let dz = grid.z - t.position[2];
+        let dz2 = dz * dz;
+        let mut density = vec![0.0; n * (self.r1 - self.r0 + 1)];
+        for (row, out) in (self.r0..=self.r1).zip(density.chunks_exact_mut(n)) {
+            let dy = centre(self.c0, row)[1] - t.position[1];
+            let dy2 = dy * dy;
+            match metric {
+                Metric::Planar => out
+                    .iter_mut()
+                    .zip(&dx2)
+                    .for_each(|(r, &x2)| *r = (x2 + dy2).sqrt()),
+                Metric::ThreeD => out
+                    .iter_mut()
+                    .zip(&dx2)
+                    .for_each(|(r, &x2)| *r = (x2 + dy2 + dz2).sqrt()),
+            }
+            let (lo, hi) = (self.lo, self.hi);
+            for r in out.iter_mut() {
+                let inside = *r >= lo && *r <= hi;
+                *r = if inside {
+                    t.density.ln_pdf(*r)
+                } else {
+                    f64::NEG_INFINITY
+                };
+            }
+            for v in out.iter_mut() {
+                // (exp(−∞) = +0: the cells outside, as `density`'s 0)
+                *v = v.exp();
+            }
+        }
+        density
     }
 }
 
@@ -1349,6 +1394,53 @@ mod tests {
     /// Frame after frame, with detections that move, appear and vanish, two targets and a
     /// change of grid: the cached query gives the uncached one's values bit for bit, and the
     /// cache keeps only recent terms.
+    #[test]
+    fn a_support_box_densities_are_its_cell_by_cell_densities_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let grid = GridSpec {
+            width: 57,
+            height: 44,
+            resolution: 0.125,
+            origin: [-1.3, 0.7],
+            z: 0.4,
+        };
+        let mut compared = 0;
+        for case in 0..40 {
+            // μ below, at and above 0 (the two forms of the exponent), narrow and wide σ
+            let mu = [-0.4, 0.0, 0.3, 1.7][case % 4];
+            let sigma = [0.05, 0.3, 1.1][case % 3];
+            let term = ValueTerm {
+                class: 0,
+                position: [
+                    rng.random_range(-2.0..6.5),
+                    rng.random_range(0.0..6.0),
+                    rng.random_range(0.0..1.0),
+                ],
+                confidence: 1.0,
+                density: TruncatedNormal::new(mu, sigma).unwrap(),
+            };
+            for metric in [Metric::Planar, Metric::ThreeD] {
+                let Some(b) = SupportBox::of(&term, &grid, [8.0, 2.0][case % 2]) else {
+                    continue;
+                };
+                let rows = b.densities(metric, &term, &grid);
+                let n = b.c1 - b.c0 + 1;
+                assert_eq!(rows.len(), n * (b.r1 - b.r0 + 1));
+                for (i, &d) in rows.iter().enumerate() {
+                    let (col, row) = (b.c0 + i % n, b.r0 + i / n);
+                    let one = b.density(metric, &term, &grid, col, row).unwrap_or(0.0);
+                    assert_eq!(
+                        d.to_bits(),
+                        one.to_bits(),
+                        "case {case}, {metric:?}, cell ({col}, {row})"
+                    );
+                    compared += usize::from(one > 0.0);
+                }
+            }
+        }
+        assert!(compared > 10_000, "{compared} cells inside a support");
+    }
+
     #[test]
     fn value_grid_support_cached_equals_the_uncached_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(22);

@@ -10,7 +10,8 @@
 //! the stopping test untimed (as the stage does after the action while no new basis waits:
 //! at 30 Hz there is time), and the next one starts from there; the problems stay those of the
 //! unbudgeted episode, so the actions column says how often a cut decision chose otherwise
-//! than a converged one.
+//! than a converged one. Every variant sweeps on one thread but the last, the default on two
+//! (a pool of its own, as the stage's `solve_threads`).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -40,15 +41,18 @@ struct Variant {
     coarse: bool,
     /// The decision's time budget in ms (the policy's `budget_ms`), if any.
     budget_ms: Option<f64>,
+    /// Threads sweeping (the policy's `solve_threads`; more than one on a pool of their own).
+    threads: usize,
 }
 
-const VARIANTS: [Variant; 7] = [
+const VARIANTS: [Variant; 8] = [
     Variant {
         name: "Jacobi, sup-norm test (baseline)",
         stopping: Stopping::Sup,
         order: Order::Jacobi,
         coarse: false,
         budget_ms: None,
+        threads: 1,
     },
     Variant {
         name: "Jacobi, span test",
@@ -56,6 +60,7 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Jacobi,
         coarse: false,
         budget_ms: None,
+        threads: 1,
     },
     Variant {
         name: "changed cells, sup-norm test",
@@ -63,6 +68,7 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Changed,
         coarse: false,
         budget_ms: None,
+        threads: 1,
     },
     Variant {
         name: "changed cells, span test",
@@ -70,6 +76,7 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Changed,
         coarse: false,
         budget_ms: None,
+        threads: 1,
     },
     Variant {
         name: "changed cells, sup-norm test, coarse first start (the stage's default)",
@@ -77,6 +84,7 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Changed,
         coarse: true,
         budget_ms: None,
+        threads: 1,
     },
     Variant {
         name: "the default with a 4 ms budget",
@@ -84,6 +92,7 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Changed,
         coarse: true,
         budget_ms: Some(4.0),
+        threads: 1,
     },
     Variant {
         name: "the default with a 2 ms budget",
@@ -91,6 +100,15 @@ const VARIANTS: [Variant; 7] = [
         order: Order::Changed,
         coarse: true,
         budget_ms: Some(2.0),
+        threads: 1,
+    },
+    Variant {
+        name: "the default on two threads",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        coarse: true,
+        budget_ms: None,
+        threads: 2,
     },
 ];
 
@@ -200,10 +218,25 @@ fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Pr
 
 /// Solves the sequence with one variant, warm-starting each solve from the previous one.
 fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome> {
+    if variant.threads > 1 {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(variant.threads)
+            .build()?;
+        return pool.install(|| solve_all_here(variant, problems));
+    }
+    solve_all_here(variant, problems)
+}
+
+/// [`solve_all`] on the threads of the current rayon pool when the variant has more than one.
+fn solve_all_here(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome> {
     let solver = ValueIteration {
         epsilon: 0.01,
         max_iterations: 100_000,
-        threads: Threads::Single,
+        threads: if variant.threads > 1 {
+            Threads::Rayon
+        } else {
+            Threads::Single
+        },
         stopping: variant.stopping,
         order: variant.order,
     };

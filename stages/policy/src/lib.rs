@@ -89,10 +89,11 @@ pub struct Params {
     /// decide`). Both give an epsilon-optimal policy.
     pub stopping: Stopping,
     /// Which cells value iteration sweeps: `jacobi` (every cell, every sweep) or `changed`
-    /// (between full sweeps, only the cells whose inputs changed, on one thread).
+    /// (between full sweeps, only the cells whose inputs changed, in place; on maps of 128
+    /// rows or more in bands of rows that `solve_threads` share).
     pub order: Order,
-    /// Threads for value iteration's full (Jacobi) sweeps and the grid's greedy policy, on a
-    /// pool of the stage's own, on maps of at least
+    /// Threads for value iteration's sweeps (the full ones, and the `changed` order's bands)
+    /// and the grid's greedy policy, on a pool of the stage's own, on maps of at least
     /// [`AUTO_PARALLEL_MIN_CELLS`] cells (smaller
     /// ones stay on one thread). The decisions and values do not depend on the number.
     pub solve_threads: usize,
