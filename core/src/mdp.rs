@@ -1565,10 +1565,11 @@ fn iterate_changed(
                 }
             }
             let pending: usize = (0..h).map(|row| old_changed.inputs_changed(row).len()).sum();
-            let band = |(band, (((out, rows_changed), scratch), edge)): (
-                usize,
-                (((&mut [f64], &mut [std::ops::Range<usize>]), &mut [f64]), &[f64]),
-            )| {
+            let sweep_band = |band: usize,
+                              out: &mut [f64],
+                              rows_changed: &mut [std::ops::Range<usize>],
+                              scratch: &mut [f64],
+                              edge: &[f64]| {
                 let edge = (bands > 1).then(|| edge.split_at(w));
                 let work = InPlaceBand {
                     k,
@@ -1590,7 +1591,7 @@ fn iterate_changed(
                     .zip(scratch.par_chunks_exact_mut(w))
                     .zip(edges.par_chunks_exact(2 * w))
                     .enumerate()
-                    .map(band)
+                    .map(|(band, (((out, rows), scratch), edge))| sweep_band(band, out, rows, scratch, edge))
                     .sum()
             } else {
                 values
@@ -1599,7 +1600,7 @@ fn iterate_changed(
                     .zip(scratch.chunks_exact_mut(w))
                     .zip(edges.chunks_exact(2 * w))
                     .enumerate()
-                    .map(band)
+                    .map(|(band, (((out, rows), scratch), edge))| sweep_band(band, out, rows, scratch, edge))
                     .sum()
             };
             iterations += 1;
