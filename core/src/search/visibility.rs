@@ -40,8 +40,10 @@ pub struct GridGeometry {
 impl GridGeometry {
     /// The cell containing planar point `p` (m), if on the map.
     pub fn cell_at(&self, p: [f64; 2]) -> Option<usize> {
-        let col = ((p[0] - self.origin_m[0]) / self.resolution_m).floor();
-        let row = ((p[1] - self.origin_m[1]) / self.resolution_m).floor();
+        // (in cells; on the map exactly when 0 ≤ x < width, where floor(x) = x as usize: no
+        // `floor`, which x86-64's baseline makes a libm call, on the rays' hot path)
+        let col = (p[0] - self.origin_m[0]) / self.resolution_m;
+        let row = (p[1] - self.origin_m[1]) / self.resolution_m;
         if !(col >= 0.0 && row >= 0.0 && col < self.width as f64 && row < self.height as f64) {
             return None;
         }
@@ -148,36 +150,42 @@ pub struct ColumnRay {
 /// The horizontal rays of every `stride`-th column of a depth image (millimetres along the
 /// optical axis, 0 = no return, row-major `width · height`).
 ///
+/// The image is read row by row (the way it is stored), each row's pixels of the chosen
+/// columns lowering their column's clear distance; a column's result is the nearest point
+/// above `floor_m` whatever the order, since the minimum does not depend on it.
+///
 /// # Complexity
 /// O(pixels / stride).
 pub fn column_rays(camera: &CameraView, depth_mm: &[u16], stride: usize, floor_m: f64) -> Vec<ColumnRay> {
     let (w, h) = (camera.width, camera.height);
     let stride = stride.max(1);
-    let mut rays = Vec::with_capacity(w / stride + 1);
     if depth_mm.len() < w * h {
-        return rays;
+        return Vec::new();
     }
-    for u in (0..w).step_by(stride) {
-        let xn = (u as f64 + 0.5 - camera.cx) / camera.fx;
-        let stretch = (1.0 + xn * xn).sqrt();
-        let mut clear = f64::INFINITY;
-        for v in 0..h {
-            let mm = depth_mm[v * w + u];
-            if mm == 0 {
-                continue;
-            }
+    let xn: Vec<f64> = (0..w)
+        .step_by(stride)
+        .map(|u| (u as f64 + 0.5 - camera.cx) / camera.fx)
+        .collect();
+    let stretch: Vec<f64> = xn.iter().map(|x| (1.0 + x * x).sqrt()).collect();
+    let mut clear = vec![f64::INFINITY; xn.len()];
+    for (v, row) in depth_mm[..w * h].chunks_exact(w.max(1)).enumerate() {
+        let yn = (v as f64 + 0.5 - camera.cy) / camera.fy;
+        let pixels = row.iter().step_by(stride);
+        for ((c, &mm), &stretch) in clear.iter_mut().zip(pixels).zip(&stretch) {
             let d = f64::from(mm) / 1000.0;
-            let yn = (v as f64 + 0.5 - camera.cy) / camera.fy;
-            if camera.height_m - yn * d > floor_m {
-                clear = clear.min(d * stretch);
+            // (no return, or a point on the floor: the column stays as it is)
+            if mm != 0 && camera.height_m - yn * d > floor_m {
+                *c = c.min(d * stretch);
             }
         }
-        rays.push(ColumnRay {
-            bearing_rad: camera.yaw_rad - xn.atan(),
-            clear_m: clear,
-        });
     }
-    rays
+    xn.iter()
+        .zip(clear)
+        .map(|(x, clear_m)| ColumnRay {
+            bearing_rad: camera.yaw_rad - x.atan(),
+            clear_m,
+        })
+        .collect()
 }
 
 /// The cells the rays saw, each once, with its distance (m) from the camera (the nearest
@@ -489,6 +497,8 @@ impl VisibleSets {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn open_grid(w: usize, h: usize) -> (GridGeometry, Vec<bool>) {
         (
@@ -594,6 +604,133 @@ mod tests {
         assert!(!from_12.contains(&18) && !from_12.contains(&19));
         let without = VisibleSets::new(&grid, &free, 0.0, 4.0, 0.0, 720);
         assert!(!without.of(12).contains(&16));
+    }
+
+    /// The rays as first written: each column read top to bottom.
+    fn column_rays_by_column(
+        camera: &CameraView,
+        depth_mm: &[u16],
+        stride: usize,
+        floor_m: f64,
+    ) -> Vec<ColumnRay> {
+        let (w, h) = (camera.width, camera.height);
+        (0..w)
+            .step_by(stride.max(1))
+            .map(|u| {
+                let xn = (u as f64 + 0.5 - camera.cx) / camera.fx;
+                let stretch = (1.0 + xn * xn).sqrt();
+                let mut clear = f64::INFINITY;
+                for v in 0..h {
+                    let mm = depth_mm[v * w + u];
+                    if mm == 0 {
+                        continue;
+                    }
+                    let d = f64::from(mm) / 1000.0;
+                    let yn = (v as f64 + 0.5 - camera.cy) / camera.fy;
+                    if camera.height_m - yn * d > floor_m {
+                        clear = clear.min(d * stretch);
+                    }
+                }
+                ColumnRay {
+                    bearing_rad: camera.yaw_rad - xn.atan(),
+                    clear_m: clear,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn column_rays_read_by_rows_are_the_columns_read_one_by_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for (w, h) in [(320usize, 240usize), (17, 9), (1, 5), (6, 1)] {
+            let camera = CameraView {
+                width: w,
+                height: h,
+                fx: 0.7 * w as f64,
+                fy: 0.7 * w as f64,
+                cx: w as f64 / 2.0,
+                cy: h as f64 / 2.0,
+                x_m: 1.0,
+                y_m: 2.0,
+                yaw_rad: 0.3,
+                height_m: 1.0,
+            };
+            // returns from 0.3 to 6 m, a fifth of the pixels without one
+            let depth: Vec<u16> = (0..w * h)
+                .map(|_| {
+                    if rng.random_bool(0.2) {
+                        0
+                    } else {
+                        rng.random_range(300..6000)
+                    }
+                })
+                .collect();
+            for stride in [1, 2, 3, 8] {
+                let rows = column_rays(&camera, &depth, stride, 0.1);
+                let columns = column_rays_by_column(&camera, &depth, stride, 0.1);
+                assert_eq!(rows.len(), columns.len(), "{w} × {h}, stride {stride}");
+                for (a, b) in rows.iter().zip(&columns) {
+                    assert_eq!(a.bearing_rad.to_bits(), b.bearing_rad.to_bits());
+                    assert_eq!(
+                        a.clear_m.to_bits(),
+                        b.clear_m.to_bits(),
+                        "{w} × {h}, stride {stride}"
+                    );
+                }
+            }
+        }
+        let camera = CameraView {
+            width: 4,
+            height: 3,
+            fx: 2.0,
+            fy: 2.0,
+            cx: 2.0,
+            cy: 1.5,
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+            height_m: 1.0,
+        };
+        assert!(
+            column_rays(&camera, &[0; 11], 1, 0.1).is_empty(),
+            "a short image has no rays"
+        );
+    }
+
+    #[test]
+    fn cell_at_is_the_floor_of_the_position_in_cells() {
+        let grid = GridGeometry {
+            width: 7,
+            height: 5,
+            resolution_m: 0.125,
+            origin_m: [-0.3, 0.2],
+        };
+        let by_floor = |p: [f64; 2]| {
+            let col = ((p[0] - grid.origin_m[0]) / grid.resolution_m).floor();
+            let row = ((p[1] - grid.origin_m[1]) / grid.resolution_m).floor();
+            (col >= 0.0 && row >= 0.0 && col < 7.0 && row < 5.0).then(|| row as usize * 7 + col as usize)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut points: Vec<[f64; 2]> = (0..100_000)
+            .map(|_| [rng.random_range(-0.6..1.3), rng.random_range(-0.1..1.0)])
+            .collect();
+        // every cell edge, a hair either side, and what is not a position
+        for k in -2..=9 {
+            for e in [-1e-12, 0.0, 1e-12] {
+                let x = grid.origin_m[0] + f64::from(k) * grid.resolution_m + e;
+                let y = grid.origin_m[1] + f64::from(k) * grid.resolution_m + e;
+                points.extend([[x, 0.4], [0.1, y], [x, y]]);
+            }
+        }
+        points.extend([
+            [f64::NAN, 0.4],
+            [0.1, f64::INFINITY],
+            [f64::NEG_INFINITY, 0.4],
+            [-0.0, 0.2],
+        ]);
+        for p in points {
+            assert_eq!(grid.cell_at(p), by_floor(p), "{p:?}");
+        }
     }
 
     #[test]
