@@ -2559,6 +2559,8 @@ mod tests {
         (values, converged)
     }
 
+    /// In-place sweeps in bands of any height (one row to the whole grid) give what the solver
+    /// guarantees, against the dense reference, cold and warm; and where the bands start.
     #[test]
     fn in_place_sweeps_in_bands_give_epsilon_optimal_policy_and_values() {
         let mut rng = ChaCha8Rng::seed_from_u64(43);

@@ -1234,8 +1234,8 @@ impl SupportBox {
 
     /// Term `t`'s density at every cell of the box, row by row (0 where the distance is outside
     /// [lo, hi]): [`SupportBox::density`] cell by cell, the same bits, computed in passes over
-    /// a row that the compiler vectorises (the columns' squared offsets once for all rows, the
-    /// distances, the log-densities), and then one `exp` per cell in range.
+    /// a row (the columns' squared offsets once for all rows, then the distances, the
+    /// log-densities and the `exp`s) rather than a cell at a time.
     fn densities(&self, metric: Metric, t: &ValueTerm, grid: &GridSpec) -> Vec<f64> {
         let n = self.c1 - self.c0 + 1;
         let centre = |col: usize, row: usize| grid.cell_centre(col, row);
@@ -1391,9 +1391,8 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// Frame after frame, with detections that move, appear and vanish, two targets and a
-    /// change of grid: the cached query gives the uncached one's values bit for bit, and the
-    /// cache keeps only recent terms.
+    /// A term's densities over its box, computed a row at a time, are those computed a cell at
+    /// a time, bit for bit: both forms of the exponent, both metrics, a grid off the origin.
     #[test]
     fn a_support_box_densities_are_its_cell_by_cell_densities_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(23);
@@ -1441,6 +1440,9 @@ mod tests {
         assert!(compared > 10_000, "{compared} cells inside a support");
     }
 
+    /// Frame after frame, with detections that move, appear and vanish, two targets and a
+    /// change of grid: the cached query gives the uncached one's values bit for bit, and the
+    /// cache keeps only recent terms.
     #[test]
     fn value_grid_support_cached_equals_the_uncached_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(22);
