@@ -1564,7 +1564,6 @@ fn iterate_changed(
                     }
                 }
             }
-            let pending: usize = (0..h).map(|row| old_changed.inputs_changed(row).len()).sum();
             let sweep_band = |band: usize,
                               out: &mut [f64],
                               rows_changed: &mut [std::ops::Range<usize>],
@@ -1583,8 +1582,15 @@ fn iterate_changed(
                 };
                 work.sweep(out, rows_changed, &old_changed, scratch)
             };
-            // (threads only where there is enough to split: the bits are the same either way)
-            let updated: usize = if schedule.parallel && bands > 1 && pending >= MIN_BAND_CELLS {
+            // (threads only where there is enough to split: the bits are the same either way;
+            // the cells to update counted only where threads could take them)
+            let split = schedule.parallel
+                && bands > 1
+                && (0..h)
+                    .map(|row| old_changed.inputs_changed(row).len())
+                    .sum::<usize>()
+                    >= MIN_BAND_CELLS;
+            let updated: usize = if split {
                 values
                     .par_chunks_mut(band_rows * w)
                     .zip(changed.changed.par_chunks_mut(band_rows))

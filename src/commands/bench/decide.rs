@@ -193,9 +193,7 @@ fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Pr
         ],
     )?;
     let policy = Policy::new(&setup.policy, setup.weights.clone(), 0).map_err(anyhow::Error::msg)?;
-    let seed = sarex_pipeline::load(file)
-        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?
-        .seed;
+    let seed = super::pipeline::load(file, &[])?.seed;
     let mut problems = Vec::new();
     let mut failed = None;
     episode::run_observed(&setup, seed, steps, false, &mut |step| {

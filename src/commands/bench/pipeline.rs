@@ -490,9 +490,7 @@ pub fn run(
 ) -> anyhow::Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let file = root.join("pipelines/realtime.toml");
-    let pipeline = sarex_pipeline::load(&file)
-        .and_then(|p| p.with_overrides(sets))
-        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let pipeline = load(&file, sets)?;
     for s in sets {
         println!("with --set {s}");
     }
@@ -514,6 +512,14 @@ pub fn run(
     };
     let _ = std::fs::remove_dir_all(&dir);
     result
+}
+
+/// A bench's pipeline file with `sets` over its parameters; a bad file or override is the
+/// error, its diagnostics as text.
+pub(crate) fn load(file: &Path, sets: &[ParamOverride]) -> anyhow::Result<Pipeline> {
+    sarex_pipeline::load(file)
+        .and_then(|p| p.with_overrides(sets))
+        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))
 }
 
 /// `--zenoh`: the 30 Hz run on one host against the same split over two.

@@ -540,7 +540,7 @@ fn one_run(
     record: bool,
     max_steps: Option<u64>,
 ) -> anyhow::Result<(f64, f64)> {
-    let pipeline = sarex_pipeline::load(file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let pipeline = super::pipeline::load(file, &[])?;
     let mut options = sarex_pipeline::LaunchOptions::new(std::env::current_exe()?);
     options.status = sarex_pipeline::StatusMode::Quiet;
     let run_dir = dir.join(name);

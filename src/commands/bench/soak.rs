@@ -35,7 +35,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     );
     sarex_profile::canvas::check_path(&args.plot)?;
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
-    let pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let pipeline = super::pipeline::load(&file, &[])?;
     let dir = fresh_run_dir()?;
     let mut options = LaunchOptions::new(std::env::current_exe()?);
     options.status = StatusMode::Quiet;

@@ -140,9 +140,7 @@ pub fn compare(
     dir: &Path,
 ) -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime-two-hosts.toml");
-    let two = sarex_pipeline::load(&file)
-        .and_then(|p| p.with_overrides(sets))
-        .map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let two = super::pipeline::load(&file, sets)?;
     let steps = quick.then_some(super::pipeline::QUICK_STEPS);
     let pairs = if quick { 1 } else { 2 };
     println!(

@@ -46,7 +46,7 @@ const SETTLE: Duration = Duration::from_millis(500);
 /// The pipeline whose link is measured, with its hosts on `ports` (robot, workstation).
 fn two_hosts(ports: (u16, u16)) -> anyhow::Result<Pipeline> {
     let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/two-hosts.toml");
-    let mut pipeline = sarex_pipeline::load(&file).map_err(|d| anyhow::anyhow!("{}", d.render(false)))?;
+    let mut pipeline = crate::commands::bench::pipeline::load(&file, &[])?;
     for host in &mut pipeline.hosts {
         match host.name.as_str() {
             TAKER_HOST => {
