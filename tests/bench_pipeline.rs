@@ -243,13 +243,13 @@ fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
 
 /// `sarex bench decide --quick`: a row per solver variant on the map asked for, the baseline
 /// at 1.00× and agreeing with itself, every variant deciding every step, decisions cut only
-/// where there is a budget, the default's sweeps and actions the same on two threads; a side
-/// out of range is refused by name.
+/// where there is a budget, the default's sweeps and actions the same on two threads and
+/// without the AVX2 copies; a side out of range is refused by name.
 #[test]
 fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let out = sarex_ok(["bench", "decide", "--quick", "--map", "128"]);
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 128² | ")).collect();
-    assert_eq!(rows.len(), 8, "a row per variant in:\n{out}");
+    assert_eq!(rows.len(), 9, "a row per variant in:\n{out}");
     assert!(rows[4].contains("coarse first start"), "{}", rows[4]);
     assert!(
         rows[5].contains("4 ms budget") && rows[6].contains("2 ms budget"),
@@ -260,6 +260,14 @@ fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let (one, two) = (columns(rows[4]), columns(rows[7]));
     assert!(rows[7].contains("two threads"), "{}", rows[7]);
     assert_eq!((&one[5], &one[6], &one[9]), (&two[5], &two[6], &two[9]), "{out}");
+    // and in the baseline instructions (no AVX2 copies): the same sweeps and actions again
+    let baseline = columns(rows[8]);
+    assert!(rows[8].contains("baseline instructions"), "{}", rows[8]);
+    assert_eq!(
+        (&one[5], &one[6], &one[9]),
+        (&baseline[5], &baseline[6], &baseline[9]),
+        "{out}"
+    );
     assert!(
         rows[0].contains("(baseline)") && rows[0].contains("| 1.00×, 1.00× |"),
         "{}",

@@ -14,6 +14,7 @@
 //! | [`search`] | §6 | the belief over each target's position, absence, what the camera saw, object-search metrics |
 //! | [`generate`] | — | a household world with ground truth: scenes, maps, demonstrations |
 //! | [`parallel`] | — | tasks spread over every thread of a pool (the stages' per-frame work) |
+//! | [`simd`] | — | hot loops compiled again for AVX2 and chosen at run time (the same bits) |
 //!
 //! Nothing here depends on IPC: the pipeline stages adapt payloads to these types.
 
@@ -25,5 +26,6 @@ pub mod mdp;
 pub mod parallel;
 pub mod search;
 pub mod semantics;
+pub mod simd;
 pub mod spatial;
 pub mod special;

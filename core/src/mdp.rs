@@ -827,6 +827,7 @@ fn fmin(a: f64, b: f64) -> f64 {
 /// of d = next − prev over the free cells (d + (−0.0) and −(−0.0 − d) are d, signed zeros
 /// included; a blocked cell gives +∞ and −∞), with no mask to widen per value. Eight
 /// independent accumulators, so that the reduction vectorises.
+#[inline(always)]
 fn change_range(next: &[f64], prev: &[f64], pad: &[f64]) -> Change {
     const LANES: usize = 8;
     let mut lo = [f64::INFINITY; LANES];
@@ -892,14 +893,19 @@ where
 {
     let (w, h) = (mdp.width, mdp.height);
     let run_band = |first_row: usize, band: &mut [f64]| -> Change {
-        let mut change = Change::NONE;
-        for (i, out) in band.chunks_exact_mut(w).enumerate() {
-            let row = first_row + i;
-            let rows = row_neighbourhood(prev, w, h, row);
-            kernel(row, rows, out);
-            change = change.merge(change_range(out, rows[1], &mdp.pad[row * w..(row + 1) * w]));
-        }
-        change
+        crate::simd::wide(
+            #[inline(always)]
+            || {
+                let mut change = Change::NONE;
+                for (i, out) in band.chunks_exact_mut(w).enumerate() {
+                    let row = first_row + i;
+                    let rows = row_neighbourhood(prev, w, h, row);
+                    kernel(row, rows, out);
+                    change = change.merge(change_range(out, rows[1], &mdp.pad[row * w..(row + 1) * w]));
+                }
+                change
+            },
+        )
     };
     if parallel {
         let rows = band_rows(w, h);
@@ -932,6 +938,22 @@ where
         for (row, row_out) in out.chunks_exact_mut(width).enumerate() {
             f(row, row_out);
         }
+    }
+}
+
+/// The row kernel of the optimality sweeps: [`bellman_row`] of grid row `row` under `reward`,
+/// compiled for AVX2 where the CPU has it ([`crate::simd::wide`]).
+fn bellman_kernel<'a>(
+    mdp: &'a GridMdp,
+    reward: &'a [f64],
+) -> impl Fn(usize, [&[f64]; 3], &mut [f64]) + Sync + 'a {
+    let (k, w) = (mdp.coefficients(), mdp.width);
+    move |row, rows, out| {
+        let span = row * w..(row + 1) * w;
+        crate::simd::wide(
+            #[inline(always)]
+            || bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out),
+        );
     }
 }
 
@@ -1247,12 +1269,7 @@ impl ValueIteration {
             None => vec![0.0; cells],
         };
         let parallel = self.threads.parallel(cells);
-        let k = mdp.coefficients();
-        let w = mdp.width;
-        let kernel = |row: usize, rows: [&[f64]; 3], out: &mut [f64]| {
-            let span = row * w..(row + 1) * w;
-            bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
-        };
+        let kernel = bellman_kernel(mdp, reward);
         let schedule = self.schedule(parallel, deadline);
         let (values, spare, iterations, converged, backups) = match self.order {
             Order::Jacobi => {
@@ -1440,6 +1457,7 @@ where
 
 /// The columns within `cols` where `next` and `prev` differ by more than `tolerance`, as one
 /// range from the first to the last (empty if none).
+#[inline(always)]
 fn changed_cols(
     next: &[f64],
     prev: &[f64],
@@ -1520,10 +1538,7 @@ fn iterate_changed(
     let k = mdp.coefficients();
     let threshold = stopping_threshold(schedule.epsilon, mdp.gamma);
     let tolerance = threshold;
-    let kernel = |row: usize, rows: [&[f64]; 3], out: &mut [f64]| {
-        let span = row * w..(row + 1) * w;
-        bellman_row(k, rows, &reward[span.clone()], &mdp.mask[span], out);
-    };
+    let kernel = bellman_kernel(mdp, reward);
     next.resize(values.len(), 0.0); // (every entry is written before it is read)
     let band_rows = band_rows.clamp(1, h.max(1));
     let bands = h.div_ceil(band_rows);
@@ -1544,10 +1559,15 @@ fn iterate_changed(
             schedule.finish(mdp, &mut values, change);
             return (values, next, iterations, true, backups);
         }
-        for row in 0..h {
-            let span = row * w..(row + 1) * w;
-            changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
-        }
+        crate::simd::wide(
+            #[inline(always)]
+            || {
+                for row in 0..h {
+                    let span = row * w..(row + 1) * w;
+                    changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
+                }
+            },
+        );
         std::mem::swap(&mut values, &mut next);
         // Then only what changed, until nothing changes by more than the tolerance.
         while changed.any() && schedule.may_sweep(iterations) {
@@ -1641,6 +1661,21 @@ impl InPlaceBand<'_> {
         old: &Changed,
         scratch: &mut [f64],
     ) -> usize {
+        crate::simd::wide(
+            #[inline(always)]
+            || self.sweep_rows(out, rows_changed, old, scratch),
+        )
+    }
+
+    /// [`InPlaceBand::sweep`]'s loop.
+    #[inline(always)]
+    fn sweep_rows(
+        &self,
+        out: &mut [f64],
+        rows_changed: &mut [std::ops::Range<usize>],
+        old: &Changed,
+        scratch: &mut [f64],
+    ) -> usize {
         let w = self.width;
         let n = out.len() / w;
         let mut updated = 0;
@@ -1686,12 +1721,17 @@ fn fill_greedy(mdp: &GridMdp, reward: &[f64], values: &[f64], policy: &mut [i8],
     let k = mdp.coefficients();
     let row_policy = |row: usize, out: &mut [i8]| {
         let span = row * w..(row + 1) * w;
-        greedy_row(
-            k,
-            row_neighbourhood(values, w, h, row),
-            &reward[span.clone()],
-            &mdp.mask[span],
-            out,
+        crate::simd::wide(
+            #[inline(always)]
+            || {
+                greedy_row(
+                    k,
+                    row_neighbourhood(values, w, h, row),
+                    &reward[span.clone()],
+                    &mdp.mask[span],
+                    out,
+                );
+            },
         );
     };
     for_each_row(policy, w, h, parallel, &row_policy);
@@ -1700,6 +1740,7 @@ fn fill_greedy(mdp: &GridMdp, reward: &[f64], values: &[f64], policy: &mut [i8],
 /// One row of [`fill_greedy`]: the arg-max of the four Q values per free cell ([`argmax`]),
 /// −1 elsewhere. The two edge cells take the scalar path; the others run as slices with
 /// selects, so the loop vectorises like [`bellman_cols`].
+#[inline(always)]
 fn greedy_row(k: Stencil, [up, cur, down]: [&[f64]; 3], reward: &[f64], mask: &[u8], out: &mut [i8]) {
     let w = cur.len();
     let cell = |m: u8, r: f64, c: f64, u: f64, d: f64, l: f64, rt: f64| -> i8 {
@@ -2500,6 +2541,47 @@ mod tests {
     /// Every stopping test and order, from cold and from warm starts that are off by a
     /// constant, by a local change of the reward or by a change everywhere: the greedy policy
     /// is epsilon-optimal and the values within epsilon / 2 of V*, against the dense model.
+    #[test]
+    fn the_avx2_copies_give_the_same_values_policy_and_sweeps_as_the_baseline_instructions() {
+        // (on a CPU without AVX2 both runs take the baseline path and the test shows nothing)
+        let mut rng = ChaCha8Rng::seed_from_u64(43);
+        // 130 rows: the in-place sweeps go in bands; 150 × 130 cells: two threads may split them
+        let (w, h) = (150, 130);
+        let blocked = random_grid(&mut rng, w, h, 0.15);
+        let mdp = GridMdp::new(w, h, blocked, 0.95, 0.1).unwrap();
+        let reward = random_reward(&mut rng, w * h);
+        let mut changed = reward.clone();
+        (0..40).for_each(|i| changed[(i * 977) % (w * h)] += 0.7);
+        for stopping in [Stopping::Sup, Stopping::Span] {
+            for order in [Order::Jacobi, Order::Changed] {
+                for threads in [Threads::Single, Threads::Rayon] {
+                    let vi = ValueIteration {
+                        stopping,
+                        order,
+                        threads,
+                        ..ValueIteration::default()
+                    };
+                    let run = |wide: bool| {
+                        crate::simd::set_wide(wide);
+                        let cold = vi.solve(&mdp, &reward, None).unwrap();
+                        let warm = vi.solve(&mdp, &changed, Some(&cold.values)).unwrap();
+                        crate::simd::set_wide(true);
+                        (cold, warm)
+                    };
+                    let (wide, baseline) = (run(true), run(false));
+                    let what = format!("{stopping:?}, {order:?}, {threads:?}");
+                    for (a, b) in [(&wide.0, &baseline.0), (&wide.1, &baseline.1)] {
+                        assert!(a.converged && b.converged, "{what}");
+                        assert_eq!((a.iterations, a.backups), (b.iterations, b.backups), "{what}");
+                        assert_eq!(a.policy, b.policy, "{what}");
+                        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&a.values), bits(&b.values), "{what}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn every_stopping_test_and_order_gives_epsilon_optimal_policy_and_values() {
         let mut rng = ChaCha8Rng::seed_from_u64(41);

@@ -43,9 +43,11 @@ struct Variant {
     budget_ms: Option<f64>,
     /// Threads sweeping (the policy's `solve_threads`; more than one on a pool of their own).
     threads: usize,
+    /// The sweeps' AVX2 copies allowed where the CPU has them ([`sarex_core::simd::wide`]).
+    wide: bool,
 }
 
-const VARIANTS: [Variant; 8] = [
+const VARIANTS: [Variant; 9] = [
     Variant {
         name: "Jacobi, sup-norm test (baseline)",
         stopping: Stopping::Sup,
@@ -53,6 +55,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: false,
         budget_ms: None,
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "Jacobi, span test",
@@ -61,6 +64,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: false,
         budget_ms: None,
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "changed cells, sup-norm test",
@@ -69,6 +73,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: false,
         budget_ms: None,
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "changed cells, span test",
@@ -77,6 +82,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: false,
         budget_ms: None,
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "changed cells, sup-norm test, coarse first start (the stage's default)",
@@ -85,6 +91,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: true,
         budget_ms: None,
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "the default with a 4 ms budget",
@@ -93,6 +100,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: true,
         budget_ms: Some(4.0),
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "the default with a 2 ms budget",
@@ -101,6 +109,7 @@ const VARIANTS: [Variant; 8] = [
         coarse: true,
         budget_ms: Some(2.0),
         threads: 1,
+        wide: true,
     },
     Variant {
         name: "the default on two threads",
@@ -109,6 +118,16 @@ const VARIANTS: [Variant; 8] = [
         coarse: true,
         budget_ms: None,
         threads: 2,
+        wide: true,
+    },
+    Variant {
+        name: "the default in x86-64's baseline instructions (SSE2, no AVX2 copies)",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        coarse: true,
+        budget_ms: None,
+        threads: 1,
+        wide: false,
     },
 ];
 
@@ -216,13 +235,18 @@ fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Pr
 
 /// Solves the sequence with one variant, warm-starting each solve from the previous one.
 fn solve_all(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Outcome> {
-    if variant.threads > 1 {
-        let pool = rayon::ThreadPoolBuilder::new()
+    sarex_core::simd::set_wide(variant.wide);
+    let outcome = if variant.threads > 1 {
+        rayon::ThreadPoolBuilder::new()
             .num_threads(variant.threads)
-            .build()?;
-        return pool.install(|| solve_all_here(variant, problems));
-    }
-    solve_all_here(variant, problems)
+            .build()
+            .map_err(anyhow::Error::from)
+            .and_then(|pool| pool.install(|| solve_all_here(variant, problems)))
+    } else {
+        solve_all_here(variant, problems)
+    };
+    sarex_core::simd::set_wide(true);
+    outcome
 }
 
 /// [`solve_all`] on the threads of the current rayon pool when the variant has more than one.
