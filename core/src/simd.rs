@@ -26,9 +26,10 @@ pub fn set_wide(allowed: bool) {
 }
 
 /// Runs `f` compiled for AVX2 if this CPU has it, else as built. Put the whole loop inside
-/// `f` (a call per element would pay the check each time and inline nothing); what `f` calls
-/// is compiled for AVX2 only where it is inlined into `f`, as the `#[inline(always)]` row
-/// kernels of [`crate::mdp`] are.
+/// `f` (a call per element would pay the check each time and inline nothing), and pass `f` as
+/// `#[inline(always)] || …`: a closure left out of line stays baseline code and the AVX2 copy
+/// is only a jump to it. What `f` calls is compiled for AVX2 only where it is inlined into
+/// `f`, as the `#[inline(always)]` row kernels of [`crate::mdp`] are.
 #[inline(always)]
 pub fn wide<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
