@@ -1457,7 +1457,6 @@ where
 
 /// The columns within `cols` where `next` and `prev` differ by more than `tolerance`, as one
 /// range from the first to the last (empty if none).
-#[inline(always)]
 fn changed_cols(
     next: &[f64],
     prev: &[f64],
@@ -1559,15 +1558,10 @@ fn iterate_changed(
             schedule.finish(mdp, &mut values, change);
             return (values, next, iterations, true, backups);
         }
-        crate::simd::wide(
-            #[inline(always)]
-            || {
-                for row in 0..h {
-                    let span = row * w..(row + 1) * w;
-                    changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
-                }
-            },
-        );
+        for row in 0..h {
+            let span = row * w..(row + 1) * w;
+            changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
+        }
         std::mem::swap(&mut values, &mut next);
         // Then only what changed, until nothing changes by more than the tolerance.
         while changed.any() && schedule.may_sweep(iterations) {
@@ -2538,9 +2532,8 @@ mod tests {
         }
     }
 
-    /// Every stopping test and order, from cold and from warm starts that are off by a
-    /// constant, by a local change of the reward or by a change everywhere: the greedy policy
-    /// is epsilon-optimal and the values within epsilon / 2 of V*, against the dense model.
+    /// The sweeps' AVX2 copies ([`crate::simd::wide`]) against the baseline instructions: the
+    /// same values bit for bit, the same policy, sweeps and backups, cold and warm.
     #[test]
     fn the_avx2_copies_give_the_same_values_policy_and_sweeps_as_the_baseline_instructions() {
         // (on a CPU without AVX2 both runs take the baseline path and the test shows nothing)
@@ -2582,6 +2575,9 @@ mod tests {
         }
     }
 
+    /// Every stopping test and order, from cold and from warm starts that are off by a
+    /// constant, by a local change of the reward or by a change everywhere: the greedy policy
+    /// is epsilon-optimal and the values within epsilon / 2 of V*, against the dense model.
     #[test]
     fn every_stopping_test_and_order_gives_epsilon_optimal_policy_and_values() {
         let mut rng = ChaCha8Rng::seed_from_u64(41);
