@@ -20,7 +20,6 @@ fn bench_pipeline_quick_prints_every_row_and_leaves_no_shared_memory() {
         // (which rates the search tries depends on how the machine keeps up: any trial row)
         "| trial | ",
         "max sustained",
-        "first failing rate",
     ] {
         assert!(out.contains(text), "no `{text}` in:\n{out}");
     }
@@ -30,6 +29,18 @@ fn bench_pipeline_quick_prints_every_row_and_leaves_no_shared_memory() {
     assert_eq!(doc["file_rate_hz"], 30.0);
     let trials = doc["trials"].as_array().expect("trials");
     assert!((1..=3).contains(&trials.len()), "{doc}");
+    // The verdict line agrees with the JSON: the first rate that failed, or (the three quick
+    // runs all keeping up, as a fast machine may) the highest rate tried.
+    let verdict = match doc["first_failing_hz"].as_f64() {
+        Some(rate) => format!("first failing rate: {rate} Hz, "),
+        None => {
+            let highest = (trials.iter())
+                .filter_map(|t| t["rate_hz"].as_f64())
+                .fold(30.0, f64::max);
+            format!("no rate failed up to {highest} Hz, the highest tried")
+        }
+    };
+    assert!(out.contains(&verdict), "no `{verdict}` in:\n{out}");
     for trial in trials {
         assert!(trial["frames"].as_u64().is_some_and(|n| n > 0), "{trial}");
         assert!(

@@ -452,10 +452,15 @@ pub fn costmap(distance_m: &[f64], rho_m: f64) -> Result<Vec<f64>, CostmapError>
 /// ```
 pub fn normalise(values: &mut [f64], free: &[bool], r_min: f64) -> Result<(), NormaliseError> {
     match Normalisation::of(values, free, r_min)? {
-        Some(map) => values
-            .iter_mut()
-            .zip(free)
-            .for_each(|(v, &f)| *v = map.apply(*v, f)),
+        Some(map) => crate::simd::wide(
+            #[inline(always)]
+            || {
+                values
+                    .iter_mut()
+                    .zip(free)
+                    .for_each(|(v, &f)| *v = map.apply(*v, f))
+            },
+        ),
         None => values.fill(0.0),
     }
     Ok(())
@@ -483,11 +488,14 @@ pub fn normalise_to_f32(
     }
     let out = &mut out[..values.len()];
     match Normalisation::of(values, free, r_min)? {
-        Some(map) => {
-            for ((o, &v), &f) in out.iter_mut().zip(values).zip(free) {
-                *o = map.apply(v, f) as f32;
-            }
-        }
+        Some(map) => crate::simd::wide(
+            #[inline(always)]
+            || {
+                for ((o, &v), &f) in out.iter_mut().zip(values).zip(free) {
+                    *o = map.apply(v, f) as f32;
+                }
+            },
+        ),
         None => out.fill(0.0),
     }
     Ok(())
@@ -518,7 +526,10 @@ impl Normalisation {
         if !(r_min.is_finite() && r_min >= 0.0) {
             return Err(NormaliseError::InvalidRMin { r_min });
         }
-        let (lo, hi) = match free_bounds(values, free) {
+        let (lo, hi) = match crate::simd::wide(
+            #[inline(always)]
+            || free_bounds(values, free),
+        ) {
             Some(bounds) => bounds,
             None => {
                 let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -561,13 +572,13 @@ impl Normalisation {
 /// the minimum of a set is the same whatever the order, except for the sign of a zero — so
 /// `None` sends [`normalise`] to that loop when a bound is zero and some free value is −0.0,
 /// and when a free value is not finite (the loop says which).
+#[inline(always)]
 fn free_bounds(values: &[f64], free: &[bool]) -> Option<(f64, f64)> {
     const LANES: usize = 4;
     let (mut lo, mut hi) = ([f64::INFINITY; LANES], [f64::NEG_INFINITY; LANES]);
-    let (mut bad, mut negative_zero) = (false, false);
+    let mut bad = false;
     let mut take = |lane: usize, v: f64, f: bool| {
         bad |= f & !v.is_finite();
-        negative_zero |= f & (v.to_bits() == (-0.0f64).to_bits());
         let low = if f { v } else { f64::INFINITY };
         let high = if f { v } else { f64::NEG_INFINITY };
         lo[lane] = if low < lo[lane] { low } else { lo[lane] };
@@ -589,7 +600,10 @@ fn free_bounds(values: &[f64], free: &[bool]) -> Option<(f64, f64)> {
     let hi = hi
         .into_iter()
         .fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a });
-    (!bad && !(negative_zero && (lo == 0.0 || hi == 0.0))).then_some((lo, hi))
+    // (a −0.0 among the free values matters only at a zero bound: looked for then, not in
+    // the loop, where a test of the bits is not vectorised in x86-64's baseline)
+    let negative_zero = || (values.iter().zip(free)).any(|(&v, &f)| f && v.to_bits() == (-0.0f64).to_bits());
+    (!bad && !((lo == 0.0 || hi == 0.0) && negative_zero())).then_some((lo, hi))
 }
 
 /// The basis functions phi(s) of the decision stage and the linear reward (method.md §3).
@@ -1160,6 +1174,43 @@ mod tests {
             Err(NormaliseError::NonFiniteValue { cell: 1, .. })
         ));
         assert_eq!(short, [7.0]);
+    }
+
+    /// The normalisation's loops run from their AVX2 copies where the CPU has them
+    /// ([`crate::simd::wide`]): the bounds, the values and their `f32` casts are the same bits
+    /// as in the baseline instructions, on lengths around every multiple of the lanes, with
+    /// blocked cells, zeros of both signs and spans near overflow.
+    #[test]
+    fn the_avx2_copies_normalise_to_the_same_bits_as_the_baseline_instructions() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let specials = [0.0, -0.0, 1e-300, -1e300, 4.5, f64::MAX, -f64::MAX];
+        for n in (1..70).chain([1023, 4097]) {
+            for round in 0..6 {
+                let free: Vec<bool> = (0..n).map(|_| rng.random_bool(0.85)).collect();
+                let values: Vec<f64> = (0..n)
+                    .map(|_| match round {
+                        0 | 1 => rng.random_range(-3.0..5.0),
+                        2 => specials[rng.random_range(0..specials.len())],
+                        _ => rng.random_range(-3.0..5.0) * 10f64.powi(rng.random_range(-5..5)),
+                    })
+                    .collect();
+                let r_min = [0.0, 0.01, 0.5][round % 3];
+                let run = |wide: bool| {
+                    crate::simd::set_wide(wide);
+                    let mut normalised = values.clone();
+                    let in_place = normalise(&mut normalised, &free, r_min);
+                    let mut cast = vec![0.0f32; n];
+                    let to_f32 = normalise_to_f32(&values, &free, r_min, &mut cast);
+                    crate::simd::set_wide(true);
+                    (
+                        in_place.is_ok() && to_f32.is_ok(),
+                        normalised.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        cast.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    )
+                };
+                assert_eq!(run(true), run(false), "{n} cells, round {round}");
+            }
+        }
     }
 
     #[test]

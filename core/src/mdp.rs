@@ -1046,13 +1046,17 @@ fn check_reward(mdp: &GridMdp, reward: &[f64]) -> Result<(), RewardIssue> {
             actual: reward.len(),
         });
     }
-    let mut max_abs = 0.0f64;
-    for (cell, (&r, &b)) in reward.iter().zip(&mdp.blocked).enumerate() {
-        if !b {
-            if !r.is_finite() {
-                return Err(RewardIssue::NonFinite { cell, value: r });
-            }
-            max_abs = max_abs.max(r.abs());
+    let (max_abs, finite) = crate::simd::wide(
+        #[inline(always)]
+        || free_abs_max(reward, &mdp.blocked),
+    );
+    if !finite {
+        let bad = (reward.iter().zip(&mdp.blocked)).position(|(r, &b)| !b && !r.is_finite());
+        if let Some(cell) = bad {
+            return Err(RewardIssue::NonFinite {
+                cell,
+                value: reward[cell],
+            });
         }
     }
     let bound = (max_abs + 2.0) / (1.0 - mdp.gamma);
@@ -1063,6 +1067,33 @@ fn check_reward(mdp: &GridMdp, reward: &[f64]) -> Result<(), RewardIssue> {
         });
     }
     Ok(())
+}
+
+/// The largest |r| over the cells not `blocked` (0 if none) and whether each of them is
+/// finite, in four lanes with selects and no early exit, so that the loop vectorises (a test a
+/// cell that could return was one of the solver's largest costs at 512²: perf). The maximum of
+/// absolute values is the same whatever the order (no signed zeros, no NaN among the finite).
+#[inline(always)]
+fn free_abs_max(values: &[f64], blocked: &[bool]) -> (f64, bool) {
+    const LANES: usize = 4;
+    let (mut top, mut finite) = ([0.0f64; LANES], [true; LANES]);
+    let mut take = |lane: usize, v: f64, b: bool| {
+        let a = if b { 0.0 } else { v.abs() };
+        finite[lane] &= a <= f64::MAX;
+        top[lane] = if a > top[lane] { a } else { top[lane] };
+    };
+    let (chunks, flags) = (values.chunks_exact(LANES), blocked.chunks_exact(LANES));
+    let (tail, tail_flags) = (chunks.remainder(), flags.remainder());
+    for (v, b) in chunks.zip(flags) {
+        for lane in 0..LANES {
+            take(lane, v[lane], b[lane]);
+        }
+    }
+    for (&v, &b) in tail.iter().zip(tail_flags) {
+        take(0, v, b);
+    }
+    let max = top.into_iter().fold(0.0, |m, a| if a > m { a } else { m });
+    (max, finite.into_iter().all(|f| f))
 }
 
 impl From<RewardIssue> for SolveError {
@@ -1362,11 +1393,25 @@ fn checked_start(mdp: &GridMdp, mut start: Vec<f64>) -> Result<Vec<f64>, SolveEr
             actual: start.len(),
         });
     }
-    for (cell, (v, &b)) in start.iter_mut().zip(&mdp.blocked).enumerate() {
-        if b {
-            *v = 0.0;
-        } else if !v.is_finite() {
-            return Err(SolveError::NonFiniteWarmStart { cell, value: *v });
+    // (branch-free, so that it vectorises; the bad cell looked for only if there is one)
+    let finite = crate::simd::wide(
+        #[inline(always)]
+        || {
+            let mut finite = true;
+            for (v, &b) in start.iter_mut().zip(&mdp.blocked) {
+                finite &= b | v.is_finite();
+                *v = if b { 0.0 } else { *v };
+            }
+            finite
+        },
+    );
+    if !finite {
+        let bad = (start.iter().zip(&mdp.blocked)).position(|(v, &b)| !b && !v.is_finite());
+        if let Some(cell) = bad {
+            return Err(SolveError::NonFiniteWarmStart {
+                cell,
+                value: start[cell],
+            });
         }
     }
     Ok(start)
@@ -1457,6 +1502,12 @@ where
 
 /// The columns within `cols` where `next` and `prev` differ by more than `tolerance`, as one
 /// range from the first to the last (empty if none).
+///
+/// Scanned in blocks of [`SCAN_BLOCK`] columns tested whole (no early exit inside a block, so
+/// the test vectorises), then the first block with a change column by column: the same
+/// columns as a scan one column at a time, which this was, and which took 1 ns a cell at 512²
+/// after every Jacobi test.
+#[inline(always)]
 fn changed_cols(
     next: &[f64],
     prev: &[f64],
@@ -1464,12 +1515,29 @@ fn changed_cols(
     tolerance: f64,
 ) -> std::ops::Range<usize> {
     let offset = cols.start;
+    let (next, prev) = (&next[cols.clone()], &prev[cols]);
     let over = |i: &usize| (next[*i] - prev[*i]).abs() > tolerance;
-    match (cols.clone()).find(over) {
-        Some(first) => first..(cols.rev().find(over).unwrap_or(first) + 1),
-        None => offset..offset,
-    }
+    let block_over = |(a, b): (&[f64], &[f64])| {
+        (a.iter().zip(b)).fold(false, |any, (x, y)| any | ((x - y).abs() > tolerance))
+    };
+    let n = next.len();
+    let Some(first_block) = (next.chunks(SCAN_BLOCK).zip(prev.chunks(SCAN_BLOCK))).position(block_over)
+    else {
+        return offset..offset;
+    };
+    let start = first_block * SCAN_BLOCK;
+    let first = (start..n).find(over).unwrap_or(start);
+    // (from the end: the k-th block from the right covers the columns n − (k + 1)·B .. n − k·B)
+    let last_block = (next.rchunks(SCAN_BLOCK).zip(prev.rchunks(SCAN_BLOCK)))
+        .position(block_over)
+        .unwrap_or(0);
+    let end = n - last_block * SCAN_BLOCK;
+    let last = (first..end).rev().find(over).unwrap_or(first);
+    offset + first..offset + last + 1
 }
+
+/// Columns [`changed_cols`] tests at a time.
+const SCAN_BLOCK: usize = 16;
 
 /// The columns of each row a [`Order::Changed`] sweep updates: one range per row (empty when
 /// the row has none).
@@ -1558,10 +1626,15 @@ fn iterate_changed(
             schedule.finish(mdp, &mut values, change);
             return (values, next, iterations, true, backups);
         }
-        for row in 0..h {
-            let span = row * w..(row + 1) * w;
-            changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
-        }
+        crate::simd::wide(
+            #[inline(always)]
+            || {
+                for row in 0..h {
+                    let span = row * w..(row + 1) * w;
+                    changed.changed[row] = changed_cols(&next[span.clone()], &values[span], 0..w, tolerance);
+                }
+            },
+        );
         std::mem::swap(&mut values, &mut next);
         // Then only what changed, until nothing changes by more than the tolerance.
         while changed.any() && schedule.may_sweep(iterations) {
@@ -3183,6 +3256,79 @@ mod tests {
             discounted_visitation(&mdp, PolicyRef::Deterministic(&det), &start, 0).unwrap(),
             vec![0.0; w * h]
         );
+    }
+
+    /// The input checks and the changed-columns scan, written to vectorise (lanes, blocks, no
+    /// early exit), against the same questions asked a cell at a time: the largest |r| and
+    /// whether all are finite over the free cells, the first bad cell named, and the first to
+    /// last changed column of any sub-range of a row, on lengths around the lanes and blocks.
+    #[test]
+    fn the_vectorised_checks_and_scan_answer_as_a_cell_at_a_time() {
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let specials = [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -0.0,
+            f64::MAX,
+            -f64::MAX,
+        ];
+        for n in (0..80).chain([255, 256, 257, 1000]) {
+            for round in 0..8 {
+                let blocked: Vec<bool> = (0..n).map(|_| rng.random_bool(0.3)).collect();
+                let values: Vec<f64> = (0..n)
+                    .map(|_| match round {
+                        0..=3 => rng.random_range(-50.0..50.0),
+                        _ if rng.random_bool(0.05) => specials[rng.random_range(0..specials.len())],
+                        _ => rng.random_range(-50.0..50.0),
+                    })
+                    .collect();
+                let free = || values.iter().zip(&blocked).filter(|(_, b)| !**b).map(|(v, _)| *v);
+                let finite = free().all(f64::is_finite);
+                let (max, all_finite) = free_abs_max(&values, &blocked);
+                assert_eq!(all_finite, finite, "{n} cells, round {round}");
+                if finite {
+                    let serial = free().fold(0.0f64, |m, v| m.max(v.abs()));
+                    assert_eq!(max.to_bits(), serial.to_bits(), "{n} cells, round {round}");
+                }
+                // The solver's checks name the first bad free cell, a reward's and a start's.
+                if n > 0 && n % 4 == 0 && round >= 4 {
+                    let mdp = GridMdp::new(4, n / 4, blocked.clone(), 0.9, 0.1).unwrap();
+                    let first = (0..n).find(|&s| !blocked[s] && !values[s].is_finite());
+                    let vi = ValueIteration::default();
+                    let zero = vec![0.0; n];
+                    match (vi.solve(&mdp, &values, None), first) {
+                        (Err(SolveError::NonFiniteReward { cell, .. }), Some(bad)) => assert_eq!(cell, bad),
+                        (Err(SolveError::RewardOverflow { .. }), None) => {}
+                        (result, first) => assert!(result.is_ok() && first.is_none(), "{first:?}"),
+                    }
+                    match (vi.solve(&mdp, &zero, Some(&values)), first) {
+                        (Err(SolveError::NonFiniteWarmStart { cell, .. }), Some(bad)) => {
+                            assert_eq!(cell, bad)
+                        }
+                        (result, first) => assert!(result.is_ok() && first.is_none(), "{first:?}"),
+                    }
+                }
+                // Rows that changed a little almost everywhere, at a few columns, or nowhere.
+                let prev: Vec<f64> = (0..n).map(|_| rng.random_range(-5.0..5.0)).collect();
+                let share = [0.0, 0.01, 0.1, 0.9][round % 4];
+                let next: Vec<f64> = (prev.iter())
+                    .map(|&p| p + if rng.random_bool(share) { 0.5 } else { 1e-9 })
+                    .collect();
+                let a = rng.random_range(0..=n);
+                let b = rng.random_range(a..=n);
+                let over = |i: &usize| (next[*i] - prev[*i]).abs() > 1e-3;
+                let expected = match (a..b).find(over) {
+                    Some(first) => first..(a..b).rev().find(over).map_or(first, |l| l + 1),
+                    None => a..a,
+                };
+                assert_eq!(
+                    changed_cols(&next, &prev, a..b, 1e-3),
+                    expected,
+                    "{n} cells, {a}..{b}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -741,7 +741,14 @@ fn measure(
             t.figures.rate_hz,
             verdict(&t.failures)
         ),
-        None => println!("no rate failed up to {MAX_RATE_HZ} Hz"),
+        None => {
+            // (the highest rate tried: `--quick` stops the search after three runs)
+            let highest = trials
+                .iter()
+                .map(|t| t.figures.rate_hz)
+                .fold(file_rate_hz, f64::max);
+            println!("no rate failed up to {highest} Hz, the highest tried");
+        }
     }
     println!(
         "({} runs in {:.0} s)",

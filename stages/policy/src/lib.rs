@@ -502,15 +502,21 @@ impl Policy {
         // A block of the reward at a time, every feature added to it in order (each cell's sum
         // is the same, term by term; the block stays in L1 rather than 2 MB at 512² being
         // read and written once per feature).
+        // (in AVX2 where the CPU has it: the same multiply and add per cell, four at a time)
         const BLOCK: usize = 2048;
-        for (start, out) in (0..cells).step_by(BLOCK).zip(reward.chunks_mut(BLOCK)) {
-            let end = start + out.len();
-            for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
-                for (r, &f) in out.iter_mut().zip(&feature[start..end]) {
-                    *r += wk * f64::from(f);
+        sarex_core::simd::wide(
+            #[inline(always)]
+            || {
+                for (start, out) in (0..cells).step_by(BLOCK).zip(reward.chunks_mut(BLOCK)) {
+                    let end = start + out.len();
+                    for (feature, &wk) in basis.features[..basis.len()].iter().zip(&weights) {
+                        for (r, &f) in out.iter_mut().zip(&feature[start..end]) {
+                            *r += wk * f64::from(f);
+                        }
+                    }
                 }
-            }
-        }
+            },
+        );
     }
 
     /// Decides the action at `cell` given the basis.
@@ -1166,12 +1172,22 @@ mod tests {
                 basis.features[k][s] = ((s * 7 + k * 13) % 101) as f32 / 100.0;
             }
         }
-        let reward = policy.reward(&basis);
-        assert_eq!(reward.len(), w * h);
-        for (s, &r) in reward.iter().enumerate() {
-            let f = |k: usize| f64::from(basis.features[k][s]);
-            let expected = 0.7 * f(0) + -0.3 * f(1) + 0.4 * f(2) + 0.1 * f(3);
-            assert!((r - expected).abs() < 1e-12, "cell {s}: {r} against {expected}");
+        // Through the AVX2 copy where the CPU has it, and in the baseline instructions: each
+        // cell the same sum, term by term in the basis's order, to the bit.
+        for wide in [true, false] {
+            sarex_core::simd::set_wide(wide);
+            let reward = policy.reward(&basis);
+            sarex_core::simd::set_wide(true);
+            assert_eq!(reward.len(), w * h);
+            for (s, &r) in reward.iter().enumerate() {
+                let f = |k: usize| f64::from(basis.features[k][s]);
+                let expected = 0.0 + 0.7 * f(0) + -0.3 * f(1) + 0.4 * f(2) + 0.1 * f(3);
+                assert_eq!(
+                    r.to_bits(),
+                    expected.to_bits(),
+                    "cell {s}: {r} against {expected}"
+                );
+            }
         }
     }
 
