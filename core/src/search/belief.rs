@@ -173,6 +173,42 @@ pub struct Looks {
     changed_at: Vec<u64>,
 }
 
+/// The largest clamped p of the range codes in a bin's mask, for every mask, as two tables of
+/// the mask's bytes: the maximum of the codes set is the larger of the two bytes' maxima (the
+/// maximum of a set does not depend on how it is split, but for the sign of a zero, which
+/// 1 − max does not see). Built once a class and call: a bin's 1 − max is then a lookup, not a
+/// pass over its 16 codes (the miss products of a newly chosen target were a third of that
+/// frame's value map at 512²: perf).
+struct BestOfCodes {
+    low: [f64; 256],
+    high: [f64; 256],
+}
+
+impl BestOfCodes {
+    fn new(p: &[f64; RANGE_CODES]) -> BestOfCodes {
+        let table = |first: usize| {
+            std::array::from_fn(|byte| {
+                (0..8)
+                    .filter(|&bit| byte & (1 << bit) != 0)
+                    .filter_map(|bit| p.get(first + bit))
+                    .map(|v| v.clamp(0.0, 1.0))
+                    .fold(0.0, f64::max)
+            })
+        };
+        BestOfCodes {
+            low: table(0),
+            high: table(8),
+        }
+    }
+
+    /// The largest clamped p of the codes set in `mask` (0 if none).
+    #[inline]
+    fn of(&self, mask: u16) -> f64 {
+        let [low, high] = mask.to_le_bytes();
+        self.low[usize::from(low)].max(self.high[usize::from(high)])
+    }
+}
+
 /// One class's miss products m(s) ([`Looks::miss_with`]) kept up to date across frames:
 /// [`Looks::update_misses`] recomputes only the cells whose looks changed since.
 #[derive(Debug, Clone, PartialEq)]
@@ -276,25 +312,22 @@ impl Looks {
     /// # Complexity
     /// O(cells · bins · codes looked from a bin).
     pub fn miss_with(&self, p: &[f64; RANGE_CODES]) -> Vec<f64> {
-        (0..self.looked.len()).map(|s| self.miss_at(s, p)).collect()
+        if self.bins == 0 {
+            return self.miss.clone();
+        }
+        // (a cell never looked at has no code in any bin: the empty product, 1)
+        let best = BestOfCodes::new(p);
+        (self.looked.iter().enumerate())
+            .map(|(s, &looked)| if looked { self.miss_at(s, &best) } else { 1.0 })
+            .collect()
     }
 
-    /// m(s) of one cell ([`Looks::miss_with`]).
-    fn miss_at(&self, s: usize, p: &[f64; RANGE_CODES]) -> f64 {
-        if self.bins == 0 {
-            return self.miss[s];
-        }
+    /// m(s) of one cell ([`Looks::miss_with`]), with bins. (A bin with no code gives 1 − 0 = 1,
+    /// and multiplying by 1 is exact: every bin is multiplied in, without a branch.)
+    fn miss_at(&self, s: usize, best: &BestOfCodes) -> f64 {
         self.codes[s * self.bins..(s + 1) * self.bins]
             .iter()
-            .filter(|&&mask| mask != 0)
-            .map(|&mask| {
-                let best = (0..RANGE_CODES)
-                    .filter(|&c| mask & (1 << c) != 0)
-                    .map(|c| p[c].clamp(0.0, 1.0))
-                    .fold(0.0, f64::max);
-                1.0 - best
-            })
-            .product()
+            .fold(1.0, |m, &mask| m * (1.0 - best.of(mask)))
     }
 
     /// [`Looks::miss_with`] as [`MissProducts`], to keep up to date with
@@ -319,9 +352,14 @@ impl Looks {
             *products = self.misses(p);
             return;
         }
-        for (s, &at) in self.changed_at.iter().enumerate() {
-            if at > products.epoch {
-                products.miss[s] = self.miss_at(s, p);
+        if self.bins == 0 {
+            products.miss.copy_from_slice(&self.miss);
+        } else {
+            let best = BestOfCodes::new(p);
+            for (s, &at) in self.changed_at.iter().enumerate() {
+                if at > products.epoch {
+                    products.miss[s] = self.miss_at(s, &best);
+                }
             }
         }
         products.epoch = self.epoch;
@@ -548,9 +586,13 @@ mod tests {
     fn miss_products_kept_up_to_date_equal_those_computed_afresh() {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
         let (cells, bins) = (60, 4);
-        let classes: [[f64; RANGE_CODES]; 2] = [
+        // (the third class with probabilities outside [0, 1] and zeros of both signs, which
+        // the products clamp)
+        let specials = [-0.5, 1.5, -0.0, 0.0, 1.0, 0.25];
+        let classes: [[f64; RANGE_CODES]; 3] = [
             std::array::from_fn(|_| rng.random_range(0.0..1.0)),
             std::array::from_fn(|_| rng.random_range(0.0..1.0)),
+            std::array::from_fn(|c| specials[c % specials.len()]),
         ];
         let mut looks = Looks::with_bins(cells, bins);
         let mut kept: Vec<MissProducts> = classes.iter().map(|p| looks.misses(p)).collect();
@@ -581,7 +623,7 @@ mod tests {
                             .map(|&mask| {
                                 let best = (0..RANGE_CODES)
                                     .filter(|c| mask & (1 << c) != 0)
-                                    .map(|c| p[c])
+                                    .map(|c| p[c].clamp(0.0, 1.0))
                                     .fold(0.0, f64::max);
                                 1.0 - best
                             })
