@@ -15,6 +15,7 @@
 //! The costmaps enter the basis as *clearances* 1 − C_h: the weights ω of the decision stage are
 //! non-negative (method.md §4), so with clearances a positive weight means "prefers open space".
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -200,6 +201,9 @@ pub enum PhiError {
     },
 }
 
+/// Columns [`distance_transform`]'s first pass takes at a time (one cache line of `f64`).
+const COLUMN_BLOCK: usize = 8;
+
 /// Exact Euclidean distance transform of an occupancy grid.
 ///
 /// For every cell s, the distance in metres from its centre to the centre of the nearest
@@ -274,17 +278,28 @@ pub fn distance_transform(
     }
     let longest = width.max(height);
     let mut scratch = Envelope::with_capacity(longest);
-    let mut column = vec![0.0; height];
     let mut transformed = vec![0.0; longest];
 
-    // Pass 1: along each column (the 1-D transform over the rows).
-    for col in 0..width {
-        for (row, value) in column.iter_mut().enumerate() {
-            *value = grid[row * width + col];
+    // Pass 1: along each column (the 1-D transform over the rows), COLUMN_BLOCK columns at a
+    // time: gathered row by row into one buffer per column and written back the same way, so
+    // that each row's cache line is read and written once for the block rather than once per
+    // column (a column at a time, the strided writes were most of the transform at 512²).
+    let mut columns = vec![0.0; COLUMN_BLOCK * height];
+    for first in (0..width).step_by(COLUMN_BLOCK) {
+        let block = COLUMN_BLOCK.min(width - first);
+        for (row, cells) in grid.chunks_exact(width).enumerate() {
+            for (j, &value) in cells[first..first + block].iter().enumerate() {
+                columns[j * height + row] = value;
+            }
         }
-        scratch.squared_distance(&column, &mut transformed[..height]);
-        for (row, &value) in transformed[..height].iter().enumerate() {
-            grid[row * width + col] = value;
+        for column in columns.chunks_exact_mut(height).take(block) {
+            scratch.squared_distance(column, &mut transformed[..height]);
+            column.copy_from_slice(&transformed[..height]);
+        }
+        for (row, cells) in grid.chunks_exact_mut(width).enumerate() {
+            for (j, value) in cells[first..first + block].iter_mut().enumerate() {
+                *value = columns[j * height + row];
+            }
         }
     }
     // Pass 2: along each row of the column result.
@@ -404,17 +419,16 @@ pub fn costmap(distance_m: &[f64], rho_m: f64) -> Result<Vec<f64>, CostmapError>
     if !(rho_m.is_finite() && rho_m > 0.0) {
         return Err(CostmapError::InvalidRadius { rho_m });
     }
-    distance_m
-        .iter()
-        .enumerate()
-        .map(|(cell, &d)| {
-            if d.is_nan() || d < 0.0 {
-                Err(CostmapError::InvalidDistance { cell, value: d })
-            } else {
-                Ok((-d / rho_m).exp())
-            }
-        })
-        .collect()
+    // (checked first, so that the map is collected at its size: collected through `Result`,
+    // it grew by doubling, a reallocation and copy each time, at 512² half of the costmap's
+    // time)
+    if let Some(cell) = distance_m.iter().position(|&d| d.is_nan() || d < 0.0) {
+        return Err(CostmapError::InvalidDistance {
+            cell,
+            value: distance_m[cell],
+        });
+    }
+    Ok(distance_m.iter().map(|&d| (-d / rho_m).exp()).collect())
 }
 
 /// Maps a function affinely over the free cells onto [−R_min, 1] (method.md §3, seed §4.5).
@@ -732,16 +746,26 @@ impl Basis {
             names.push(name);
             features.push(map);
         }
-        for &rho_m in radii_m {
-            let cost = costmap(distance_m, rho_m).map_err(|e| match e {
-                CostmapError::InvalidRadius { rho_m } => BasisError::InvalidRadius { rho_m },
-                CostmapError::InvalidDistance { cell, value } => BasisError::InvalidDistance { cell, value },
-            })?;
-            let mut clearance: Vec<f64> = cost.into_iter().map(|c| 1.0 - c).collect();
-            // Clearances lie in [0, 1]: finite, so normalising cannot fail.
-            normalise(&mut clearance, free, r_min).map_err(|_| BasisError::InvalidRMin { r_min })?;
+        // (the radii's clearances on the threads there are, each its own map: the same maps,
+        // in the radii's order, and the first bad radius's error)
+        let clearances: Vec<Result<Vec<f64>, BasisError>> = radii_m
+            .par_iter()
+            .map(|&rho_m| {
+                let cost = costmap(distance_m, rho_m).map_err(|e| match e {
+                    CostmapError::InvalidRadius { rho_m } => BasisError::InvalidRadius { rho_m },
+                    CostmapError::InvalidDistance { cell, value } => {
+                        BasisError::InvalidDistance { cell, value }
+                    }
+                })?;
+                let mut clearance: Vec<f64> = cost.into_iter().map(|c| 1.0 - c).collect();
+                // Clearances lie in [0, 1]: finite, so normalising cannot fail.
+                normalise(&mut clearance, free, r_min).map_err(|_| BasisError::InvalidRMin { r_min })?;
+                Ok(clearance)
+            })
+            .collect();
+        for (&rho_m, clearance) in radii_m.iter().zip(clearances) {
             names.push(format!("clearance_{rho_m:?}m"));
-            features.push(clearance);
+            features.push(clearance?);
         }
         Ok(Basis {
             width,
