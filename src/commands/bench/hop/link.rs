@@ -102,13 +102,20 @@ fn shape(bytes: usize) -> (u32, u16) {
 /// other host before the next is sent (a 4 MiB sample takes a few ms on loopback).
 fn pacing(bytes: usize, quick: bool) -> (u64, Duration) {
     let gap = Duration::from_micros((2_000 + bytes as u64 / 200).min(30_000));
-    let count = if quick {
-        30
-    } else {
-        (8_000_000 / gap.as_micros() as u64).clamp(300, 3_000)
-    };
-    (count, gap)
+    if quick {
+        // (a quick run checks the machinery, often on a loaded machine: samples far enough
+        // apart that a taker off the CPU for a while still finds each in its queue)
+        return (30, gap.max(QUICK_GAP));
+    }
+    ((8_000_000 / gap.as_micros() as u64).clamp(300, 3_000), gap)
 }
+
+/// The least gap between two samples of a `--quick` row: with [`TAKER_QUEUE`] samples queued,
+/// a taker may be off the CPU for 80 ms without losing one.
+const QUICK_GAP: Duration = Duration::from_millis(10);
+
+/// The taker's queue: the deepest a stage input takes.
+const TAKER_QUEUE: usize = 8;
 
 /// Samples sent before timing starts (the links' start, the first allocations).
 fn warmup(count: u64) -> u64 {
@@ -416,8 +423,11 @@ fn take(
 ) -> anyhow::Result<Histogram<u64>> {
     let service = format!("{STAGE}.{OUTPUT}");
     let opened = (|| -> anyhow::Result<(Runtime, Input<BasisMaps>)> {
-        let config =
-            StageConfig::new(name, 4, prefix, dir.to_path_buf()).with_input(TAKER_INPUT, &service, 4);
+        let config = StageConfig::new(name, 4, prefix, dir.to_path_buf()).with_input(
+            TAKER_INPUT,
+            &service,
+            TAKER_QUEUE,
+        );
         let mut rt = Runtime::new(config)?;
         let input = Input::<BasisMaps>::open(&mut rt, TAKER_INPUT)?;
         Ok((rt, input))
