@@ -588,26 +588,16 @@ impl Normalisation {
 /// and when a free value is not finite (the loop says which).
 #[inline(always)]
 fn free_bounds(values: &[f64], free: &[bool]) -> Option<(f64, f64)> {
-    const LANES: usize = 4;
+    use crate::simd::LANES;
     let (mut lo, mut hi) = ([f64::INFINITY; LANES], [f64::NEG_INFINITY; LANES]);
     let mut bad = false;
-    let mut take = |lane: usize, v: f64, f: bool| {
+    crate::simd::for_each_in_lanes(values, free, |lane, v, f| {
         bad |= f & !v.is_finite();
         let low = if f { v } else { f64::INFINITY };
         let high = if f { v } else { f64::NEG_INFINITY };
         lo[lane] = if low < lo[lane] { low } else { lo[lane] };
         hi[lane] = if high > hi[lane] { high } else { hi[lane] };
-    };
-    let (chunks, flags) = (values.chunks_exact(LANES), free.chunks_exact(LANES));
-    let (tail, tail_flags) = (chunks.remainder(), flags.remainder());
-    for (v, f) in chunks.zip(flags) {
-        for lane in 0..LANES {
-            take(lane, v[lane], f[lane]);
-        }
-    }
-    for (&v, &f) in tail.iter().zip(tail_flags) {
-        take(0, v, f);
-    }
+    });
     let lo = lo
         .into_iter()
         .fold(f64::INFINITY, |a, b| if b < a { b } else { a });

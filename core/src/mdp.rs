@@ -1075,23 +1075,13 @@ fn check_reward(mdp: &GridMdp, reward: &[f64]) -> Result<(), RewardIssue> {
 /// absolute values is the same whatever the order (no signed zeros, no NaN among the finite).
 #[inline(always)]
 fn free_abs_max(values: &[f64], blocked: &[bool]) -> (f64, bool) {
-    const LANES: usize = 4;
+    use crate::simd::LANES;
     let (mut top, mut finite) = ([0.0f64; LANES], [true; LANES]);
-    let mut take = |lane: usize, v: f64, b: bool| {
+    crate::simd::for_each_in_lanes(values, blocked, |lane, v, b| {
         let a = if b { 0.0 } else { v.abs() };
         finite[lane] &= a <= f64::MAX;
         top[lane] = if a > top[lane] { a } else { top[lane] };
-    };
-    let (chunks, flags) = (values.chunks_exact(LANES), blocked.chunks_exact(LANES));
-    let (tail, tail_flags) = (chunks.remainder(), flags.remainder());
-    for (v, b) in chunks.zip(flags) {
-        for lane in 0..LANES {
-            take(lane, v[lane], b[lane]);
-        }
-    }
-    for (&v, &b) in tail.iter().zip(tail_flags) {
-        take(0, v, b);
-    }
+    });
     let max = top.into_iter().fold(0.0, |m, a| if a > m { a } else { m });
     (max, finite.into_iter().all(|f| f))
 }

@@ -7,8 +7,9 @@
 //! twice as wide, with the same operations in the same order. Rust never fuses a multiply
 //! and an add unless asked (`mul_add`), and a lane of a vector operation rounds as the scalar
 //! operation does, so the results are the same bits on every machine; only the speed
-//! differs. The value iteration's sweeps run through it (`sarex bench decide` at 128²: the
-//! p99 decision about half as long, the same sweeps).
+//! differs. The value iteration's sweeps and input checks, the value map's normalisation and
+//! the policy's reward fill run through it (`sarex bench decide` at 128²: the p99 decision
+//! about half as long, the same sweeps).
 
 // (the one unsafe block of the crate: calling the AVX2 copy after checking the CPU has AVX2)
 #![allow(unsafe_code)]
@@ -41,6 +42,28 @@ pub fn wide<R>(f: impl FnOnce() -> R) -> R {
         }
     }
     f()
+}
+
+/// Lanes [`for_each_in_lanes`] spreads a reduction over.
+pub const LANES: usize = 4;
+
+/// Calls `take(lane, value, flag)` for every pair of `values` and `flags`, the i-th pair in lane
+/// i mod [`LANES`] (the tail's in lane 0): a reduction kept in `LANES` accumulators, one per
+/// lane, with selects rather than early exits, vectorises, where one accumulator would chain
+/// every cell on the last. Merge the lanes after; the result is the serial one wherever the
+/// reduction does not depend on the order (minimum, maximum, and, or).
+#[inline(always)]
+pub fn for_each_in_lanes(values: &[f64], flags: &[bool], mut take: impl FnMut(usize, f64, bool)) {
+    let (chunks, chunk_flags) = (values.chunks_exact(LANES), flags.chunks_exact(LANES));
+    let (tail, tail_flags) = (chunks.remainder(), chunk_flags.remainder());
+    for (v, f) in chunks.zip(chunk_flags) {
+        for lane in 0..LANES {
+            take(lane, v[lane], f[lane]);
+        }
+    }
+    for (&v, &f) in tail.iter().zip(tail_flags) {
+        take(0, v, f);
+    }
 }
 
 /// `f()` with AVX2 enabled for the code inlined into it.

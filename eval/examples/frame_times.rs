@@ -8,8 +8,9 @@
 //!
 //! SIDE: the square world's side in cells (128); STEPS: the most frames (900);
 //! RENDER_THREADS: the sensor's `render_threads` (2); WIDE: 0 to keep the hot loops in the
-//! baseline instructions, without their AVX2 copies (`sarex_core::simd`; 1). Prints p50/p90/p99/max per stage and the
-//! twelve slowest frames' split (the figures of BENCHMARKS.md, issue 15).
+//! baseline instructions, without their AVX2 copies (`sarex_core::simd`; 1). Prints
+//! p50/p90/p99/max per stage and the twelve slowest frames' split (the figures of
+//! BENCHMARKS.md, issue 15).
 
 use std::error::Error;
 use std::path::Path;
@@ -37,7 +38,8 @@ fn main() -> Result<(), Box<dyn Error>> {
             .unwrap_or(default))
     };
     let (side, steps, threads) = (arg(1, 128)?, arg(2, 900)?, arg(3, 2)?);
-    sarex_core::simd::set_wide(arg(4, 1)? != 0);
+    let wide = arg(4, 1)? != 0;
+    sarex_core::simd::set_wide(wide);
     let size = toml::Value::Integer(i64::try_from(side)?);
     let setup = Setup::from_pipeline(
         Path::new("pipelines/realtime.toml"),
@@ -100,7 +102,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     println!(
         "{side}² map, {} frames, render on {threads} threads, AVX2 copies {} (ms)",
         frames.len(),
-        if arg(4, 1)? != 0 { "allowed" } else { "forbidden" }
+        if wide { "allowed" } else { "forbidden" }
     );
     for (i, part) in PARTS.iter().enumerate() {
         let mut times: Vec<f64> = frames.iter().map(|(_, t, _)| t[i]).collect();
