@@ -631,6 +631,9 @@ pub struct BenchArgs {
     /// `soak`: no run; the table, verdict and plot of an earlier soak's `--json` output.
     #[arg(long, value_name = "FILE")]
     pub from: Option<PathBuf>,
+    /// `decide`: the episode's steps, a decision each (`--quick`: 12).
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps: u64,
 }
 
 /// A part of `sarex bench record`.

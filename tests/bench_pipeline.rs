@@ -260,20 +260,25 @@ fn bench_pipeline_foxglove_compares_a_watched_run_with_an_unwatched_one() {
 fn bench_decide_quick_solves_one_episode_with_every_variant() {
     let out = sarex_ok(["bench", "decide", "--quick", "--map", "128"]);
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 128² | ")).collect();
-    assert_eq!(rows.len(), 9, "a row per variant in:\n{out}");
+    assert_eq!(rows.len(), 10, "a row per variant in:\n{out}");
     assert!(rows[4].contains("coarse first start"), "{}", rows[4]);
     assert!(
-        rows[5].contains("4 ms budget") && rows[6].contains("2 ms budget"),
+        rows[5].contains("new targets (the stage's default)"),
+        "{}",
+        rows[5]
+    );
+    assert!(
+        rows[6].contains("4 ms budget") && rows[7].contains("2 ms budget"),
         "{out}"
     );
     // the default on two threads: the same sweeps and actions as on one
     let columns = |row: &str| -> Vec<String> { row.split('|').map(|c| c.trim().to_string()).collect() };
-    let (one, two) = (columns(rows[4]), columns(rows[7]));
-    assert!(rows[7].contains("two threads"), "{}", rows[7]);
+    let (one, two) = (columns(rows[5]), columns(rows[8]));
+    assert!(rows[8].contains("two threads"), "{}", rows[8]);
     assert_eq!((&one[5], &one[6], &one[9]), (&two[5], &two[6], &two[9]), "{out}");
     // and in the baseline instructions (no AVX2 copies): the same sweeps and actions again
-    let baseline = columns(rows[8]);
-    assert!(rows[8].contains("baseline instructions"), "{}", rows[8]);
+    let baseline = columns(rows[9]);
+    assert!(rows[9].contains("baseline instructions"), "{}", rows[9]);
     assert_eq!(
         (&one[5], &one[6], &one[9]),
         (&baseline[5], &baseline[6], &baseline[9]),

@@ -34,7 +34,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         return soak::run(args);
     }
     if args.target == BenchTarget::Decide {
-        return decide::run(&args.map, args.quick);
+        return decide::run(&args.map, args.steps, args.quick);
     }
     let all = args.target == BenchTarget::All;
     if all || args.target == BenchTarget::Vi {

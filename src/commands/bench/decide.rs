@@ -10,7 +10,7 @@
 //! the stopping test untimed (as the stage does after the action while no new basis waits:
 //! at 30 Hz there is time), and the next one starts from there; the problems stay those of the
 //! unbudgeted episode, so the actions column says how often a cut decision chose otherwise
-//! than a converged one. Every variant sweeps on one thread but the last, the default on two
+//! than a converged one. Every variant sweeps on one thread but one, the default on two
 //! (a pool of its own, as the stage's `solve_threads`).
 
 use std::path::Path;
@@ -18,10 +18,8 @@ use std::time::{Duration, Instant};
 
 use sarex_core::mdp::{Action, GridMdp, Order, Stopping, Threads, ValueIteration, greedy_action};
 use sarex_eval::episode::{self, Setup};
-use sarex_policy_stage::{Policy, first_start};
+use sarex_policy_stage::{Policy, decision_start, first_start, value_targets};
 
-/// Steps of the episode (`--quick`: [`QUICK_STEPS`]).
-const STEPS: u64 = 300;
 /// Steps with `--quick` (the machinery only).
 const QUICK_STEPS: u64 = 12;
 
@@ -30,6 +28,8 @@ struct Problem {
     mdp: GridMdp,
     reward: Vec<f64>,
     cell: usize,
+    /// The basis's search targets ([`value_targets`]).
+    targets: Vec<u16>,
 }
 
 /// A solver variant: its name and settings.
@@ -37,8 +37,8 @@ struct Variant {
     name: &'static str,
     stopping: Stopping,
     order: Order,
-    /// A solve without a warm start (the first) starts as the stage's does ([`first_start`]).
-    coarse: bool,
+    /// Where a solve starts.
+    start: Start,
     /// The decision's time budget in ms (the policy's `budget_ms`), if any.
     budget_ms: Option<f64>,
     /// Threads sweeping (the policy's `solve_threads`; more than one on a pool of their own).
@@ -47,12 +47,12 @@ struct Variant {
     wide: bool,
 }
 
-const VARIANTS: [Variant; 9] = [
+const VARIANTS: [Variant; 10] = [
     Variant {
         name: "Jacobi, sup-norm test (baseline)",
         stopping: Stopping::Sup,
         order: Order::Jacobi,
-        coarse: false,
+        start: Start::Last,
         budget_ms: None,
         threads: 1,
         wide: true,
@@ -61,7 +61,7 @@ const VARIANTS: [Variant; 9] = [
         name: "Jacobi, span test",
         stopping: Stopping::Span,
         order: Order::Jacobi,
-        coarse: false,
+        start: Start::Last,
         budget_ms: None,
         threads: 1,
         wide: true,
@@ -70,7 +70,7 @@ const VARIANTS: [Variant; 9] = [
         name: "changed cells, sup-norm test",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: false,
+        start: Start::Last,
         budget_ms: None,
         threads: 1,
         wide: true,
@@ -79,16 +79,25 @@ const VARIANTS: [Variant; 9] = [
         name: "changed cells, span test",
         stopping: Stopping::Span,
         order: Order::Changed,
-        coarse: false,
+        start: Start::Last,
         budget_ms: None,
         threads: 1,
         wide: true,
     },
     Variant {
-        name: "changed cells, sup-norm test, coarse first start (the stage's default)",
+        name: "changed cells, sup-norm test, coarse first start (the stage's default until 2026-12-24)",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: true,
+        start: Start::CoarseFirst,
+        budget_ms: None,
+        threads: 1,
+        wide: true,
+    },
+    Variant {
+        name: "changed cells, sup-norm test, coarse start at the first and at new targets (the stage's default)",
+        stopping: Stopping::Sup,
+        order: Order::Changed,
+        start: Start::Stage,
         budget_ms: None,
         threads: 1,
         wide: true,
@@ -97,7 +106,7 @@ const VARIANTS: [Variant; 9] = [
         name: "the default with a 4 ms budget",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: true,
+        start: Start::Stage,
         budget_ms: Some(4.0),
         threads: 1,
         wide: true,
@@ -106,7 +115,7 @@ const VARIANTS: [Variant; 9] = [
         name: "the default with a 2 ms budget",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: true,
+        start: Start::Stage,
         budget_ms: Some(2.0),
         threads: 1,
         wide: true,
@@ -115,7 +124,7 @@ const VARIANTS: [Variant; 9] = [
         name: "the default on two threads",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: true,
+        start: Start::Stage,
         budget_ms: None,
         threads: 2,
         wide: true,
@@ -124,12 +133,24 @@ const VARIANTS: [Variant; 9] = [
         name: "the default in x86-64's baseline instructions (SSE2, no AVX2 copies)",
         stopping: Stopping::Sup,
         order: Order::Changed,
-        coarse: true,
+        start: Start::Stage,
         budget_ms: None,
         threads: 1,
         wide: false,
     },
 ];
+
+/// Where a variant's solve starts.
+#[derive(Clone, Copy, PartialEq)]
+enum Start {
+    /// From the last decision's values (from 0 at the first).
+    Last,
+    /// From the last values, the first from the coarse grid on large maps ([`first_start`]).
+    CoarseFirst,
+    /// As the stage's ([`decision_start`]): also from the coarse grid when the search targets
+    /// change.
+    Stage,
+}
 
 /// What one variant did over the sequence.
 struct Outcome {
@@ -142,8 +163,8 @@ struct Outcome {
     cut: usize,
 }
 
-/// `sarex bench decide [--map 128,256] [--quick]`.
-pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
+/// `sarex bench decide [--map 128,256] [--steps N] [--quick]`.
+pub fn run(maps: &[u32], steps: u64, quick: bool) -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/realtime.toml");
     let maps = if maps.is_empty() { &[128][..] } else { maps };
     let sides = super::pipeline::MAP_SIDES;
@@ -154,7 +175,7 @@ pub fn run(maps: &[u32], quick: bool) -> anyhow::Result<()> {
             sides.end()
         );
     }
-    let steps = if quick { QUICK_STEPS } else { STEPS };
+    let steps = if quick { QUICK_STEPS } else { steps };
     println!(
         "\n## Value iteration per decision: one episode's rewards (`pipelines/realtime.toml`, seed of the file, {steps} steps), each variant warm-started from its own last solution{}\n",
         super::pipeline::quick_note(quick)
@@ -223,6 +244,7 @@ fn episode_problems(file: &Path, side: u32, steps: u64) -> anyhow::Result<Vec<Pr
                 mdp,
                 reward: policy.reward(step.basis),
                 cell: step.from,
+                targets: value_targets(step.basis).to_vec(),
             }),
             Err(e) => failed = Some(e.to_string()),
         }
@@ -270,13 +292,19 @@ fn solve_all_here(variant: &Variant, problems: &[Problem]) -> anyhow::Result<Out
         cut: 0,
     };
     let mut last: Option<Vec<f64>> = None;
+    let mut last_targets: Option<&[u16]> = None;
     for p in problems {
         let started = Instant::now();
         let deadline = (variant.budget_ms).map(|ms| started + Duration::from_secs_f64(ms / 1e3));
-        let start = match last.take() {
-            None if variant.coarse => first_start(&p.mdp, &p.reward, &solver)?,
-            start => start,
+        let start = match (variant.start, last.take()) {
+            (Start::Stage, last) => {
+                let same_targets = last_targets == Some(&p.targets[..]);
+                decision_start(&p.mdp, &p.reward, &solver, last, same_targets)?
+            }
+            (Start::CoarseFirst, None) => first_start(&p.mdp, &p.reward, &solver)?,
+            (_, last) => last,
         };
+        last_targets = Some(&p.targets);
         let (solution, _) = solver.solve_values_until(&p.mdp, &p.reward, start, Vec::new(), deadline)?;
         outcome.cut += usize::from(!solution.converged);
         let action = greedy_action(&p.mdp, &p.reward, &solution.values, p.cell)

@@ -217,6 +217,36 @@ pub fn first_start(
     }
 }
 
+/// The start of a decision's solve, as the stage makes it, from the last decision's values
+/// (`last`) and whether that decision had the same search targets (`same_targets`, the
+/// basis's value maps for the same classes in the same order): a warm start from the last
+/// values while the targets stay; when they change (a target found, declared absent or newly
+/// chosen) the reward changes at every cell by as much as a whole value map, and the last
+/// values are a start no better than a cold one, so [`first_start`] is taken where it is the
+/// coarse grid's (at 512² the frame a target is found took 102 whole sweeps from the last
+/// values, 40 from the coarse start: `sarex bench decide`); below [`COARSE_START_MIN_CELLS`]
+/// the last values still.
+///
+/// # Errors
+/// As [`coarse_start`].
+pub fn decision_start(
+    mdp: &GridMdp,
+    reward: &[f64],
+    solver: &ValueIteration,
+    last: Option<Vec<f64>>,
+    same_targets: bool,
+) -> Result<Option<Vec<f64>>, SolveError> {
+    match last {
+        Some(values) if same_targets => Ok(Some(values)),
+        last => Ok(first_start(mdp, reward, solver)?.or(last)),
+    }
+}
+
+/// The basis's search targets: the class of each value map, in the basis's order.
+pub fn value_targets(basis: &BasisMaps) -> &[u16] {
+    &basis.targets[..usize::from(basis.num_values).min(basis.targets.len())]
+}
+
 /// The decision maker (the stage's algorithm, without IPC).
 #[derive(Debug)]
 pub struct Policy {
@@ -330,6 +360,8 @@ pub struct Solved {
     policy_derived: bool,
     /// Whether `values` met the stopping test.
     settled: bool,
+    /// The search targets of the basis `values` were solved for ([`value_targets`]).
+    targets: Vec<u16>,
 }
 
 /// One decision.
@@ -587,17 +619,22 @@ impl Policy {
             .map(|s| std::mem::take(&mut s.reward))
             .unwrap_or_default();
         self.fill_reward(basis, &mut reward);
-        let warm = (self.last.take())
-            .filter(|s| s.width == basis.width && s.height == basis.height)
-            .map(|s| s.values);
+        // (and its targets' buffer this one's targets')
+        let (warm, mut targets) = match self.last.take() {
+            Some(s) if s.width == basis.width && s.height == basis.height => {
+                let same_targets = s.targets == value_targets(basis);
+                (Some((s.values, same_targets)), s.targets)
+            }
+            _ => (None, Vec::new()),
+        };
+        targets.clear();
+        targets.extend_from_slice(value_targets(basis));
         let spare = std::mem::take(&mut self.spare_values);
         let solver = &self.solver;
         let (solution, spare) = on_pool(solve_pool(&self.pool, mdp), || {
-            let warm = match warm {
-                None => first_start(mdp, &reward, solver)?,
-                warm => warm,
-            };
-            solver.solve_values_until(mdp, &reward, warm, spare, deadline)
+            let (last, same_targets) = warm.map_or((None, false), |(v, same)| (Some(v), same));
+            let start = decision_start(mdp, &reward, solver, last, same_targets)?;
+            solver.solve_values_until(mdp, &reward, start, spare, deadline)
         })
         .map_err(|e| e.to_string())?;
         self.spare_values = spare;
@@ -619,6 +656,7 @@ impl Policy {
             reward,
             policy_derived: false,
             settled: solution.converged,
+            targets,
         });
         Ok(decision)
     }
@@ -823,6 +861,7 @@ fn greedy(mdp: &GridMdp, basis: &BasisMaps, cell: usize) -> (Decision, Option<So
         reward: Vec::new(),
         policy_derived: true,
         settled: true,
+        targets: value_targets(basis).to_vec(),
     };
     let decision = Decision {
         expected_value: f64::from(basis.features[0][goal]),
@@ -985,9 +1024,9 @@ mod tests {
     }
 
     /// A learned method's decisions, frame after frame on one map with a reward that moves
-    /// (warm starts, the MDP reused) and then on another map: each action is the greedy action
-    /// of a full solve from the same start, and the grid's policy handed out afterwards is
-    /// that solve's.
+    /// (warm starts, the MDP reused), then on another map, then for another search target:
+    /// each action is the greedy action of a full solve from the same start, and the grid's
+    /// policy handed out afterwards is that solve's.
     #[test]
     fn a_learned_decision_takes_the_full_solves_action_and_policy() {
         // On a small map, and on one large enough for two solve threads; the grid's policy
@@ -1024,6 +1063,12 @@ mod tests {
             if frame == 5 {
                 basis.blocked[3 * w + 5] = 1; // another map
             }
+            // another search target (its value map as the last one's): a start from the
+            // coarse grid on the large map, from the last values on the small one
+            let new_target = frame == 6;
+            if new_target {
+                basis.targets[0] = 7;
+            }
             for s in 0..w * h {
                 let (r, c) = ((s / w) as f64, (s % w) as f64);
                 basis.features[0][s] =
@@ -1036,9 +1081,13 @@ mod tests {
             let blocked = basis.blocked[..w * h].iter().map(|&b| b != 0).collect();
             let mdp = GridMdp::new(w, h, blocked, params.gamma, params.slip).unwrap();
             let reward = policy.reward(&basis);
-            let start = (warm.clone()).or_else(|| {
-                (w * h >= COARSE_START_MIN_CELLS).then(|| coarse_start(&mdp, &reward, &reference).unwrap())
-            });
+            let coarse =
+                (w * h >= COARSE_START_MIN_CELLS).then(|| coarse_start(&mdp, &reward, &reference).unwrap());
+            let start = if new_target {
+                coarse.or(warm.clone())
+            } else {
+                warm.clone().or(coarse)
+            };
             let full = reference.solve(&mdp, &reward, start.as_deref()).unwrap();
             let at = format!("{w} x {h}, frame {frame}");
             assert_eq!(decision.action.index() as i8, full.policy[cell], "{at}");
