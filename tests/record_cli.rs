@@ -116,6 +116,41 @@ fn run_record_writes_every_sample_of_every_stage_output_with_schemas_and_the_pip
     }
 }
 
+/// A realtime sensor sends the map ahead of its first frame (so the value map has made its
+/// part of the basis when the frames start), and not again with frame 0: the recording's
+/// first map is published at least `MAP_LEAD` before the first depth frame, and there is one
+/// map per `MAP_EVERY` frames, the first included.
+#[test]
+fn a_realtime_run_sends_its_map_ahead_of_the_first_frame_and_once_for_it() {
+    use sarex_sensor_bridge::bridge::{MAP_EVERY, MAP_LEAD};
+    let _cores = crate::common::recording();
+    let dir = Scratch::new();
+    let file = dir.path("realtime.mcap");
+    let run_dir = dir.path("run");
+    let mut command = crate::pipeline_run::run_command(&repo("pipelines/realtime.toml"), &run_dir);
+    command.args(["--max-steps", "40", "--record"]).arg(&file);
+    let child = command.spawn().unwrap();
+    let pid = child.id();
+    let out = wait_bounded(child, Duration::from_secs(240));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_clean(&run_dir, pid);
+    let (messages, _) = crate::export_cli::messages(&file);
+    let frames = summary(&run_dir, "sensor")["frames"].as_u64().unwrap();
+    assert!(frames > MAP_EVERY, "{frames} frames");
+    let (maps, depths) = (&messages["sensor.map"], &messages["sensor.depth"]);
+    assert_eq!(depths.len() as u64, frames);
+    assert_eq!(
+        maps.len() as u64,
+        frames.div_ceil(MAP_EVERY),
+        "maps for {frames} frames"
+    );
+    let lead = depths[0].publish_time - maps[0].publish_time.min(depths[0].publish_time);
+    assert!(
+        lead >= MAP_LEAD.as_nanos() as u64,
+        "the map {lead} ns ahead of frame 0"
+    );
+}
+
 #[test]
 fn record_attaches_to_a_running_pipeline_and_ctrl_c_finishes_the_file() {
     let _cores = crate::common::recording();

@@ -12,7 +12,9 @@
 //!   never skipped: the schedule does not move, so after a stall the due frames follow one
 //!   per wake-up until the clock has caught up. The summary's `frame_span_s` (frame 0 to the
 //!   last frame) and `max_frame_lag_ms` (the most a frame was published after it was due)
-//!   show whether the rate was kept.
+//!   show whether the rate was kept. The map goes out [`MAP_LEAD`] before frame 0 (and with
+//!   every [`MAP_EVERY`]th frame after it), so that the value map has made its part of the
+//!   basis when the frames start.
 //!
 //! The episode ends (the stage exits 0) when an action says every target was found, or when
 //! the step budget is spent. The `replay` source ([`crate::replay`]) plays an MCAP recording.
@@ -416,12 +418,19 @@ impl Simulation {
 /// Frames between two occupancy-map samples.
 pub const MAP_EVERY: u64 = 30;
 
+/// How long ahead of its first frame a realtime sensor sends the map: time for the value map
+/// to make the map's part of the basis (distance transform, clearances, visible sets; about
+/// 20 ms at 512² on a 2-vCPU guest) before the frames start.
+pub const MAP_LEAD: Duration = Duration::from_millis(50);
+
 struct Outputs {
     depth: Output<DepthFrame>,
     segmentation: Output<SegmentationFrame>,
     pose: Output<RobotPose>,
     map: Output<OccupancyMap>,
     truth: Output<WorldTruth>,
+    /// The frame the map was last sent with.
+    map_frame: Option<u64>,
 }
 
 impl Outputs {
@@ -447,18 +456,24 @@ impl Outputs {
             Ok(())
         })?;
         // The map is static in the simulator: send it with the first frame and then every
-        // MAP_EVERY frames (late subscribers get the last one as history); the world's truth
-        // goes with it, for recordings and tools (no stage reads it).
-        if frame.is_multiple_of(MAP_EVERY) {
-            let mut map = self.map.loan_recycled()?; // (every cell is written)
-            sim.map(map.payload_mut());
-            self.map.send(rt, &stamp, map)?;
-            self.truth.publish(rt, &stamp, |t| {
-                sim.truth(t);
-                Ok(())
-            })?;
+        // MAP_EVERY frames (late subscribers get the last one as history).
+        if frame.is_multiple_of(MAP_EVERY) && self.map_frame != Some(frame) {
+            self.publish_map(rt, sim, &stamp)?;
         }
         Ok(())
+    }
+
+    /// The map, and the world's truth with it, for recordings and tools (no stage reads it),
+    /// as of the frame of `stamp`.
+    fn publish_map(&mut self, rt: &mut Runtime, sim: &Simulation, stamp: &Stamp) -> Result<(), RuntimeError> {
+        self.map_frame = Some(stamp.header.frame);
+        let mut map = self.map.loan_recycled()?; // (every cell is written)
+        sim.map(map.payload_mut());
+        self.map.send(rt, stamp, map)?;
+        self.truth.publish(rt, stamp, |t| {
+            sim.truth(t);
+            Ok(())
+        })
     }
 }
 
@@ -485,6 +500,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         pose: crate::kind::POSE.create(&mut rt)?,
         map: crate::kind::MAP.create(&mut rt)?,
         truth: crate::kind::TRUTH.create(&mut rt)?,
+        map_frame: None,
     };
     let start = sim.robot_pose();
     // (a restart in the run takes up the episode where the killed process was)
@@ -514,6 +530,13 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
         serde_json::json!({"x_m": start.x_m, "y_m": start.y_m, "cell": start.cell}),
     );
     let period = Duration::from_secs_f64(1.0 / params.rate_hz.max(0.1));
+    if params.clock == Clock::Realtime {
+        // The map goes out ahead of the first frame, as a map server's is there before the
+        // sensors' frames: the value map makes the map's part of the basis meanwhile instead
+        // of on the first frame's critical path (at 512² about 20 ms of it).
+        outputs.publish_map(&mut rt, &sim, &Stamp::origin(frame, monotonic_ns()))?;
+        std::thread::sleep(MAP_LEAD);
+    }
     let first_frame = Instant::now();
     // (frame 0 goes now, frame 1 one period later)
     let mut next_frame = first_frame + period;

@@ -440,8 +440,10 @@ impl ValueMapper {
     }
 
     /// Makes the map's part of the basis (and the looks and visible sets sized for it) unless
-    /// it is there; the map's key.
-    fn prepare_map(&mut self, map: &OccupancyMap) -> Result<MapKey, RuntimeError> {
+    /// it is there; the map's key. [`ValueMapper::look`] and [`ValueMapper::basis`] call it;
+    /// the stage also calls it as a new map arrives, which a realtime sensor sends a period
+    /// ahead of its first frame.
+    pub fn prepare_map(&mut self, map: &OccupancyMap) -> Result<MapKey, RuntimeError> {
         let key = map_key(map);
         if self.map_basis.as_ref().is_none_or(|m| m.key != key) {
             let cells = (map.width * map.height) as usize;
@@ -871,6 +873,7 @@ pub fn run(config: StageConfig) -> Result<(), RuntimeError> {
     let mut pending = None;
     rt.run(Duration::from_millis(100), |rt| {
         if let Some(m) = map_in.latest(rt)? {
+            mapper.prepare_map(m.payload())?;
             map = Some(m);
         }
         if let Some(input) = depth_in.as_mut() {
