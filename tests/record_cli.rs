@@ -144,7 +144,7 @@ fn a_realtime_run_sends_its_map_ahead_of_the_first_frame_and_once_for_it() {
         frames.div_ceil(MAP_EVERY),
         "maps for {frames} frames"
     );
-    let lead = depths[0].publish_time - maps[0].publish_time.min(depths[0].publish_time);
+    let lead = depths[0].publish_time.saturating_sub(maps[0].publish_time);
     assert!(
         lead >= MAP_LEAD.as_nanos() as u64,
         "the map {lead} ns ahead of frame 0"

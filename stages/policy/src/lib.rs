@@ -620,19 +620,18 @@ impl Policy {
             .unwrap_or_default();
         self.fill_reward(basis, &mut reward);
         // (and its targets' buffer this one's targets')
-        let (warm, mut targets) = match self.last.take() {
+        let (last, same_targets, mut targets) = match self.last.take() {
             Some(s) if s.width == basis.width && s.height == basis.height => {
                 let same_targets = s.targets == value_targets(basis);
-                (Some((s.values, same_targets)), s.targets)
+                (Some(s.values), same_targets, s.targets)
             }
-            _ => (None, Vec::new()),
+            _ => (None, false, Vec::new()),
         };
         targets.clear();
         targets.extend_from_slice(value_targets(basis));
         let spare = std::mem::take(&mut self.spare_values);
         let solver = &self.solver;
         let (solution, spare) = on_pool(solve_pool(&self.pool, mdp), || {
-            let (last, same_targets) = warm.map_or((None, false), |(v, same)| (Some(v), same));
             let start = decision_start(mdp, &reward, solver, last, same_targets)?;
             solver.solve_values_until(mdp, &reward, start, spare, deadline)
         })

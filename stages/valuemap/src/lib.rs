@@ -441,8 +441,8 @@ impl ValueMapper {
 
     /// Makes the map's part of the basis (and the looks and visible sets sized for it) unless
     /// it is there; the map's key. [`ValueMapper::look`] and [`ValueMapper::basis`] call it;
-    /// the stage also calls it as a new map arrives, which a realtime sensor sends a period
-    /// ahead of its first frame.
+    /// the stage also calls it as a new map arrives, which a realtime sensor sends ahead of
+    /// its first frame (`sarex_sensor_bridge::bridge::MAP_LEAD`).
     pub fn prepare_map(&mut self, map: &OccupancyMap) -> Result<MapKey, RuntimeError> {
         let key = map_key(map);
         if self.map_basis.as_ref().is_none_or(|m| m.key != key) {
